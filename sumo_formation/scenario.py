@@ -1,0 +1,578 @@
+"""Scenarios: frozen dataclasses loaded from TOML and validated once, at load time.
+
+A scenario file has these sections (units in the key names or in the comments)::
+
+    name, description         free text
+    [simulation]              dt_s, duration_s, record_interval_s, seed
+    [[vehicles]]              id, mass_kg, position_m = [x, y], velocity_mps = [vx, vy]
+    [[leader.segments]]       t_start_s, x_m, y_m: polynomial coefficients in absolute
+                              time t, ascending powers (x = c0 + c1 t + c2 t^2 ...)
+    [[formation]]             t_s, offsets_m = [[dx, dy] per vehicle]: offsets from the
+                              leader, in force from t_s on
+    [controller]              preset ('consistent' | 'literal') and any constant of it
+    [trigger]                 rule ('dynamic' | 'static' | 'continuous') and its constants
+    [plant]                   tau_s, saturation_mps2, drag constants, [[plant.disturbance]]
+    [metrics]                 error_times_s, settle_band_m, footprint_m
+    [fleet]                   copies, shift_m: the formation repeated on other offsets
+
+Every key not given takes the default below (controller and trigger constants: the
+preset's). Unknown keys, wrong types, non-finite numbers and out-of-range values raise
+:class:`~sumo_formation.errors.ScenarioError` naming the file and the key. Scenario files
+are data: nothing in them is executed.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .controller import PRESET_DEFAULTS, PRESETS
+from .errors import ScenarioError
+from .trigger import RULES
+
+# ---------------------------------------------------------------------------------------
+# Dataclasses (resolved, validated values)
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    id: str
+    mass_kg: float  # [kg]
+    position_m: tuple[float, float]  # initial (x, y) [m]
+    velocity_mps: tuple[float, float]  # initial (vx, vy) [m/s]
+
+
+@dataclass(frozen=True)
+class LeaderSegment:
+    t_start_s: float  # the segment holds from here to the next segment's start [s]
+    x_m: tuple[float, ...]  # ascending coefficients of x^r(t) in absolute t [m, m/s, ...]
+    y_m: tuple[float, ...]  # ascending coefficients of y^r(t) [m, m/s, ...]
+
+
+@dataclass(frozen=True)
+class FormationStep:
+    t_s: float  # in force from this time on [s]
+    offsets_m: tuple[tuple[float, float], ...]  # per vehicle (dx, dy) from the leader [m]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    preset: str  # 'consistent' | 'literal'
+    o1: float  # position gain [1/s]
+    o2: float  # velocity gain [1/s]
+    b1: float  # auxiliary-system gain [1/s]
+    b2: float  # auxiliary-system gain [1/s]
+    g: float  # observer gain [1/s]
+    s: float  # RBF adaptation gain [-]
+    l: float  # RBF leakage [-]
+    sigma1: float  # barrier bound on z1, reported only [m]
+    sigma2: float  # barrier bound on z2 [m/s]
+    vm: float  # command-filter magnitude limit around v^r [m/s]; inf: none
+    rate_limit: float  # command-filter rate limit [m/s^2]; inf: none
+    c: float  # command-filter bandwidth [rad/s]
+    delta: float  # command-filter damping [-]
+    rbf_nodes: int  # Gaussian nodes per axis
+    rbf_v_min: float  # first centre [m/s]
+    rbf_v_max: float  # last centre [m/s]
+    rbf_width: float  # zeta [m/s]
+
+
+@dataclass(frozen=True)
+class TriggerConfig:
+    rule: str  # 'dynamic' | 'static' | 'continuous'
+    rho: float  # relative threshold, 0 < rho < 1 [-]
+    phi: float  # absolute threshold [m/s^2]
+    rho_bar: float  # robustness term of eq. (5), > phi / (1 - rho) [m/s^2]
+    eps1: float  # smoothing, longitudinal [-]
+    eps2: float  # smoothing, lateral [-]
+    threshold: float  # fixed threshold of the 'static' rule [m/s^2]
+
+
+@dataclass(frozen=True)
+class DisturbanceTerm:
+    axis: str  # 'x' | 'y'
+    amplitude_n: float  # [N]; divided by each vehicle's mass
+    omega_radps: float  # [rad/s]
+    phase_rad: float  # [rad]
+    kind: str  # 'sin' | 'cos'
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    tau_s: float  # input delay, a multiple of dt [s]
+    saturation_mps2: float  # q*, bound of the applied input [m/s^2]
+    air_density_kgpm3: float  # H1 [kg/m^3]
+    frontal_area_m2: float  # H2 [m^2]
+    drag_coefficient: float  # H3 [-]
+    disturbance: tuple[DisturbanceTerm, ...]
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    error_times_s: tuple[float, ...]  # times at which position errors are reported [s]
+    settle_band_m: float  # |error| band for settling times [m]
+    footprint_m: tuple[float, float]  # vehicle footprint (length, width) [m]
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    copies: int  # how many times the formation is repeated
+    shift_m: tuple[float, float]  # position and offset shift between copies [m]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    source: str  # the file it came from
+    dt_s: float  # control step [s]
+    duration_s: float  # [s]
+    record_interval_s: float  # [s]
+    seed: int
+    vehicles: tuple[Vehicle, ...]
+    leader: tuple[LeaderSegment, ...]
+    formation: tuple[FormationStep, ...]
+    controller: ControllerConfig
+    trigger: TriggerConfig
+    plant: PlantConfig
+    metrics: MetricsConfig
+    fleet: FleetConfig = field(default_factory=lambda: FleetConfig(1, (-100.0, 0.0)))
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps in the run."""
+        return int(round(self.duration_s / self.dt_s))
+
+    @property
+    def record_every(self) -> int:
+        """Control steps between recorded samples."""
+        return int(round(self.record_interval_s / self.dt_s))
+
+    @property
+    def delay_steps(self) -> int:
+        return int(round(self.plant.tau_s / self.dt_s))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every resolved parameter, as plain JSON-able data."""
+        return asdict(self)
+
+    def expanded(self) -> "Scenario":
+        """The scenario with its fleet copies written out as vehicles (copies = 1)."""
+        if self.fleet.copies == 1:
+            return self
+        sx, sy = self.fleet.shift_m
+        vehicles, steps = [], []
+        for k in range(self.fleet.copies):
+            for v in self.vehicles:
+                vid = v.id if k == 0 else f"{v.id}.{k}"
+                vehicles.append(Vehicle(vid, v.mass_kg,
+                                        (v.position_m[0] + k * sx, v.position_m[1] + k * sy),
+                                        v.velocity_mps))
+        for st in self.formation:
+            offs = tuple((dx + k * sx, dy + k * sy) for k in range(self.fleet.copies)
+                         for dx, dy in st.offsets_m)
+            steps.append(FormationStep(st.t_s, offs))
+        return Scenario(**{**self.__dict__, "vehicles": tuple(vehicles),
+                           "formation": tuple(steps),
+                           "fleet": FleetConfig(1, self.fleet.shift_m)})
+
+
+# ---------------------------------------------------------------------------------------
+# Validation helpers
+# ---------------------------------------------------------------------------------------
+
+
+class _Reader:
+    """Reads one table of the raw TOML, remembering which keys were used."""
+
+    def __init__(self, file: str, prefix: str, table: Any):
+        self.file, self.prefix = file, prefix
+        if not isinstance(table, dict):
+            raise ScenarioError(file, prefix, f"must be a table, got {_tname(table)}")
+        self.table = table
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def fail(self, name: str, problem: str) -> ScenarioError:
+        return ScenarioError(self.file, self.key(name), problem)
+
+    def raw(self, name: str, default: Any = ...) -> Any:
+        self.used.add(name)
+        if name in self.table:
+            return self.table[name]
+        if default is ...:
+            raise self.fail(name, "is required")
+        return default
+
+    def number(self, name: str, default: Any = ..., *, check: Callable[[float], str | None] | None = None,
+               allow_inf: bool = False) -> float:
+        val = self.raw(name, default)
+        out = _as_float(val, allow_inf)
+        if out is None:
+            kind = "a finite number" if not allow_inf else "a number"
+            raise self.fail(name, f"must be {kind}, got {_show(val)}")
+        if check is not None and (msg := check(out)):
+            raise self.fail(name, f"{msg}, got {_show(val)}")
+        return out
+
+    def integer(self, name: str, default: Any = ..., *, minimum: int | None = None) -> int:
+        val = self.raw(name, default)
+        if isinstance(val, bool) or not isinstance(val, int):
+            raise self.fail(name, f"must be an integer, got {_show(val)}")
+        if minimum is not None and val < minimum:
+            raise self.fail(name, f"must be >= {minimum}, got {val}")
+        return val
+
+    def text(self, name: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
+        val = self.raw(name, default)
+        if not isinstance(val, str):
+            raise self.fail(name, f"must be a string, got {_show(val)}")
+        if choices is not None and val not in choices:
+            raise self.fail(name, f"must be one of {', '.join(choices)}; got {val!r}")
+        return val
+
+    def vector(self, name: str, default: Any = ..., *, length: int | None = None,
+               min_length: int = 1) -> tuple[float, ...]:
+        val = self.raw(name, default)
+        return _vector(val, length, min_length, lambda p: self.fail(name, p))
+
+    def table_list(self, name: str) -> list:
+        val = self.raw(name)
+        if not isinstance(val, list) or not val or not all(isinstance(x, dict) for x in val):
+            raise self.fail(name, "must be a non-empty array of tables")
+        return val
+
+    def done(self) -> None:
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            expected = ", ".join(sorted(self.used))
+            raise self.fail(unknown[0], f"unknown key (expected one of: {expected})")
+
+
+def _tname(val: Any) -> str:
+    return {dict: "a table", list: "an array", str: "a string", bool: "a boolean"}.get(
+        type(val), type(val).__name__)
+
+
+def _show(val: Any) -> str:
+    text = repr(val)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _as_float(val: Any, allow_inf: bool) -> float | None:
+    if isinstance(val, bool) or not isinstance(val, (int, float)):
+        return None
+    out = float(val)
+    if math.isnan(out) or (math.isinf(out) and not allow_inf):
+        return None
+    return out
+
+
+def _vector(val: Any, length: int | None, min_length: int, fail: Callable[[str], ScenarioError]):
+    want = f"{length} numbers" if length else f"at least {min_length} number(s)"
+    if not isinstance(val, list):
+        raise fail(f"must be an array of {want}, got {_show(val)}")
+    nums = [_as_float(x, False) for x in val]
+    if any(x is None for x in nums):
+        raise fail(f"must be an array of finite numbers, got {_show(val)}")
+    if (length is not None and len(nums) != length) or len(nums) < min_length:
+        raise fail(f"must be an array of {want}, got {len(nums)}")
+    return tuple(nums)
+
+
+def _positive(x: float) -> str | None:
+    return None if x > 0 else "must be > 0"
+
+
+def _non_negative(x: float) -> str | None:
+    return None if x >= 0 else "must be >= 0"
+
+
+def _multiple(value: float, step: float) -> bool:
+    k = round(value / step)
+    return k >= 0 and abs(k * step - value) <= 1e-9 * max(1.0, abs(value))
+
+
+# ---------------------------------------------------------------------------------------
+# Loading
+# ---------------------------------------------------------------------------------------
+
+SECTIONS = ("name", "description", "simulation", "vehicles", "leader", "formation",
+            "controller", "trigger", "plant", "metrics", "fleet")
+
+#: The paper's disturbance p(t) (not given in the paper; see docs/paper-fidelity.md) [N].
+DEFAULT_DISTURBANCE = (
+    DisturbanceTerm("x", 200.0, 0.5, 0.0, "sin"),
+    DisturbanceTerm("x", 100.0, 1.0, 0.0, "cos"),
+    DisturbanceTerm("y", 100.0, 0.4, 1.0, "sin"),
+)
+
+
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Load, override and validate a scenario file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file.
+    overrides : list of str
+        ``key=value`` strings (dotted keys, TOML values; array entries by index, e.g.
+        ``vehicles.0.mass_kg=2000``), applied before validation.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file, the key and the problem.
+    """
+    path = Path(path)
+    file = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(file, "(file)", "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(file, "(file)", f"cannot be read: {exc}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, "(syntax)", f"not valid TOML: {exc}") from None
+    keys = set()
+    for item in overrides:
+        keys.add(apply_override(raw, item, file))
+    try:
+        return from_dict(raw, file)
+    except ScenarioError as exc:
+        if exc.key in keys:
+            raise ScenarioError(exc.file, exc.key, f"{exc.problem} (from --set)") from None
+        raise
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """Split ``key=value``; the value is read as a TOML value, else taken as a string."""
+    if "=" not in item:
+        raise ScenarioError("--set", item, "expected key=value")
+    key, text = (s.strip() for s in item.split("=", 1))
+    if not key:
+        raise ScenarioError("--set", item, "expected key=value")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    return key, value
+
+
+def apply_override(raw: dict, item: str, file: str = "--set") -> str:
+    """Apply one ``key=value`` override to the raw TOML data in place; return the key."""
+    key, value = parse_override(item)
+    parts = key.split(".")
+    node: Any = raw
+    for i, part in enumerate(parts[:-1]):
+        where = ".".join(parts[: i + 1])
+        if isinstance(node, list):
+            node = _list_item(node, part, where, file)
+        else:
+            node = node.setdefault(part, {})
+        if not isinstance(node, (dict, list)):
+            raise ScenarioError(file, where, f"is not a table, cannot set {key} (from --set)")
+    last = parts[-1]
+    if isinstance(node, list):
+        idx = _list_index(node, last, key, file)
+        node[idx] = value
+    else:
+        node[last] = value
+    return key
+
+
+def _list_index(node: list, part: str, where: str, file: str) -> int:
+    if not part.isdigit() or int(part) >= len(node):
+        raise ScenarioError(file, where, f"no entry {part!r} in an array of {len(node)} (from --set)")
+    return int(part)
+
+
+def _list_item(node: list, part: str, where: str, file: str) -> Any:
+    return node[_list_index(node, part, where, file)]
+
+
+def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
+    """Validate raw scenario data (as parsed from TOML) into a :class:`Scenario`."""
+    top = _Reader(file, "", raw)
+    name = top.text("name", Path(file).stem)
+    description = top.text("description", "")
+
+    sim = _Reader(file, "simulation", top.raw("simulation", {}))
+    dt = sim.number("dt_s", 1e-3, check=_positive)
+    duration = sim.number("duration_s", check=_positive)
+    rec = sim.number("record_interval_s", 0.01, check=_positive)
+    seed = sim.integer("seed", 0, minimum=0)
+    sim.done()
+    if not _multiple(duration, dt):
+        raise sim.fail("duration_s", f"must be a multiple of simulation.dt_s = {dt}, got {duration}")
+    if not _multiple(rec, dt):
+        raise sim.fail("record_interval_s", f"must be a multiple of simulation.dt_s = {dt}, got {rec}")
+
+    vehicles = _vehicles(file, top.table_list("vehicles"))
+    leader = _leader(file, top.raw("leader"))
+    formation = _formation(file, top.table_list("formation"), len(vehicles), duration)
+    controller = _controller(file, top.raw("controller", {}))
+    trigger = _trigger(file, top.raw("trigger", {}), controller.preset)
+    plant = _plant(file, top.raw("plant", {}), dt)
+    metrics = _metrics(file, top.raw("metrics", {}), duration)
+    fleet = _fleet(file, top.raw("fleet", {}))
+    top.done()
+    return Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
+                    formation, controller, trigger, plant, metrics, fleet)
+
+
+def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:
+    out, seen = [], set()
+    for i, item in enumerate(items):
+        r = _Reader(file, f"vehicles.{i}", item)
+        vid = r.text("id")
+        if not vid or any(c.isspace() or c in ",\"'" for c in vid):
+            raise r.fail("id", f"must be a non-empty id without spaces, commas or quotes, got {vid!r}")
+        if vid in seen:
+            raise r.fail("id", f"duplicate vehicle id {vid!r}")
+        seen.add(vid)
+        mass = r.number("mass_kg", check=_positive)
+        pos = r.vector("position_m", length=2)
+        vel = r.vector("velocity_mps", [0.0, 0.0], length=2)
+        r.done()
+        out.append(Vehicle(vid, mass, pos, vel))
+    return tuple(out)
+
+
+def _leader(file: str, table: Any) -> tuple[LeaderSegment, ...]:
+    r = _Reader(file, "leader", table)
+    items = r.table_list("segments")
+    r.done()
+    out = []
+    for i, item in enumerate(items):
+        s = _Reader(file, f"leader.segments.{i}", item)
+        t0 = s.number("t_start_s", check=_non_negative)
+        xs = s.vector("x_m")
+        ys = s.vector("y_m", [0.0])
+        s.done()
+        if i == 0 and t0 != 0.0:
+            raise s.fail("t_start_s", f"the first segment must start at 0, got {t0}")
+        if out and t0 <= out[-1].t_start_s:
+            raise s.fail("t_start_s", f"segments must start in increasing time order, got {t0} "
+                         f"after {out[-1].t_start_s}")
+        out.append(LeaderSegment(t0, xs, ys))
+    return tuple(out)
+
+
+def _formation(file: str, items: list, n: int, duration: float) -> tuple[FormationStep, ...]:
+    out = []
+    for i, item in enumerate(items):
+        r = _Reader(file, f"formation.{i}", item)
+        t = r.number("t_s", check=_non_negative)
+        offs = r.raw("offsets_m")
+        r.done()
+        if i == 0 and t != 0.0:
+            raise r.fail("t_s", f"the first formation must hold from 0, got {t}")
+        if out and t <= out[-1].t_s:
+            raise r.fail("t_s", f"formation times must increase, got {t} after {out[-1].t_s}")
+        if not isinstance(offs, list) or len(offs) != n:
+            got = len(offs) if isinstance(offs, list) else _show(offs)
+            raise r.fail("offsets_m", f"must hold one [dx, dy] per vehicle ({n}), got {got}")
+        rows = tuple(_vector(o, 2, 2, lambda p, j=j: r.fail(f"offsets_m.{j}", p))
+                     for j, o in enumerate(offs))
+        out.append(FormationStep(t, rows))
+    return tuple(out)
+
+
+def _controller(file: str, table: Any) -> ControllerConfig:
+    r = _Reader(file, "controller", table)
+    preset = r.text("preset", "consistent", choices=PRESETS)
+    d = PRESET_DEFAULTS[preset]
+    vals: dict[str, Any] = {}
+    for key in ("o1", "o2", "b1", "b2", "g", "s", "c", "sigma1", "sigma2", "rbf_width"):
+        vals[key] = r.number(key, d[key], check=_positive)
+    vals["l"] = r.number("l", d["l"], check=_non_negative)
+    vals["vm"] = r.number("vm", d["vm"], check=_positive, allow_inf=True)
+    vals["rate_limit"] = r.number("rate_limit", d["rate_limit"], check=_positive, allow_inf=True)
+    vals["delta"] = r.number("delta", d["delta"],
+                             check=lambda x: None if 0 < x < 1 else "must be in (0, 1)")
+    vals["rbf_nodes"] = r.integer("rbf_nodes", d["rbf_nodes"], minimum=1)
+    vals["rbf_v_min"] = r.number("rbf_v_min", d["rbf_v_min"])
+    vals["rbf_v_max"] = r.number("rbf_v_max", d["rbf_v_max"])
+    r.done()
+    if vals["rbf_v_max"] < vals["rbf_v_min"]:
+        raise r.fail("rbf_v_max", f"must be >= controller.rbf_v_min = {vals['rbf_v_min']}, "
+                     f"got {vals['rbf_v_max']}")
+    return ControllerConfig(preset=preset, **vals)
+
+
+def _trigger(file: str, table: Any, preset: str) -> TriggerConfig:
+    r = _Reader(file, "trigger", table)
+    rule = r.text("rule", "dynamic", choices=RULES)
+    rho = r.number("rho", 0.01, check=lambda x: None if 0 < x < 1 else "must be in (0, 1)")
+    phi = r.number("phi", 3.0, check=_positive)
+    rho_bar = r.number("rho_bar", PRESET_DEFAULTS[preset]["rho_bar"], check=_positive)
+    eps1 = r.number("eps1", 4.0, check=_positive)
+    eps2 = r.number("eps2", 4.0, check=_positive)
+    threshold = r.number("threshold", phi, check=_positive)
+    r.done()
+    if not rho_bar > phi / (1 - rho):
+        raise r.fail("rho_bar", f"must exceed trigger.phi / (1 - trigger.rho) = "
+                     f"{phi / (1 - rho):.6g}, got {rho_bar:g}")
+    return TriggerConfig(rule, rho, phi, rho_bar, eps1, eps2, threshold)
+
+
+def _plant(file: str, table: Any, dt: float) -> PlantConfig:
+    r = _Reader(file, "plant", table)
+    tau = r.number("tau_s", 0.1, check=_non_negative)
+    sat = r.number("saturation_mps2", 4.5, check=_positive)
+    rho_air = r.number("air_density_kgpm3", 1.206, check=_non_negative)
+    area = r.number("frontal_area_m2", 5.58, check=_non_negative)
+    cd = r.number("drag_coefficient", 0.3, check=_non_negative)
+    terms_raw = r.raw("disturbance", None)
+    r.done()
+    if not _multiple(tau, dt):
+        raise r.fail("tau_s", f"must be a multiple of simulation.dt_s = {dt}, got {tau}")
+    if terms_raw is None:
+        terms = DEFAULT_DISTURBANCE
+    else:
+        if not isinstance(terms_raw, list) or not all(isinstance(x, dict) for x in terms_raw):
+            raise r.fail("disturbance", "must be an array of tables ([] for none)")
+        terms = []
+        for i, item in enumerate(terms_raw):
+            t = _Reader(file, f"plant.disturbance.{i}", item)
+            terms.append(DisturbanceTerm(
+                axis=t.text("axis", choices=("x", "y")),
+                amplitude_n=t.number("amplitude_n"),
+                omega_radps=t.number("omega_radps"),
+                phase_rad=t.number("phase_rad", 0.0),
+                kind=t.text("kind", "sin", choices=("sin", "cos")),
+            ))
+            t.done()
+        terms = tuple(terms)
+    return PlantConfig(tau, sat, rho_air, area, cd, terms)
+
+
+def _metrics(file: str, table: Any, duration: float) -> MetricsConfig:
+    r = _Reader(file, "metrics", table)
+    times = r.vector("error_times_s", [20.0, 29.9, 50.0])
+    band = r.number("settle_band_m", 0.1, check=_positive)
+    foot = r.vector("footprint_m", [5.0, 1.8], length=2)
+    r.done()
+    for t in times:  # times after the end of a shortened run are simply not reported
+        if t < 0:
+            raise r.fail("error_times_s", f"every time must be >= 0, got {t}")
+    if min(foot) <= 0:
+        raise r.fail("footprint_m", f"length and width must be > 0, got {list(foot)}")
+    return MetricsConfig(times, band, foot)
+
+
+def _fleet(file: str, table: Any) -> FleetConfig:
+    r = _Reader(file, "fleet", table)
+    copies = r.integer("copies", 1, minimum=1)
+    shift = r.vector("shift_m", [-100.0, 0.0], length=2)
+    r.done()
+    return FleetConfig(copies, shift)

@@ -1,0 +1,244 @@
+"""The closed loop: leader -> controller -> trigger -> delay line -> plant -> record.
+
+:class:`Simulation` owns the state arrays and advances them one control step at a time,
+like scipy's ``OdeSolver.step()``; :meth:`Simulation.run` is a thin loop over it.
+Everything in the step is vectorized over ``(n_vehicles, 2)``; the per-step update is
+:func:`control_step`, a function over state arrays that a compiled kernel can replace.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from . import controller as ctl
+from . import plant as plt_
+from .results import RunResult
+from .scenario import Scenario
+from .trigger import TriggerThresholds, trigger_mask
+
+
+class Leader:
+    """The virtual leader's trajectory: piecewise polynomials in absolute time.
+
+    Parameters
+    ----------
+    starts : ndarray, shape (n_seg,)
+        Segment start times [s]; segment k holds on ``[starts[k], starts[k+1])``.
+    coeffs : ndarray, shape (n_seg, 2, degree + 1)
+        Ascending polynomial coefficients of (x, y) per segment.
+    """
+
+    def __init__(self, starts: np.ndarray, coeffs: np.ndarray):
+        self.starts = np.asarray(starts, dtype=float)
+        self.coeffs = np.asarray(coeffs, dtype=float)
+        deg = self.coeffs.shape[-1] - 1
+        powers = np.arange(1, deg + 1, dtype=float)
+        self.dcoeffs = self.coeffs[..., 1:] * powers if deg else np.zeros_like(self.coeffs)
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> "Leader":
+        deg = max(max(len(s.x_m), len(s.y_m)) for s in sc.leader)
+        coeffs = np.zeros((len(sc.leader), 2, deg))
+        for k, seg in enumerate(sc.leader):
+            coeffs[k, 0, : len(seg.x_m)] = seg.x_m
+            coeffs[k, 1, : len(seg.y_m)] = seg.y_m
+        return cls(np.array([s.t_start_s for s in sc.leader]), coeffs)
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and velocity [m/s] of the leader at time t [s], shape (2,) each."""
+        k = max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0)
+        c, dc = self.coeffs[k], self.dcoeffs[k]
+        pos = np.polynomial.polynomial.polyval(t, c.T)
+        vel = np.polynomial.polynomial.polyval(t, dc.T) if dc.shape[-1] else np.zeros(2)
+        return pos, vel
+
+
+class Schedule:
+    """The formation-offset schedule: offsets in force from each time on."""
+
+    def __init__(self, times: np.ndarray, offsets: np.ndarray):
+        self.times = np.asarray(times, dtype=float)
+        self.offsets = np.asarray(offsets, dtype=float)  # (n_steps, n, 2) [m]
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> "Schedule":
+        return cls(np.array([f.t_s for f in sc.formation]),
+                   np.array([f.offsets_m for f in sc.formation], dtype=float))
+
+    def at(self, t: float) -> np.ndarray:
+        k = max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
+        return self.offsets[k]
+
+
+@dataclass
+class PlantState:
+    """Plant state: position [m] and velocity [m/s], shape (n, 2), paper frame."""
+
+    x: np.ndarray
+    v: np.ndarray
+
+
+def build_params(sc: Scenario) -> tuple[ctl.LawParams, TriggerThresholds, plt_.PlantParams]:
+    """The law, trigger and plant constants of a (fleet-expanded) scenario."""
+    c, tr, pl = sc.controller, sc.trigger, sc.plant
+    values = {k: getattr(c, k) for k in ctl.PRESET_DEFAULTS[c.preset] if k != "rho_bar"}
+    values["rho_bar"] = tr.rho_bar
+    law = ctl.make_params(values, preset=c.preset, rho=tr.rho, eps=(tr.eps1, tr.eps2),
+                          q_star=pl.saturation_mps2)
+    thr = TriggerThresholds(tr.rule, tr.rho, tr.phi, tr.threshold)
+    mass = np.array([v.mass_kg for v in sc.vehicles])
+    k_drag = 0.5 * pl.air_density_kgpm3 * pl.frontal_area_m2 * pl.drag_coefficient / mass
+    terms = pl.disturbance
+    plant = plt_.PlantParams(
+        mass=mass, drag_k=k_drag[:, None], q_star=pl.saturation_mps2,
+        delay_steps=sc.delay_steps,
+        dist_amp=np.array([t.amplitude_n for t in terms], dtype=float),
+        dist_omega=np.array([t.omega_radps for t in terms], dtype=float),
+        dist_phase=np.array([t.phase_rad + (np.pi / 2 if t.kind == "cos" else 0.0)
+                             for t in terms], dtype=float),
+        dist_axis=np.array([0 if t.axis == "x" else 1 for t in terms], dtype=int),
+    )
+    return law, thr, plant
+
+
+@dataclass
+class StepOutput:
+    """What one control step computed, shape (n, 2) each."""
+
+    x_r: np.ndarray  # reference [m]
+    v_r: np.ndarray  # leader velocity [m/s]
+    law: ctl.LawOutput
+    mask: np.ndarray  # bool, which entries triggered
+    applied: np.ndarray  # sat(u(t - tau)) [m/s^2]
+
+
+def control_step(first: bool, t: float, dt: float, ps: PlantState, st: ctl.ControllerState,
+                 delay: plt_.DelayLine, x_r: np.ndarray, v_r: np.ndarray, law: ctl.LawParams,
+                 thr: TriggerThresholds, plant: plt_.PlantParams) -> StepOutput:
+    """Advance plant and controller by one control step, in place.
+
+    Order: the law at the step start, the trigger, the delay line, then forward Euler for
+    the controller and the exact zero-order-hold update for the plant.
+    """
+    out = ctl.evaluate(ps.x, ps.v, x_r, v_r, st, law)
+    mask = trigger_mask(out.w, st.u, first, thr)
+    np.copyto(st.u, out.w, where=mask)
+    applied = plt_.saturate(delay.push(st.u), plant.q_star)
+    sat_u = plt_.saturate(st.u, plant.q_star)
+    acc = (plt_.drag(ps.v, plant.drag_k) + plt_.disturbance_force(t, plant) / plant.mass[:, None]
+           + applied)
+    ctl.integrate(st, out, ps.v, sat_u, applied, dt, law)
+    plt_.advance(ps.x, ps.v, acc, dt)
+    return StepOutput(x_r, v_r, out, mask, applied)
+
+
+class Simulation:
+    """One run of a scenario, standalone (no SUMO).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated scenario; fleet copies are expanded here.
+
+    Attributes
+    ----------
+    status : {'ready', 'running', 'finished', 'failed', 'interrupted'}
+    k : int
+        Control steps taken.
+    origin : ndarray, shape (n, 2)
+        Each vehicle's first formation offset [m]; ``ps.x`` is relative to it.
+    """
+
+    def __init__(self, scenario: Scenario):
+        base = scenario
+        self.scenario = sc = scenario.expanded()
+        self.ids = tuple(v.id for v in sc.vehicles)
+        self.n = n = len(self.ids)
+        self.dt = sc.dt_s
+        self.n_steps = sc.n_steps
+        self.law, self.thr, self.plant = build_params(sc)
+        self.leader = Leader.from_scenario(sc)
+        # Positions are integrated relative to each vehicle's first formation slot: the
+        # loop then computes the same numbers wherever on the road a formation is, and
+        # keeps full precision kilometres down the road. Fleet copies share the base
+        # formation's relative numbers, so each copy tracks bit for bit as the original.
+        copies = base.fleet.copies
+        offsets = Schedule.from_scenario(base).offsets  # (n_steps, n_base, 2)
+        x0 = np.array([v.position_m for v in base.vehicles], dtype=float)
+        shifts = np.repeat(np.arange(copies)[:, None] * np.asarray(base.fleet.shift_m), len(x0), 0)
+        self.origin = np.tile(offsets[0], (copies, 1)) + shifts
+        self.schedule = Schedule(np.array([f.t_s for f in base.formation]),
+                                 np.tile(offsets - offsets[0], (1, copies, 1)))
+        self.ps = PlantState(np.tile(x0 - offsets[0], (copies, 1)),
+                             np.array([v.velocity_mps for v in sc.vehicles], dtype=float))
+        x_r, v_r = self.reference(0.0)
+        self.ctrl = ctl.init_state(self.ps.x, self.ps.v, x_r, v_r, len(self.law.centres), self.law)
+        self.delay = plt_.DelayLine(self.plant.delay_steps, (n, 2))
+        self.k = 0
+        self.status = "ready"
+        self.result = RunResult.allocate(sc, self.ids)
+
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Reference positions relative to ``origin`` [m] and velocities [m/s], (n, 2)."""
+        pos, vel = self.leader.at(t)
+        return pos + self.schedule.at(t), np.broadcast_to(vel, (self.n, 2))
+
+    def step(self) -> StepOutput:
+        """Take one control step; record it if it falls on the recording grid."""
+        t = self.k * self.dt
+        x_r, v_r = self.reference(t)
+        rec = self.result
+        if self.k % rec.every == 0:
+            x0, v0 = self.ps.x + self.origin, self.ps.v.copy()
+            err = self.ps.x - x_r
+        out = control_step(self.k == 0, t, self.dt, self.ps, self.ctrl, self.delay, x_r, v_r,
+                           self.law, self.thr, self.plant)
+        rec.observe_step(self.k, out)
+        if self.k % rec.every == 0:
+            rec.record(self.k // rec.every, t, x0, v0, x_r + self.origin, err, out.law.w,
+                       self.ctrl.u, out.applied)
+        self.k += 1
+        return out
+
+    def finish(self) -> None:
+        """Record the final state at t = duration (the law evaluated, the command held)."""
+        t = self.k * self.dt
+        x_r, v_r = self.reference(t)
+        out = ctl.evaluate(self.ps.x, self.ps.v, x_r, v_r, self.ctrl, self.law)
+        held = self.delay.peek() if self.plant.delay_steps else self.ctrl.u
+        applied = plt_.saturate(held, self.plant.q_star)
+        rec = self.result
+        if self.k % rec.every == 0:
+            rec.record(self.k // rec.every, t, self.ps.x + self.origin, self.ps.v,
+                       x_r + self.origin, self.ps.x - x_r, out.w, self.ctrl.u, applied)
+
+    def run(self, progress: Callable[[float], None] | None = None) -> RunResult:
+        """Run to the end (or until interrupted) and return the result.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with the fraction done, about 200 times over the run.
+        """
+        start = time.perf_counter()
+        self.status = "running"
+        every = max(self.n_steps // 200, 1)
+        try:
+            while self.k < self.n_steps:
+                self.step()
+                if progress is not None and self.k % every == 0:
+                    progress(self.k / self.n_steps)
+            self.finish()
+            self.status = "finished"
+        except KeyboardInterrupt:
+            self.status = "interrupted"
+            self.result.message = f"interrupted at t = {self.k * self.dt:.3f} s"
+        except FloatingPointError as exc:  # pragma: no cover - numpy errstate is not raised by default
+            self.status = "failed"
+            self.result.message = str(exc)
+        self.result.finalize(self.status, self.k, time.perf_counter() - start)
+        return self.result

@@ -1,0 +1,76 @@
+"""The command line as a user meets it: exit codes, one-line errors, the output files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from conftest import PAPER
+from sumo_formation.cli import main
+from sumo_formation.results import TRIGGER_COLUMNS, VEHICLE_COLUMNS
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "sumo_formation.cli", *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.parametrize("override,key", [
+    ("trigger.rho=1.5", "trigger.rho"),
+    ("trigger.rho_bar=3.0", "trigger.rho_bar"),
+    ("vehicles.0.mass_kg=-1.0", "vehicles.0.mass_kg"),
+    ("plant.tau_s=0.0105", "plant.tau_s"),
+    ("controller.typo=1", "controller.typo"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, override, key):
+    out = tmp_path / "out"
+    for cmd in (["validate", str(PAPER)], ["run", str(PAPER), "--out", str(out)]):
+        proc = cli(*cmd, "--set", override)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in proc.stderr
+        assert f": {key}: " in lines[0]
+        assert proc.stdout == ""
+    assert not out.exists()  # nothing written
+
+
+def test_validate_ok():
+    proc = cli("validate", str(PAPER))
+    assert proc.returncode == 0 and "ok" in proc.stdout
+
+
+def test_run_writes_complete_outputs(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", str(PAPER), "--out", str(out), "--quiet",
+                 "--set", "simulation.duration_s=2.0"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["events.csv", "summary.json",
+                                                     "triggers.csv", "vehicles.csv"]
+    veh = pd.read_csv(out / "vehicles.csv")
+    assert tuple(veh.columns) == VEHICLE_COLUMNS
+    assert len(veh) == 4 * 201 and veh.time_s.iloc[-1] == 2.0
+    assert (veh.err_x_m - (veh.x_m - veh.ref_x_m)).abs().max() < 1e-9
+    tr = pd.read_csv(out / "triggers.csv")
+    assert tuple(tr.columns) == TRIGGER_COLUMNS
+    assert list(tr.axis[:3]) == ["x", "y", "both"]
+    ev = pd.read_csv(out / "events.csv")
+    both = tr[tr.axis == "both"].set_index("vehicle").triggers
+    assert (ev.groupby("vehicle").size() == both).all()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "finished"
+    assert summary["scenario"]["controller"]["vm"] == 1.0
+    assert summary["versions"]["numpy"]
+    assert summary["simulated_time_s"] == 2.0
+
+
+def test_no_progress_bar_when_not_a_terminal(tmp_path):
+    proc = cli("run", str(PAPER), "--out", str(tmp_path / "o"), "--set", "simulation.duration_s=0.5")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""  # a pipe gets no progress bar
+    assert "wrote" in proc.stdout
+    quiet = cli("run", str(PAPER), "--out", str(tmp_path / "q"), "--quiet",
+                "--set", "simulation.duration_s=0.5")
+    assert quiet.stdout == "" and quiet.stderr == ""
