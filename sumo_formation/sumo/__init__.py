@@ -1,0 +1,48 @@
+"""SUMO co-simulation layer of ``sumo_formation``.
+
+Modules
+-------
+session
+    :class:`~sumo_formation.sumo.session.SumoOptions` and the
+    :class:`~sumo_formation.sumo.session.SumoSession` context manager (starts libsumo,
+    or traci + sumo-gui, writes SUMO's raw outputs into one directory).
+actuator
+    :class:`~sumo_formation.sumo.actuator.FormationActuator`, the only writer of SUMO
+    vehicle state: drives the formation vehicles with ``vehicle.moveToXY``.
+traffic
+    Background demand and the formation vehicle type / route as a SUMO route file.
+detectors
+    E1 induction loops and edgeData as an additional file, and streaming parsers of
+    SUMO's XML outputs into :class:`pandas.DataFrame`.
+
+Importing this package (or ``traffic`` / ``detectors``) does not import libsumo or
+traci; only :mod:`~sumo_formation.sumo.session` and
+:mod:`~sumo_formation.sumo.actuator` do, lazily, when a session is started.
+"""
+
+from __future__ import annotations
+
+try:  # the project's base error, so the CLI reports SUMO problems as one line
+    from ..errors import FormationError as _BaseError
+except ImportError:  # pragma: no cover - only if the package is used stand-alone
+    _BaseError = Exception
+
+
+class SumoError(_BaseError):
+    """A SUMO problem (start, step or output); ``str()`` is one line naming it."""
+
+
+class SumoStartError(SumoError):
+    """SUMO could not be started: missing input file, bad option, SUMO load error.
+
+    The message is one line and carries SUMO's own error text where SUMO gave one,
+    e.g. ``SUMO failed to start: File '/x/net.xml' is not accessible (No such file or
+    directory).``
+    """
+
+
+class SumoStepError(SumoError):
+    """A SUMO call failed while the simulation was running (one-line message)."""
+
+
+__all__ = ["SumoError", "SumoStartError", "SumoStepError"]

@@ -1,0 +1,278 @@
+"""Drive the formation vehicles in SUMO: the only module that writes SUMO vehicle state.
+
+Each formation vehicle's motion comes from the controller's own plant model; SUMO only
+shows it to the background traffic. Per vehicle and step, :meth:`FormationActuator.place`
+sends
+
+* ``vehicle.moveToXY(id, "", -1, x, y, angle, keepRoute=2)``: "The vehicle (the center
+  of its front bumper) is moved to the network position that best matches the given x,y
+  network coordinates" and, with keepRoute bit1 set, "is mapped to the exact position in
+  the network (including the exact lateral position)" (SUMO docs, TraCI/Change Vehicle
+  State, move to XY). The move is applied "after normal vehicle movements have taken
+  place", i.e. the position after the next ``simulationStep`` is the commanded one;
+* ``vehicle.setSpeed(id, v)``: without it SUMO sets the speed after a moveToXY to the
+  *implied* speed, distance moved along the route / step length
+  (``MSVehicle::Influencer::implicitSpeedRemote``), which is the mean speed over the
+  step, not the plant's speed at its end (0.05 m/s off at 1 m/s^2 and 0.1 s). In
+  ``MSVehicle::processTraCISpeedControl`` the implied speed is passed through
+  ``Influencer::influenceSpeed``, which replaces it by an active ``setSpeed`` value; with
+  speed mode 32 ("all checks off": no safe-speed, acceleration or deceleration bounds)
+  that value is used unchanged. So after the step ``getSpeed`` and fcd.xml report the
+  plant speed, the reported acceleration is (v_k - v_{k-1}) / dt, and followers react
+  in the next step to the plant speed. (``setPreviousSpeed`` after the step would also
+  fix ``getSpeed`` but fcd.xml, written during the step, would keep the implied speed.)
+
+Timing: the state commanded while ``sess.time_s == t`` (before ``sess.step()``) is
+SUMO's state of step t. After the step ``getPosition`` / ``getSpeed`` return it and
+fcd.xml (like every SUMO output) labels it with time t, while ``simulation.getTime()``
+already returns t + dt. Background vehicles react to it in the following step, as they
+react to any leader. So a co-simulation loop is: plant state at t -> ``place`` ->
+``step`` -> read SUMO (background) -> controller -> plant state at t + dt.
+
+Vehicles get speed mode 32 and lane-change mode 0 on insertion: SUMO's lane-change model
+must not start manoeuvres of its own (moveToXY would overwrite their position anyway,
+but they set blinkers and shadow lanes), and ``setSpeed`` must not be clamped. The speed
+mode "only applies to setSpeed and slowDown" and is ignored by moveToXY (SUMO maintainer,
+eclipse-sumo/sumo#14548). A formation vehicle stays a normal vehicle on its lane:
+background vehicles follow it, brake for it and (sublane model) see it on both lanes
+when it straddles a boundary; collisions with it are detected.
+
+Blinkers are "computed signals": "The value set via TraCI is only retained for the
+current time step" (SUMO docs, TraCI/Vehicle Signalling), so :meth:`place` re-sends the
+signal word of every vehicle whose blinker is on.
+
+libsumo / traci are not imported here at all: the actuator works on the connection of a
+:class:`~sumo_formation.sumo.session.SumoSession` (``sess.conn``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import SumoStepError
+
+#: ``keepRoute`` of moveToXY: bit1 = exact position (incl. lateral), bit0 = 0: map to
+#: the closest edge of the network (a route of that edge only if it is not on the route).
+KEEP_ROUTE_EXACT = 2
+#: Speed mode "all checks off" (bit5 set: also disregard right of way in intersections).
+SPEED_MODE_ALL_CHECKS_OFF = 32
+#: Lane-change mode: no autonomous lane changes at all, no safety checks for TraCI ones.
+LANE_CHANGE_MODE_OFF = 0
+#: SUMO's defaults, restored by :meth:`FormationActuator.release`.
+SPEED_MODE_DEFAULT = 31
+LANE_CHANGE_MODE_DEFAULT = 1621
+#: Signal bits (TraCI/Vehicle Signalling).
+SIGNAL_BLINKER_RIGHT = 1
+SIGNAL_BLINKER_LEFT = 2
+SIGNAL_BRAKELIGHT = 8
+
+
+def heading_to_sumo_angle(heading_rad: np.ndarray | float) -> np.ndarray:
+    """Mathematical heading to SUMO's navigational angle.
+
+    Parameters
+    ----------
+    heading_rad : array_like
+        Heading [rad], counter-clockwise from the network's +x axis.
+
+    Returns
+    -------
+    numpy.ndarray
+        Navigational angle [deg] in [0, 360): 0 = +y (north), 90 = +x (east), clockwise.
+    """
+    return np.mod(90.0 - np.degrees(np.asarray(heading_rad, dtype=float)), 360.0)
+
+
+def sumo_angle_to_heading(angle_deg: np.ndarray | float) -> np.ndarray:
+    """Inverse of :func:`heading_to_sumo_angle`: navigational [deg] to heading [rad] in (-pi, pi]."""
+    h = np.radians(90.0 - np.asarray(angle_deg, dtype=float))
+    return np.arctan2(np.sin(h), np.cos(h))
+
+
+class FormationActuator:
+    """Insert and move the formation vehicles in SUMO, vectorised over vehicles.
+
+    Parameters
+    ----------
+    conn : module or traci.connection.Connection
+        ``SumoSession.conn`` (libsumo module or traci connection).
+    ids : sequence of str
+        Formation vehicle ids, in the order of all array arguments.
+    type_id : str
+        vType of the formation vehicles (must exist, e.g. from
+        :func:`sumo_formation.sumo.traffic.write_routes`). Its ``maxSpeed`` must exceed
+        every plant speed, else SUMO warns about the implied speed each step.
+    route_id : str
+        Route of the formation vehicles (must exist; should cover every edge they drive
+        on: moveToXY with keepRoute=2 replaces the route by the single mapped edge when
+        that edge is not on it).
+    front_offset_m : float
+        Distance [m] from the plant's reference point forward to the front bumper along
+        the heading. SUMO positions (moveToXY, fcd.xml, getPosition) are front-bumper
+        centres; 0 when the plant already gives the front bumper.
+
+    Attributes
+    ----------
+    calls : int
+        SUMO calls made so far (moveToXY, setSpeed, setSignals, add, ...), for bounding
+        the per-step cost.
+    """
+
+    def __init__(self, conn: Any, ids: Sequence[str], type_id: str = "formation",
+                 route_id: str = "formation", *, front_offset_m: float = 0.0):
+        self.conn = conn
+        self.ids = tuple(str(i) for i in ids)
+        if len(set(self.ids)) != len(self.ids) or not self.ids:
+            raise ValueError(f"ids must be non-empty and unique, got {self.ids}")
+        self.type_id = str(type_id)
+        self.route_id = str(route_id)
+        self.front_offset_m = float(front_offset_m)
+        self.calls = 0
+        self.inserted = False
+        self._signal_mask = np.zeros(self.n, dtype=int)
+        self._last_speed: np.ndarray | None = None
+        self._signals_active = np.zeros(self.n, dtype=bool)  # TraCI override sent last step
+
+    @property
+    def n(self) -> int:
+        """Number of formation vehicles."""
+        return len(self.ids)
+
+    # ------------------------------------------------------------------ helpers
+    def _arrays(self, x, y, angle_deg, speed_mps):
+        arrs = [np.broadcast_to(np.asarray(a, dtype=float), (self.n,)) for a in
+                (x, y, angle_deg, speed_mps)]
+        for name, a in zip(("x", "y", "angle_deg", "speed_mps"), arrs):
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{name} must be finite, got {a}")
+        if np.any(arrs[3] < 0):
+            raise ValueError(f"speed_mps must be >= 0 (SUMO vehicles do not reverse), "
+                             f"got {arrs[3]}")
+        x_, y_, ang, v = arrs
+        if self.front_offset_m:
+            h = np.radians(90.0 - ang)
+            x_ = x_ + self.front_offset_m * np.cos(h)
+            y_ = y_ + self.front_offset_m * np.sin(h)
+        return x_, y_, np.mod(ang, 360.0), v
+
+    def _call(self, fn, *args, **kwargs):
+        self.calls += 1
+        try:
+            return fn(*args, **kwargs)
+        except Exception as exc:
+            name = getattr(fn, "__name__", "call")
+            raise SumoStepError(f"SUMO {name}{args[:1]} failed: {' '.join(str(exc).split())}") from exc
+
+    def _send(self, x, y, ang, v) -> None:
+        veh = self.conn.vehicle
+        for i, vid in enumerate(self.ids):
+            self._call(veh.moveToXY, vid, "", -1, float(x[i]), float(y[i]), float(ang[i]),
+                       keepRoute=KEEP_ROUTE_EXACT)
+            self._call(veh.setSpeed, vid, float(v[i]))
+        self._send_signals(v)
+        self._last_speed = v.copy()
+
+    def _send_signals(self, v: np.ndarray) -> None:
+        veh = self.conn.vehicle
+        braking = (np.zeros(self.n, dtype=bool) if self._last_speed is None
+                   else v < self._last_speed - 1e-6)
+        for i, vid in enumerate(self.ids):
+            mask = int(self._signal_mask[i])
+            if mask:
+                word = mask | (SIGNAL_BRAKELIGHT if braking[i] else 0)
+                self._call(veh.setSignals, vid, word)
+                self._signals_active[i] = True
+            elif self._signals_active[i]:  # hand the signals back to SUMO
+                self._call(veh.setSignals, vid, -1)
+                self._signals_active[i] = False
+
+    # ------------------------------------------------------------------ public
+    def insert(self, x, y, angle_deg, speed_mps, lane=None) -> None:
+        """Add the formation vehicles; after the next step they are at (x, y).
+
+        Give the plant state at the current ``sess.time_s`` (see the module notes on
+        timing); 3 calls per vehicle plus one, then as :meth:`place`.
+
+        ``vehicle.add`` (depart now) followed at once by moveToXY + setSpeed: the
+        moveToXY forces the insertion even where SUMO's own insertion check would refuse
+        (occupied lane), so the formation starts exactly where the plant is.
+
+        Parameters
+        ----------
+        x, y : array_like, shape (n,)
+            Network position [m] of each vehicle (front bumper unless ``front_offset_m``).
+        angle_deg : array_like, shape (n,)
+            Navigational heading [deg] (90 = +x), see :func:`heading_to_sumo_angle`.
+        speed_mps : array_like, shape (n,)
+            Speed [m/s], >= 0.
+        lane : array_like of int, shape (n,), optional
+            SUMO lane index hint used as ``departLane`` (the final lane follows from y).
+        """
+        if self.inserted:
+            raise RuntimeError("formation vehicles already inserted")
+        x_, y_, ang, v = self._arrays(x, y, angle_deg, speed_mps)
+        lanes = None if lane is None else np.broadcast_to(np.asarray(lane, dtype=int), (self.n,))
+        veh = self.conn.vehicle
+        vmax = float(self._call(self.conn.vehicletype.getMaxSpeed, self.type_id))
+        for i, vid in enumerate(self.ids):
+            self._call(veh.add, vid, self.route_id, typeID=self.type_id, depart="now",
+                       departLane="best" if lanes is None else str(int(lanes[i])),
+                       departPos="base", departSpeed=repr(float(min(v[i], vmax))))
+            self._call(veh.setSpeedMode, vid, SPEED_MODE_ALL_CHECKS_OFF)
+            self._call(veh.setLaneChangeMode, vid, LANE_CHANGE_MODE_OFF)
+        self.inserted = True
+        self._send(x_, y_, ang, v)
+
+    def place(self, x, y, angle_deg, speed_mps) -> None:
+        """Command the vehicles' state of the coming step (plant state at ``sess.time_s``).
+
+        After ``sess.step()`` SUMO holds exactly this position (front bumper, exact
+        lateral offset), heading and speed; fcd.xml writes it with the pre-step time.
+
+        2 calls per vehicle (moveToXY, setSpeed), plus one setSignals per vehicle
+        with a blinker on (and one when it goes off).
+
+        Parameters
+        ----------
+        x, y : array_like, shape (n,)
+            Network position [m] (front bumper unless ``front_offset_m``).
+        angle_deg : array_like, shape (n,)
+            Navigational heading [deg] (90 = +x).
+        speed_mps : array_like, shape (n,)
+            Plant speed [m/s], >= 0 (the magnitude of the velocity: SUMO's speed).
+        """
+        if not self.inserted:
+            raise RuntimeError("insert() the formation vehicles before place()")
+        self._send(*self._arrays(x, y, angle_deg, speed_mps))
+
+    def signals(self, mask_left, mask_right) -> None:
+        """Set the blinkers (lane-change intent) sent with every following place().
+
+        Parameters
+        ----------
+        mask_left, mask_right : array_like of bool, shape (n,)
+            Left / right blinker on. Both on gives both bits (not hazard lights).
+        """
+        left = np.broadcast_to(np.asarray(mask_left, dtype=bool), (self.n,))
+        right = np.broadcast_to(np.asarray(mask_right, dtype=bool), (self.n,))
+        self._signal_mask = (np.where(left, SIGNAL_BLINKER_LEFT, 0)
+                             | np.where(right, SIGNAL_BLINKER_RIGHT, 0)).astype(int)
+
+    def release(self) -> None:
+        """Hand the vehicles back to SUMO's own models (speed -1, default modes)."""
+        veh = self.conn.vehicle
+        for vid in self.ids:
+            self._call(veh.setSpeed, vid, -1.0)
+            self._call(veh.setSpeedMode, vid, SPEED_MODE_DEFAULT)
+            self._call(veh.setLaneChangeMode, vid, LANE_CHANGE_MODE_DEFAULT)
+            self._call(veh.setSignals, vid, -1)
+        self._signals_active[:] = False
+        self._signal_mask[:] = 0
+
+    def remove(self) -> None:
+        """Remove the formation vehicles from the simulation."""
+        for vid in self.ids:
+            self._call(self.conn.vehicle.remove, vid)
+        self.inserted = False

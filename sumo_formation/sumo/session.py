@@ -1,0 +1,834 @@
+"""Start, step and close one SUMO simulation (libsumo by default, traci + sumo-gui on request).
+
+SUMO comes from PyPI: the ``eclipse-sumo`` wheel (Python package ``sumo``) ships the
+binaries (``bin/sumo``, ``bin/sumo-gui``, ``bin/netconvert``) and the data directory
+(XML schemas, type maps); ``libsumo`` ships the in-process library. No system SUMO and
+no ``SUMO_HOME`` environment variable are needed: :func:`ensure_sumo_home` sets
+``SUMO_HOME`` (only if it is unset) to the ``sumo`` package directory before libsumo is
+imported or a SUMO binary is run. ``libsumo/__init__.py`` (1.28) does the same on import
+(from ``sumo_data`` or ``sumo``); without ``SUMO_HOME`` the binaries warn "disabling XML
+validation" and fall back to built-in type maps, so it is set here explicitly as well.
+
+libsumo and traci are imported lazily, inside :class:`SumoSession` only.
+
+Start failures raise :class:`~sumo_formation.sumo.SumoStartError` with a one-line
+message. libsumo itself raises ``libsumo.TraCIException`` with a text that is often just
+``"Process Error"``; SUMO's real error text goes to the C-level stderr (file descriptor
+2), and ``--error-log`` stays empty for load errors, so the session redirects fd 2 into
+``out_dir/sumo_start.log`` while libsumo loads and quotes the first ``Error:`` line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from . import SumoStartError, SumoStepError
+
+#: Values accepted by SUMO's ``--collision.action``.
+COLLISION_ACTIONS = ("none", "warn", "teleport", "remove")
+#: SSM measures whose conflict threshold :class:`SumoOptions` carries.
+SSM_MEASURES = ("TTC", "DRAC", "PET", "MDRAC")
+#: File names of the raw outputs written into ``out_dir``.
+OUTPUT_FILES = {
+    "fcd": "fcd.xml",
+    "tripinfo": "tripinfo.xml",
+    "collisions": "collisions.xml",
+    "ssm": "ssm.xml",
+    "log": "sumo.log",
+    "start_log": "sumo_start.log",
+}
+
+
+# --------------------------------------------------------------------------- binaries
+def sumo_home() -> Path:
+    """Directory of the ``sumo`` Python package (eclipse-sumo wheel): ``bin/``, ``data/``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``sumo.SUMO_HOME``.
+
+    Raises
+    ------
+    SumoStartError
+        If the ``eclipse-sumo`` package is not installed.
+    """
+    try:
+        import sumo  # the eclipse-sumo wheel, not this package
+    except ImportError as exc:  # pragma: no cover - dependency of the project
+        raise SumoStartError("SUMO failed to start: the 'eclipse-sumo' Python package is "
+                             "not installed (pip install eclipse-sumo)") from exc
+    home = getattr(sumo, "SUMO_HOME", None)
+    if home is None:  # pragma: no cover - some other module called 'sumo'
+        raise SumoStartError(f"SUMO failed to start: the 'sumo' module at "
+                             f"{getattr(sumo, '__file__', '?')} is not the eclipse-sumo wheel")
+    return Path(home)
+
+
+def ensure_sumo_home() -> Path:
+    """Set ``os.environ['SUMO_HOME']`` to :func:`sumo_home` if it is unset or empty.
+
+    Returns
+    -------
+    pathlib.Path
+        The value of ``SUMO_HOME`` in effect afterwards.
+    """
+    if not os.environ.get("SUMO_HOME"):
+        os.environ["SUMO_HOME"] = str(sumo_home())
+    return Path(os.environ["SUMO_HOME"])
+
+
+def sumo_binary(name: str = "sumo") -> Path:
+    """Path of a SUMO executable shipped by the eclipse-sumo wheel.
+
+    Parameters
+    ----------
+    name : str
+        ``"sumo"``, ``"sumo-gui"``, ``"netconvert"``, ...
+
+    Returns
+    -------
+    pathlib.Path
+        ``<sumo package>/bin/<name>`` (``.exe`` on Windows).
+
+    Raises
+    ------
+    SumoStartError
+        If the executable does not exist.
+    """
+    exe = name + (".exe" if os.name == "nt" else "")
+    path = sumo_home() / "bin" / exe
+    if not path.is_file():
+        raise SumoStartError(f"SUMO failed to start: executable {path} not found "
+                             "(is the eclipse-sumo wheel installed completely?)")
+    return path
+
+
+def sumo_env() -> dict[str, str]:
+    """Environment for SUMO subprocesses: the current one with ``SUMO_HOME`` set."""
+    ensure_sumo_home()
+    return dict(os.environ)
+
+
+# --------------------------------------------------------------------------- options
+def _fmt(value: float) -> str:
+    """Number as SUMO option text (no trailing ``.0`` noise, full precision)."""
+    return repr(float(value)) if not float(value).is_integer() else str(int(value))
+
+
+@dataclass(frozen=True)
+class SumoOptions:
+    """SUMO command-line settings of one run (everything but the input files).
+
+    Parameters
+    ----------
+    step_length_s : float
+        Simulation step [s] (``--step-length``).
+    seed : int
+        Seed of SUMO's random number generators (``--seed``): draws of vehicle types from
+        a distribution, speed factors, random depart lanes, Poisson arrivals.
+    begin_s : float
+        Simulation begin time [s] (``--begin``).
+    end_s : float or None
+        Simulation end time [s] (``--end``); ``None``: open end, the caller steps.
+    lateral_resolution_m : float or None
+        Sublane resolution [m] (``--lateral-resolution``); ``None`` (default) disables the
+        sublane model: SUMO's own vehicles drive at lane centres and change lanes in one
+        step, formation vehicles still get their exact lateral position. With the sublane
+        model (e.g. 0.8) SUMO's default lane-change model becomes SL2015, background
+        vehicles see a formation vehicle that straddles a lane boundary on both lanes, but
+        on 5 m lanes they also squeeze past 1.8 m wide vehicles inside the lanes
+        (SL2015 "lane splitting" through the 3.2 m left free, observed with SUMO 1.28).
+        Without it, a formation vehicle straddling a boundary is on one lane only; on
+        5 m lanes that is physically consistent, since it reaches at most 0.9 m into the
+        neighbour lane and a centred car (truck) keeps 1.6 m (1.2 m) from the boundary.
+    collision_action : str
+        ``--collision.action``: ``"warn"`` (log and keep going), ``"teleport"``,
+        ``"remove"`` or ``"none"`` (not even detected).
+    collision_check_junctions : bool
+        ``--collision.check-junctions``.
+    collision_mingap_factor : float
+        ``--collision.mingap-factor``: fraction of ``minGap`` that must be kept to count
+        as no collision. 0 (default here): only a physical overlap counts; SUMO's own
+        default (-1: the car-following model's value, normally 1) counts every gap
+        below ``minGap`` (2.5 m for cars) as a collision.
+    time_to_teleport_s : float
+        ``--time-to-teleport`` [s]; non-positive disables teleporting of jammed vehicles.
+    ssm_measures : tuple of str
+        Measures of the SSM device (``--device.ssm.measures``), from ``TTC``, ``DRAC``,
+        ``PET``, ``MDRAC``.
+    ssm_ttc_s, ssm_drac_mps2, ssm_pet_s, ssm_mdrac_mps2 : float
+        Conflict thresholds [s], [m/s^2], [s], [m/s^2] (``--device.ssm.thresholds``): an
+        encounter is written as a conflict when TTC < ``ssm_ttc_s``, DRAC >
+        ``ssm_drac_mps2``, PET < ``ssm_pet_s`` or MDRAC > ``ssm_mdrac_mps2``.
+    ssm_range_m : float
+        Detection range of the SSM device [m] (``--device.ssm.range``).
+    ssm_extratime_s : float
+        Time an encounter is still tracked after it stopped being a potential conflict
+        [s] (``--device.ssm.extratime``).
+    ssm_probability : float
+        Share of *all* vehicles equipped with an SSM device (``--device.ssm.probability``).
+        The formation vehicles are equipped through their vType parameter
+        ``has.ssm.device`` (see :func:`sumo_formation.sumo.traffic.formation_vtype`),
+        which records their conflicts with any background vehicle; 0 (default) keeps the
+        background unequipped.
+    output_precision : int
+        Digits after the decimal point in all outputs (``--precision``); 4 gives 0.1 mm
+        positions in fcd.xml (SUMO's default, 2, gives 1 cm).
+    fcd_output : bool
+        Write ``fcd.xml`` (``--fcd-output``).
+    fcd_all_vehicles : bool
+        ``True``: FCD of every vehicle. ``False``: only vehicles whose vType carries
+        ``has.fcd.device`` (the formation type does), via ``--device.fcd.probability 0``.
+    fcd_period_s : float or None
+        FCD sampling period [s] (``--device.fcd.period``); ``None``: every step.
+    fcd_acceleration : bool
+        Add the ``acceleration`` attribute to fcd.xml (``--fcd-output.acceleration``).
+    tripinfo_output : bool
+        Write ``tripinfo.xml`` (``--tripinfo-output``), including vehicles still running
+        at the end (``--tripinfo-output.write-unfinished``).
+    no_warnings : bool
+        Suppress SUMO warnings (``--no-warnings``).
+    extra_args : tuple of str
+        Further SUMO arguments, appended last; a long option (``--name``) given here
+        replaces the same option set from the fields above (SUMO itself refuses an
+        option given twice).
+    """
+
+    step_length_s: float = 0.1
+    seed: int = 42
+    begin_s: float = 0.0
+    end_s: float | None = None
+    lateral_resolution_m: float | None = None
+    collision_action: str = "warn"
+    collision_check_junctions: bool = True
+    collision_mingap_factor: float = 0.0
+    time_to_teleport_s: float = -1.0
+    ssm_measures: tuple[str, ...] = ("TTC", "DRAC", "PET")
+    ssm_ttc_s: float = 3.0
+    ssm_drac_mps2: float = 3.0
+    ssm_pet_s: float = 2.0
+    ssm_mdrac_mps2: float = 3.4
+    ssm_range_m: float = 50.0
+    ssm_extratime_s: float = 5.0
+    ssm_probability: float = 0.0
+    output_precision: int = 4
+    fcd_output: bool = True
+    fcd_all_vehicles: bool = True
+    fcd_period_s: float | None = None
+    fcd_acceleration: bool = True
+    tripinfo_output: bool = True
+    no_warnings: bool = False
+    extra_args: tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not (self.step_length_s > 0 and math.isfinite(self.step_length_s)):
+            problems.append(f"step_length_s must be > 0, got {self.step_length_s}")
+        elif abs(self.step_length_s * 1000 - round(self.step_length_s * 1000)) > 1e-6:
+            problems.append(f"step_length_s must be a whole number of milliseconds, "
+                            f"got {self.step_length_s}")
+        if self.end_s is not None and self.end_s <= self.begin_s:
+            problems.append(f"end_s must be > begin_s, got {self.end_s} <= {self.begin_s}")
+        if self.lateral_resolution_m is not None and not self.lateral_resolution_m > 0:
+            problems.append(f"lateral_resolution_m must be > 0 or None, "
+                            f"got {self.lateral_resolution_m}")
+        if self.collision_action not in COLLISION_ACTIONS:
+            problems.append(f"collision_action must be one of {COLLISION_ACTIONS}, "
+                            f"got {self.collision_action!r}")
+        bad = [m for m in self.ssm_measures if m not in SSM_MEASURES]
+        if bad or not self.ssm_measures:
+            problems.append(f"ssm_measures must be a non-empty subset of {SSM_MEASURES}, "
+                            f"got {self.ssm_measures!r}")
+        if not 0.0 <= self.ssm_probability <= 1.0:
+            problems.append(f"ssm_probability must be in [0, 1], got {self.ssm_probability}")
+        if not self.ssm_range_m > 0:
+            problems.append(f"ssm_range_m must be > 0, got {self.ssm_range_m}")
+        if not 0 <= int(self.output_precision) <= 10:
+            problems.append(f"output_precision must be in 0..10, got {self.output_precision}")
+        if self.fcd_period_s is not None and not self.fcd_period_s > 0:
+            problems.append(f"fcd_period_s must be > 0 or None, got {self.fcd_period_s}")
+        if isinstance(self.extra_args, str):
+            problems.append("extra_args must be a sequence of strings, not one string")
+        else:
+            for opt, fld in (("--step-length", "step_length_s"), ("--begin", "begin_s"),
+                             ("-b", "begin_s")):
+                if opt in self.extra_args:
+                    problems.append(f"set {opt} through {fld}, not extra_args")
+        if problems:
+            raise ValueError("SumoOptions: " + "; ".join(problems))
+        object.__setattr__(self, "extra_args", tuple(str(a) for a in self.extra_args))
+        object.__setattr__(self, "ssm_measures", tuple(self.ssm_measures))
+
+    def ssm_thresholds(self) -> tuple[float, ...]:
+        """Thresholds matching :attr:`ssm_measures`, in the same order."""
+        table = {"TTC": self.ssm_ttc_s, "DRAC": self.ssm_drac_mps2,
+                 "PET": self.ssm_pet_s, "MDRAC": self.ssm_mdrac_mps2}
+        return tuple(table[m] for m in self.ssm_measures)
+
+    def to_args(self, out_dir: str | os.PathLike) -> list[str]:
+        """SUMO arguments of these options, outputs written into ``out_dir``.
+
+        Parameters
+        ----------
+        out_dir : path-like
+            Directory of the raw outputs (file names: :data:`OUTPUT_FILES`).
+
+        Returns
+        -------
+        list of str
+            Arguments without the binary and without the input files.
+        """
+        out = Path(out_dir).resolve()
+        a = ["--step-length", _fmt(self.step_length_s), "--seed", str(int(self.seed)),
+             "--begin", _fmt(self.begin_s)]
+        if self.end_s is not None:
+            a += ["--end", _fmt(self.end_s)]
+        if self.lateral_resolution_m is not None:
+            a += ["--lateral-resolution", _fmt(self.lateral_resolution_m)]
+        a += ["--collision.action", self.collision_action,
+              "--collision.check-junctions", str(bool(self.collision_check_junctions)).lower(),
+              "--collision.mingap-factor", _fmt(self.collision_mingap_factor),
+              "--collision-output", str(out / OUTPUT_FILES["collisions"]),
+              "--time-to-teleport", _fmt(self.time_to_teleport_s),
+              "--device.ssm.measures", " ".join(self.ssm_measures),
+              "--device.ssm.thresholds", " ".join(_fmt(t) for t in self.ssm_thresholds()),
+              "--device.ssm.range", _fmt(self.ssm_range_m),
+              "--device.ssm.extratime", _fmt(self.ssm_extratime_s),
+              "--device.ssm.probability", _fmt(self.ssm_probability),
+              "--device.ssm.file", str(out / OUTPUT_FILES["ssm"]),
+              "--precision", str(int(self.output_precision))]
+        if self.fcd_output:
+            a += ["--fcd-output", str(out / OUTPUT_FILES["fcd"])]
+            if not self.fcd_all_vehicles:
+                a += ["--device.fcd.probability", "0"]
+            if self.fcd_period_s is not None:
+                a += ["--device.fcd.period", _fmt(self.fcd_period_s)]
+            if self.fcd_acceleration:
+                a += ["--fcd-output.acceleration", "true"]
+        if self.tripinfo_output:
+            a += ["--tripinfo-output", str(out / OUTPUT_FILES["tripinfo"]),
+                  "--tripinfo-output.write-unfinished", "true"]
+        a += ["--error-log", str(out / OUTPUT_FILES["log"]), "--no-step-log", "true",
+              "--duration-log.disable", "true"]
+        if self.no_warnings:
+            a += ["--no-warnings", "true"]
+        # SUMO rejects an option given twice ("A value for the option ... was already
+        # set"): an option in extra_args replaces the one set above
+        override = {t for t in self.extra_args if t.startswith("--")}
+        pairs = [(a[i], a[i + 1]) for i in range(0, len(a), 2)]
+        return [t for k, v in pairs if k not in override for t in (k, v)] + list(self.extra_args)
+
+
+# --------------------------------------------------------------------------- states
+@dataclass(frozen=True)
+class VehicleStates:
+    """State of SUMO vehicles after the last step (from subscriptions), one row each.
+
+    Attributes
+    ----------
+    ids : tuple of str
+        Vehicle ids, in the order of the arrays.
+    x_m, y_m : numpy.ndarray
+        Network position of the front-bumper centre [m], shape (n,).
+    speed_mps : numpy.ndarray
+        Speed [m/s], shape (n,).
+    accel_mps2 : numpy.ndarray
+        Acceleration over the last step [m/s^2], shape (n,).
+    angle_deg : numpy.ndarray
+        Navigational heading [deg] (0 = north/+y, 90 = east/+x, clockwise), shape (n,).
+    lane_index : numpy.ndarray
+        SUMO lane index (0 = rightmost), int, shape (n,); -1 off the network.
+    lateral_m : numpy.ndarray
+        Lateral offset from the lane centre [m], positive to the left, shape (n,).
+    length_m, width_m : numpy.ndarray
+        Vehicle length and width [m], shape (n,).
+    type_id : tuple of str
+        vType ids.
+    """
+
+    ids: tuple[str, ...]
+    x_m: np.ndarray
+    y_m: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    angle_deg: np.ndarray
+    lane_index: np.ndarray
+    lateral_m: np.ndarray
+    length_m: np.ndarray
+    width_m: np.ndarray
+    type_id: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def select(self, ids: Sequence[str]) -> "VehicleStates":
+        """Rows of ``ids`` in that order (``KeyError`` naming a missing id)."""
+        pos = {v: i for i, v in enumerate(self.ids)}
+        missing = [v for v in ids if v not in pos]
+        if missing:
+            raise KeyError(f"vehicles not in SUMO: {missing}")
+        idx = np.array([pos[v] for v in ids], dtype=int)
+        return VehicleStates(
+            ids=tuple(ids), x_m=self.x_m[idx], y_m=self.y_m[idx],
+            speed_mps=self.speed_mps[idx], accel_mps2=self.accel_mps2[idx],
+            angle_deg=self.angle_deg[idx], lane_index=self.lane_index[idx],
+            lateral_m=self.lateral_m[idx], length_m=self.length_m[idx],
+            width_m=self.width_m[idx], type_id=tuple(self.type_id[i] for i in idx))
+
+
+# --------------------------------------------------------------------------- session
+@contextlib.contextmanager
+def _stderr_to_file(path: Path) -> Iterator[None]:
+    """Redirect the process' file descriptor 2 (C-level stderr) into ``path``."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(path, "wb") as sink:
+            os.dup2(sink.fileno(), 2)
+            try:
+                yield
+            finally:
+                try:
+                    sys.stderr.flush()
+                except Exception:  # pragma: no cover
+                    pass
+                os.dup2(saved, 2)
+    finally:
+        os.close(saved)
+
+
+_ERROR_RE = re.compile(r"^(?:Error|Fatal error):\s*(.*)$")
+
+
+def sumo_error_line(text: str) -> str | None:
+    """First ``Error: ...`` message of SUMO console text, as one line.
+
+    SUMO writes ``Error: <message>`` and continues long messages on following lines
+    indented by a space; these are joined.
+
+    Parameters
+    ----------
+    text : str
+        Captured SUMO stderr.
+
+    Returns
+    -------
+    str or None
+        The message without the ``Error:`` prefix, or ``None`` if there is none.
+    """
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        m = _ERROR_RE.match(line.rstrip())
+        if m is None:
+            continue
+        parts = [m.group(1).strip()]
+        for nxt in lines[i + 1:]:
+            if nxt.startswith((" ", "\t")) and nxt.strip():
+                parts.append(nxt.strip())
+            else:
+                break
+        msg = " ".join(p for p in parts if p)
+        if msg:
+            return msg
+    return None
+
+
+def _xml_root_tag(path: Path, kind: str) -> str:
+    """Root element name of an XML file, checking the whole file is well-formed XML.
+
+    Raises
+    ------
+    SumoStartError
+        If the file is not well-formed (one line, with expat's line / column).
+    """
+    import xml.parsers.expat
+
+    root: list[str] = []
+    parser = xml.parsers.expat.ParserCreate()
+    parser.StartElementHandler = lambda name, attrs: root.append(name) if not root else None
+    try:
+        with open(path, "rb") as fh:
+            while chunk := fh.read(1 << 20):
+                parser.Parse(chunk, False)
+            parser.Parse(b"", True)
+    except xml.parsers.expat.ExpatError as exc:
+        raise SumoStartError(f"SUMO failed to start: {kind} file '{path}' is not well-formed "
+                             f"XML ({exc})") from exc
+    return root[0] if root else ""
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+class SumoSession:
+    """One running SUMO simulation; a context manager.
+
+    ``with SumoSession(net, routes, additionals, options, out_dir) as sess:`` starts
+    SUMO (libsumo in this process by default; traci + ``sumo-gui`` when ``gui=True``),
+    ``sess.step()`` advances one step, ``sess.conn`` is the libsumo module or the traci
+    :class:`traci.connection.Connection` (same API: ``sess.conn.vehicle.getSpeed(...)``)
+    and SUMO is closed on exit, also when the body raised (which flushes and closes the
+    raw outputs in ``out_dir``).
+
+    Parameters
+    ----------
+    net_file : path-like
+        SUMO network (``-n``).
+    route_files : sequence of path-like
+        Route files (``-r``), e.g. from :func:`sumo_formation.sumo.traffic.write_routes`.
+    additional_files : sequence of path-like
+        Additional files (``-a``), e.g. detectors from
+        :func:`sumo_formation.sumo.detectors.write_detectors`.
+    options : SumoOptions
+        Run settings.
+    out_dir : path-like
+        Directory of the raw outputs (created): ``fcd.xml``, ``tripinfo.xml``,
+        ``collisions.xml``, ``ssm.xml``, ``sumo.log`` (SUMO warnings and errors),
+        ``sumo_start.log`` (SUMO console output while loading); detector outputs go
+        wherever the additional file says (``write_detectors`` puts them here too).
+    gui : bool
+        Run ``sumo-gui`` through traci (starts immediately, quits at the end).
+    backend : {"libsumo", "traci"} or None
+        ``None``: libsumo, or traci when ``gui``. ``"traci"`` with ``gui=False`` runs the
+        ``sumo`` binary as a TraCI server (the GUI code path without a display).
+    track_vehicles : bool
+        Subscribe every vehicle on departure so :meth:`vehicle_states` returns the state
+        of all vehicles with one SUMO call per step.
+
+    Raises
+    ------
+    SumoStartError
+        On ``__enter__`` / :meth:`start`, with a one-line message.
+
+    Notes
+    -----
+    libsumo runs one simulation per process: a second libsumo session while one is
+    open raises :class:`~sumo_formation.sumo.SumoStartError` (use ``backend="traci"``
+    for parallel runs, or separate processes).
+    """
+
+    def __init__(self, net_file: str | os.PathLike, route_files: Sequence[str | os.PathLike] = (),
+                 additional_files: Sequence[str | os.PathLike] = (),
+                 options: SumoOptions | None = None, out_dir: str | os.PathLike = ".",
+                 gui: bool = False, backend: str | None = None, track_vehicles: bool = False):
+        if isinstance(route_files, (str, os.PathLike)):
+            route_files = [route_files]
+        if isinstance(additional_files, (str, os.PathLike)):
+            additional_files = [additional_files]
+        self.net_file = Path(net_file)
+        self.route_files = [Path(p) for p in route_files]
+        self.additional_files = [Path(p) for p in additional_files]
+        self.options = options if options is not None else SumoOptions()
+        self.out_dir = Path(out_dir)
+        self.gui = bool(gui)
+        self.backend = backend or ("traci" if gui else "libsumo")
+        if self.backend not in ("libsumo", "traci"):
+            raise ValueError(f"backend must be 'libsumo' or 'traci', got {backend!r}")
+        if self.gui and self.backend != "traci":
+            raise ValueError("gui=True needs backend='traci' (sumo-gui is a separate process)")
+        self.track_vehicles = bool(track_vehicles)
+        self.conn: Any = None
+        self.command: list[str] = []
+        self._proc: subprocess.Popen | None = None
+        self._constants: Any = None
+        self._steps = 0
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def outputs(self) -> dict[str, Path]:
+        """Paths of the raw outputs by name (``fcd``, ``tripinfo``, ``collisions``,
+        ``ssm``, ``log``, ``start_log``); a file exists only if SUMO wrote it."""
+        out = self.out_dir.resolve()
+        return {k: out / v for k, v in OUTPUT_FILES.items()}
+
+    @property
+    def is_open(self) -> bool:
+        """Whether the simulation is running (started and not closed)."""
+        return self.conn is not None
+
+    @property
+    def time_s(self) -> float:
+        """Current simulation time [s] (one SUMO call)."""
+        self._require_open()
+        return float(self.conn.simulation.getTime())
+
+    @property
+    def step_length_s(self) -> float:
+        """Step length [s]."""
+        return self.options.step_length_s
+
+    @property
+    def steps(self) -> int:
+        """Number of :meth:`step` calls so far."""
+        return self._steps
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> "SumoSession":
+        self.start()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+    def _check_inputs(self) -> None:
+        if not self.net_file.is_file():
+            raise SumoStartError(f"SUMO failed to start: net file '{self.net_file}' does not exist")
+        for kind, files in (("route", self.route_files), ("additional", self.additional_files)):
+            for p in files:
+                if not p.is_file():
+                    raise SumoStartError(f"SUMO failed to start: {kind} file '{p}' does not exist")
+        # SUMO 1.28 (binary and libsumo) segfaults on some malformed nets, e.g. truncated
+        # XML, instead of reporting an error: check well-formedness here first.
+        root = _xml_root_tag(self.net_file, "net")
+        if root != "net":
+            raise SumoStartError(f"SUMO failed to start: net file '{self.net_file}' is not a "
+                                 f"SUMO network (root element <{root}>, expected <net>)")
+        for kind, files in (("route", self.route_files), ("additional", self.additional_files)):
+            for p in files:
+                _xml_root_tag(p, kind)
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SumoStartError(f"SUMO failed to start: cannot create output directory "
+                                 f"'{self.out_dir}': {exc.strerror or exc}") from exc
+
+    def _args(self) -> list[str]:
+        a = ["--net-file", str(self.net_file.resolve())]
+        if self.route_files:
+            a += ["--route-files", ",".join(str(p.resolve()) for p in self.route_files)]
+        if self.additional_files:
+            a += ["--additional-files", ",".join(str(p.resolve()) for p in self.additional_files)]
+        a += self.options.to_args(self.out_dir)
+        if self.gui:
+            a += ["--start", "true", "--quit-on-end", "true"]
+        return a
+
+    def start(self) -> "SumoSession":
+        """Start SUMO (called by ``__enter__``).
+
+        Returns
+        -------
+        SumoSession
+            ``self``.
+
+        Raises
+        ------
+        SumoStartError
+            Missing input file, bad option, SUMO load error, libsumo already running.
+        """
+        if self.conn is not None:
+            raise SumoStartError("SUMO failed to start: this session is already running")
+        self._check_inputs()
+        ensure_sumo_home()
+        binary = sumo_binary("sumo-gui" if self.gui else "sumo")
+        self.command = [str(binary)] + self._args()
+        if self.backend == "libsumo":
+            self._start_libsumo()
+        else:
+            self._start_traci()
+        self._steps = 0
+        if self.track_vehicles:
+            self._subscribe_departures()
+        return self
+
+    def _start_libsumo(self) -> None:
+        ensure_sumo_home()  # before the import: libsumo reads SUMO_HOME on load
+        import libsumo
+
+        if libsumo.isLoaded():
+            raise SumoStartError("SUMO failed to start: a libsumo simulation is already "
+                                 "running in this process (libsumo allows one at a time; "
+                                 "close it or use backend='traci')")
+        log = self.outputs["start_log"]
+        error: Exception | None = None
+        with _stderr_to_file(log):
+            try:
+                libsumo.start(self.command)
+            except Exception as exc:  # libsumo.TraCIException, sometimes RuntimeError
+                error = exc
+        text = log.read_text(errors="replace") if log.exists() else ""
+        if error is not None:
+            if libsumo.isLoaded():  # e.g. a missing route file leaves the net loaded
+                with contextlib.suppress(Exception):
+                    libsumo.close()
+            msg = sumo_error_line(text) or _one_line(error) or type(error).__name__
+            raise SumoStartError(f"SUMO failed to start: {msg}") from error
+        if text.strip():  # warnings while loading: show them as SUMO would have
+            sys.stderr.write(text if text.endswith("\n") else text + "\n")
+        self.conn = libsumo
+        self._constants = libsumo.constants
+
+    def _start_traci(self) -> None:
+        import traci
+        from sumolib.miscutils import getFreeSocketPort
+
+        log = self.outputs["start_log"]
+        port = getFreeSocketPort()
+        sink = open(log, "wb")
+        try:
+            self._proc = subprocess.Popen(self.command + ["--remote-port", str(port)],
+                                          stdout=sink, stderr=subprocess.STDOUT, env=sumo_env())
+        except OSError as exc:
+            sink.close()
+            raise SumoStartError(f"SUMO failed to start: cannot run {self.command[0]}: "
+                                 f"{exc.strerror or exc}") from exc
+        sink.close()  # the child holds its own copy of the descriptor
+        conn = None
+        try:
+            with contextlib.redirect_stdout(sys.stderr):  # traci prints its retries
+                conn = traci.connect(port, numRetries=60, proc=self._proc,
+                                     label=f"sumo_formation_{os.getpid()}_{id(self)}")
+            # SUMO accepts the connection before it has loaded everything (additional
+            # files): the first command is answered only after a successful load
+            conn.simulation.getTime()
+        except Exception as exc:  # TraCIException("TraCI server already finished"), ...
+            if conn is not None:
+                with contextlib.suppress(Exception):
+                    conn.close(wait=False)
+            with contextlib.suppress(Exception):
+                self._proc.wait(timeout=10)
+            if self._proc.poll() is None:
+                self._proc.kill()
+                self._proc.wait()
+            text = log.read_text(errors="replace") if log.exists() else ""
+            self._proc = None
+            msg = sumo_error_line(text) or _one_line(exc) or type(exc).__name__
+            raise SumoStartError(f"SUMO failed to start: {msg}") from exc
+        self.conn = conn
+        self._constants = traci.constants
+
+    def close(self) -> None:
+        """Close SUMO (idempotent); SUMO finishes and closes its output files."""
+        conn, self.conn = self.conn, None
+        if conn is None:
+            return
+        try:
+            conn.close()
+        except Exception:  # a dead traci server, or libsumo already closed
+            pass
+        finally:
+            if self._proc is not None:
+                try:
+                    self._proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:  # pragma: no cover
+                    self._proc.kill()
+                    self._proc.wait()
+                self._proc = None
+
+    def _require_open(self) -> None:
+        if self.conn is None:
+            raise SumoStepError("SUMO is not running (session not started or already closed)")
+
+    # ------------------------------------------------------------------ stepping
+    def step(self) -> float:
+        """Advance the simulation by one step.
+
+        Returns
+        -------
+        float
+            Simulation time after the step [s] (``simulation.getTime()``). SUMO labels
+            the state computed in this step, in every output, with the time *before*
+            the step.
+
+        Raises
+        ------
+        SumoStepError
+            If SUMO reports an error (one line).
+        """
+        self._require_open()
+        try:
+            self.conn.simulationStep()
+        except Exception as exc:
+            raise SumoStepError(f"SUMO step {self._steps + 1} failed: {_one_line(exc)}") from exc
+        self._steps += 1
+        if self.track_vehicles:
+            self._subscribe_departures()
+        return self.options.begin_s + self._steps * self.options.step_length_s
+
+    def run_until(self, t_end_s: float) -> float:
+        """Step until the simulation time reaches ``t_end_s`` [s]; returns the time."""
+        t = self.time_s
+        n = int(round((t_end_s - t) / self.options.step_length_s))
+        for _ in range(max(n, 0)):
+            t = self.step()
+        return t
+
+    # ------------------------------------------------------------------ reading
+    _VARS = ("VAR_POSITION", "VAR_SPEED", "VAR_ACCELERATION", "VAR_ANGLE", "VAR_LANE_INDEX",
+             "VAR_LANEPOSITION_LAT", "VAR_LENGTH", "VAR_WIDTH", "VAR_TYPE")
+
+    def _subscribe_departures(self) -> None:
+        tc = self._constants
+        sim = self.conn.simulation
+        if self._steps == 0:
+            sim.subscribe([tc.VAR_DEPARTED_VEHICLES_IDS])
+            departed = self.conn.vehicle.getIDList()
+        else:
+            departed = sim.getSubscriptionResults().get(tc.VAR_DEPARTED_VEHICLES_IDS, ())
+        vars_ = [getattr(tc, v) for v in self._VARS]
+        for vid in departed:
+            self.conn.vehicle.subscribe(vid, vars_)
+
+    def subscribe(self, ids: Sequence[str]) -> None:
+        """Subscribe vehicles to the state variables of :meth:`vehicle_states`.
+
+        Needed only without ``track_vehicles`` (which subscribes every vehicle on
+        departure); vehicles must already be in SUMO (e.g. after the insertion step).
+        """
+        self._require_open()
+        vars_ = [getattr(self._constants, v) for v in self._VARS]
+        for vid in ids:
+            self.conn.vehicle.subscribe(vid, vars_)
+
+    def vehicle_states(self, ids: Sequence[str] | None = None) -> VehicleStates:
+        """State of the subscribed vehicles after the last step (one SUMO call).
+
+        Parameters
+        ----------
+        ids : sequence of str, optional
+            Return these vehicles in this order (``KeyError`` if one is not
+            subscribed / not in SUMO); default: all subscribed vehicles.
+
+        Returns
+        -------
+        VehicleStates
+        """
+        self._require_open()
+        tc = self._constants
+        res = self.conn.vehicle.getAllSubscriptionResults()
+        keys = tuple(res.keys()) if ids is None else tuple(ids)
+        missing = [v for v in keys if v not in res]
+        if missing:
+            raise KeyError(f"vehicles not subscribed or not in SUMO: {missing}")
+        n = len(keys)
+        xy = np.empty((n, 2))
+        cols = {name: np.empty(n) for name in ("v", "a", "ang", "lat", "len", "wid")}
+        lane = np.empty(n, dtype=int)
+        types = []
+        for i, vid in enumerate(keys):
+            r = res[vid]
+            xy[i] = r[tc.VAR_POSITION]
+            cols["v"][i] = r[tc.VAR_SPEED]
+            cols["a"][i] = r[tc.VAR_ACCELERATION]
+            cols["ang"][i] = r[tc.VAR_ANGLE]
+            cols["lat"][i] = r[tc.VAR_LANEPOSITION_LAT]
+            cols["len"][i] = r[tc.VAR_LENGTH]
+            cols["wid"][i] = r[tc.VAR_WIDTH]
+            lane[i] = r[tc.VAR_LANE_INDEX]
+            types.append(r[tc.VAR_TYPE])
+        return VehicleStates(ids=keys, x_m=xy[:, 0].copy(), y_m=xy[:, 1].copy(),
+                             speed_mps=cols["v"], accel_mps2=cols["a"], angle_deg=cols["ang"],
+                             lane_index=lane, lateral_m=cols["lat"], length_m=cols["len"],
+                             width_m=cols["wid"], type_id=tuple(types))
