@@ -125,6 +125,54 @@ class FleetConfig:
 
 
 @dataclass(frozen=True)
+class RoadConfig:
+    network: str  # .net.xml, resolved against the scenario file's folder
+    route: tuple[str, ...]  # edges in driving order: the reference path
+    reference_lane: int  # SUMO lane index of the paper's y = 0 (0 = rightmost)
+    start_m: float  # route position of the paper's x = 0 [m]
+
+
+@dataclass(frozen=True)
+class SumoConfig:
+    step_length_s: float  # SUMO step, a multiple of simulation.dt_s [s]
+    warmup_s: float  # background traffic runs this long before the formation starts [s]
+    lateral_resolution_m: float  # sublane model resolution [m]; 0: no sublane model
+    collision_action: str  # 'warn' | 'teleport' | 'remove' | 'none'
+    collision_check_junctions: bool
+    time_to_teleport_s: float  # [s]; <= 0: never teleport jammed vehicles
+    output_precision: int  # digits after the point in SUMO's outputs
+    ssm_ttc_s: float  # SSM conflict threshold on time to collision [s]
+    ssm_drac_mps2: float  # SSM threshold on deceleration to avoid a crash [m/s^2]
+    ssm_pet_s: float  # SSM threshold on post-encroachment time [s]
+    extra_args: tuple[str, ...]  # further SUMO options, appended last
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    enabled: bool
+    demand_vph: float  # total background demand over all lanes [veh/h]
+    lane_demand_vph: tuple[float, ...]  # per lane, index 0 = rightmost [veh/h]; overrides
+    car_share: float  # share of cars; the rest are trucks [-]
+    car_following: str  # SUMO car-following model of the background
+    lane_change: str  # SUMO lane-change model ('' : SUMO's default for the sublane setting)
+    depart_speed: str  # SUMO departSpeed ('desired', 'max', ... or a number in m/s)
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    stations_m: tuple[float, ...]  # E1 stations, route positions [m]
+    period_s: float  # aggregation period of E1 and edge data [s]
+
+
+@dataclass(frozen=True)
+class InsertionConfig:
+    policy: str  # 'clear': remove background vehicles where a formation vehicle enters
+    clear_ahead_m: float  # free road kept ahead of each formation vehicle's front [m]
+    clear_behind_m: float  # free road kept behind each formation vehicle's rear [m]
+    clear_lateral_m: float  # lateral clearance beyond the two half widths [m]
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     description: str
@@ -141,6 +189,16 @@ class Scenario:
     plant: PlantConfig
     metrics: MetricsConfig
     fleet: FleetConfig = field(default_factory=lambda: FleetConfig(1, (-100.0, 0.0)))
+    road: RoadConfig | None = None  # None: standalone, no SUMO
+    sumo: SumoConfig | None = None
+    traffic: TrafficConfig | None = None
+    detectors: DetectorConfig | None = None
+    insertion: InsertionConfig | None = None
+
+    @property
+    def cosim(self) -> bool:
+        """True when the scenario runs in SUMO (it has a [road])."""
+        return self.road is not None
 
     @property
     def n_steps(self) -> int:
@@ -304,7 +362,11 @@ def _multiple(value: float, step: float) -> bool:
 # ---------------------------------------------------------------------------------------
 
 SECTIONS = ("name", "description", "simulation", "vehicles", "leader", "formation",
-            "controller", "trigger", "plant", "metrics", "fleet")
+            "controller", "trigger", "plant", "metrics", "fleet", "road", "sumo", "traffic",
+            "detectors", "insertion")
+COLLISION_ACTIONS = ("warn", "teleport", "remove", "none")
+CAR_FOLLOWING = ("Krauss", "IDM", "EIDM", "ACC", "CACC", "KraussPS", "W99")
+LANE_CHANGE = ("", "LC2013", "SL2015")
 
 #: The paper's disturbance p(t) (not given in the paper; see docs/paper-fidelity.md) [N].
 DEFAULT_DISTURBANCE = (
@@ -424,9 +486,23 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     plant = _plant(file, top.raw("plant", {}), dt)
     metrics = _metrics(file, top.raw("metrics", {}), duration)
     fleet = _fleet(file, top.raw("fleet", {}))
+    sumo_sections = ("road", "sumo", "traffic", "detectors", "insertion")
+    road = sumo = traffic = detectors = insertion = None
+    if "road" in raw:
+        road = _road(file, top.raw("road"))
+        sumo = _sumo(file, top.raw("sumo", {}), dt)
+        traffic = _traffic(file, top.raw("traffic", {}))
+        detectors = _detectors(file, top.raw("detectors", {}))
+        insertion = _insertion(file, top.raw("insertion", {}))
+    else:
+        for sec in sumo_sections[1:]:
+            if sec in raw:
+                top.used.add(sec)
+                raise top.fail(sec, "needs a [road] section (a SUMO network to run on)")
     top.done()
     return Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
-                    formation, controller, trigger, plant, metrics, fleet)
+                    formation, controller, trigger, plant, metrics, fleet, road, sumo,
+                    traffic, detectors, insertion)
 
 
 def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:
@@ -576,3 +652,105 @@ def _fleet(file: str, table: Any) -> FleetConfig:
     shift = r.vector("shift_m", [-100.0, 0.0], length=2)
     r.done()
     return FleetConfig(copies, shift)
+
+
+def _string_list(r: _Reader, name: str, default: Any = ...) -> tuple[str, ...]:
+    val = r.raw(name, default)
+    if not isinstance(val, list) or not all(isinstance(x, str) and x for x in val):
+        raise r.fail(name, f"must be an array of non-empty strings, got {_show(val)}")
+    return tuple(val)
+
+
+def _boolean(r: _Reader, name: str, default: Any = ...) -> bool:
+    val = r.raw(name, default)
+    if not isinstance(val, bool):
+        raise r.fail(name, f"must be true or false, got {_show(val)}")
+    return val
+
+
+def _road(file: str, table: Any) -> RoadConfig:
+    r = _Reader(file, "road", table)
+    network = r.text("network")
+    route = _string_list(r, "route")
+    if not route:
+        raise r.fail("route", "must name at least one edge")
+    lane = r.integer("reference_lane", 2, minimum=0)
+    start = r.number("start_m", 500.0, check=_non_negative)
+    r.done()
+    path = Path(network)
+    if not path.is_absolute():
+        path = (Path(file).resolve().parent / path) if Path(file).exists() else path
+    if not path.is_file():
+        raise r.fail("network", f"no such file: {path}")
+    return RoadConfig(str(path.resolve()), route, lane, start)
+
+
+def _sumo(file: str, table: Any, dt: float) -> SumoConfig:
+    r = _Reader(file, "sumo", table)
+    step = r.number("step_length_s", 0.1, check=_positive)
+    warmup = r.number("warmup_s", 120.0, check=_non_negative)
+    lat = r.number("lateral_resolution_m", 0.8, check=_non_negative)
+    action = r.text("collision_action", "warn", choices=COLLISION_ACTIONS)
+    junctions = _boolean(r, "collision_check_junctions", True)
+    teleport = r.number("time_to_teleport_s", -1.0)
+    precision = r.integer("output_precision", 4, minimum=0)
+    ttc = r.number("ssm_ttc_s", 3.0, check=_positive)
+    drac = r.number("ssm_drac_mps2", 3.0, check=_positive)
+    pet = r.number("ssm_pet_s", 2.0, check=_positive)
+    extra = _string_list(r, "extra_args", [])
+    r.done()
+    if not _multiple(step, dt) or step < dt:
+        raise r.fail("step_length_s", f"must be a multiple of simulation.dt_s = {dt}, got {step}")
+    if abs(step * 1000 - round(step * 1000)) > 1e-6:
+        raise r.fail("step_length_s", f"must be a whole number of milliseconds, got {step}")
+    if not _multiple(warmup, step):
+        raise r.fail("warmup_s", f"must be a multiple of sumo.step_length_s = {step}, got {warmup}")
+    if precision > 10:
+        raise r.fail("output_precision", f"must be <= 10, got {precision}")
+    return SumoConfig(step, warmup, lat, action, junctions, teleport, precision, ttc, drac,
+                      pet, extra)
+
+
+def _traffic(file: str, table: Any) -> TrafficConfig:
+    r = _Reader(file, "traffic", table)
+    enabled = _boolean(r, "enabled", True)
+    demand = r.number("demand_vph", 1600.0, check=_non_negative)
+    lanes = r.raw("lane_demand_vph", [])
+    lanes = _vector(lanes, None, 0, lambda p: r.fail("lane_demand_vph", p)) if lanes != [] else ()
+    if any(x < 0 for x in lanes):
+        raise r.fail("lane_demand_vph", f"every lane's demand must be >= 0, got {list(lanes)}")
+    share = r.number("car_share", 0.9, check=lambda x: None if 0 <= x <= 1 else "must be in [0, 1]")
+    cf = r.text("car_following", "Krauss", choices=CAR_FOLLOWING)
+    lc = r.text("lane_change", "", choices=LANE_CHANGE)
+    depart = r.raw("depart_speed", "desired")
+    r.done()
+    if isinstance(depart, bool) or not isinstance(depart, (str, int, float)):
+        raise r.fail("depart_speed", f"must be a SUMO departSpeed keyword or a number, got {_show(depart)}")
+    if isinstance(depart, (int, float)):
+        if not (math.isfinite(depart) and depart >= 0):
+            raise r.fail("depart_speed", f"must be >= 0, got {depart}")
+        depart = repr(float(depart))
+    elif depart not in ("desired", "max", "avg", "speedLimit", "random", "last"):
+        raise r.fail("depart_speed", "must be one of desired, max, avg, speedLimit, random, "
+                     f"last or a number; got {depart!r}")
+    return TrafficConfig(enabled, demand, lanes, share, cf, lc, depart)
+
+
+def _detectors(file: str, table: Any) -> DetectorConfig:
+    r = _Reader(file, "detectors", table)
+    stations = r.vector("stations_m", [300.0, 700.0, 1100.0, 2000.0])
+    period = r.number("period_s", 10.0, check=_positive)
+    r.done()
+    if any(x < 0 for x in stations):
+        raise r.fail("stations_m", f"every station must be >= 0, got {list(stations)}")
+    return DetectorConfig(stations, period)
+
+
+def _insertion(file: str, table: Any) -> InsertionConfig:
+    r = _Reader(file, "insertion", table)
+    policy = r.text("policy", "clear", choices=("clear", "none"))
+    ahead = r.number("clear_ahead_m", 10.0, check=_non_negative)
+    behind = r.number("clear_behind_m", 30.0, check=_non_negative)
+    lateral = r.number("clear_lateral_m", 0.5, check=_non_negative)
+    r.done()
+    return InsertionConfig(policy, ahead, behind, lateral)
