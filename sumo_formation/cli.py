@@ -7,6 +7,7 @@ code 2 and no traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -16,6 +17,8 @@ from .errors import FormationError
 
 EXAMPLES = """\
 Examples:
+  sumo-formation run
+  sumo-formation run scenarios/paper.toml --out runs/no-traffic --set traffic.enabled=false
   sumo-formation run scenarios/paper-standalone.toml --out runs/paper
   sumo-formation run scenarios/paper-standalone.toml --out runs/literal --set controller.preset=literal
   sumo-formation run scenarios/paper-standalone.toml --out runs/cont --set trigger.rule=continuous
@@ -31,7 +34,7 @@ def bundled_scenario(name: str) -> Path:
     return here if here.exists() else Path("scenarios") / name
 
 
-DEFAULT_SCENARIO = "paper-standalone.toml"
+DEFAULT_SCENARIO = "paper.toml"
 
 
 class Progress:
@@ -40,6 +43,8 @@ class Progress:
     def __init__(self, label: str, enabled: bool):
         self.label, self.enabled = label, enabled
         self.start = time.perf_counter()
+        # a stream of its own on the terminal: SUMO's console (fd 2) may be redirected
+        self.stream = os.fdopen(os.dup(sys.stderr.fileno()), "w") if enabled else None
 
     def __call__(self, frac: float) -> None:
         if not self.enabled:
@@ -47,14 +52,15 @@ class Progress:
         width = 30
         filled = int(round(frac * width))
         elapsed = time.perf_counter() - self.start
-        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
-                         f"{100 * frac:5.1f}% {elapsed:6.1f}s")
-        sys.stderr.flush()
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
+                          f"{100 * frac:5.1f}% {elapsed:6.1f}s")
+        self.stream.flush()
 
     def close(self) -> None:
         if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+            self.stream.write("\n")
+            self.stream.close()
+            self.enabled = False
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -75,6 +81,8 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="KEY=VALUE", help="override a scenario key (repeatable), "
                      "e.g. --set trigger.rule=static")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--gui", action="store_true",
+                     help="show a SUMO scenario live in sumo-gui (through traci)")
 
     val = sub.add_parser("validate", help="check a scenario file and print what it resolves to")
     val.add_argument("scenario")
@@ -102,20 +110,32 @@ def _cmd_run(args) -> int:
     if out.exists() and not out.is_dir():
         print(f"sumo-formation: error: --out {out}: exists and is not a folder", file=sys.stderr)
         return EXIT_USAGE
-    sim = Simulation(sc)
     bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
     try:
-        result = sim.run(progress=bar)
+        if sc.cosim:
+            from .cosim import run_cosim
+
+            cosim = run_cosim(sc, out, gui=args.gui, progress=bar)
+            result = cosim.run
+        else:
+            if args.gui:
+                print(f"sumo-formation: error: --gui: {path} has no [road]: it runs "
+                      "standalone, without SUMO", file=sys.stderr)
+                return EXIT_USAGE
+            cosim = None
+            result = Simulation(sc).run(progress=bar)
     finally:
         bar.close()
     try:
-        result.write(out)
+        (cosim or result).write(out)
     except OSError as exc:
         print(f"sumo-formation: error: --out {out}: cannot write: {exc.strerror or exc}",
               file=sys.stderr)
         return EXIT_FAILED
     if not args.quiet:
         _print_headline(result, out)
+        if cosim is not None:
+            _print_sumo_headline(cosim.sumo_summary())
     if result.status == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if result.status == "finished" else EXIT_FAILED
@@ -123,8 +143,8 @@ def _cmd_run(args) -> int:
 
 def _print_headline(result, out: Path) -> None:
     m = result.metrics()
-    print(f"{result.scenario.name}: {result.status} in {result.wall_time_s:.1f} s; "
-          f"wrote {out}/ (vehicles.csv, triggers.csv, events.csv, summary.json)")
+    files = sorted(p.name for p in out.iterdir() if p.is_file())
+    print(f"{result.scenario.name}: {result.status}; wrote {out}/ ({', '.join(files)})")
     for vid, tr in m["triggers"].items():
         print(f"  {vid}: triggers x {tr['x']}, y {tr['y']}; Rate {tr['rate_pct']:.2f} % "
               f"(10 ms: {tr['rate_10ms_pct']:.2f} %)")
@@ -132,6 +152,17 @@ def _print_headline(result, out: Path) -> None:
     if gap["gap_m"] is not None:
         print(f"  min footprint gap {gap['gap_m']:.3f} m ({'/'.join(gap['pair'])} at "
               f"{gap['time_s']:g} s); barrier violations {m['barrier_violations']['steps']}")
+
+
+def _print_sumo_headline(s: dict) -> None:
+    bg, col = s["background"], s["collisions"]
+    print(f"  SUMO: formation entered at {s['sumo_start_s']:g} s "
+          f"({s['insertion']['cleared']} background vehicle(s) cleared); "
+          f"{bg['vehicles']} background vehicles, mean time loss "
+          f"{bg['mean_time_loss_s'] or 0:.1f} s; {s['conflicts']['total']} SSM conflict(s)")
+    if col["total"]:
+        print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
+              f"formation vehicles: see collisions.csv")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -394,6 +394,22 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scena
     """
     path = Path(path)
     file = str(path)
+    raw = _read_toml(path, ())
+    keys = set()
+    for item in overrides:
+        keys.add(apply_override(raw, item, file))
+    try:
+        return from_dict(raw, file)
+    except ScenarioError as exc:
+        if exc.key in keys:
+            raise ScenarioError(exc.file, exc.key, f"{exc.problem} (from --set)") from None
+        raise
+
+
+def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict:
+    """Parse a scenario file; ``extends = "other.toml"`` (relative to the file) merges it
+    over the scenario it names: tables key by key, everything else replaced."""
+    file = str(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -404,15 +420,27 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scena
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, "(syntax)", f"not valid TOML: {exc}") from None
-    keys = set()
-    for item in overrides:
-        keys.add(apply_override(raw, item, file))
-    try:
-        return from_dict(raw, file)
-    except ScenarioError as exc:
-        if exc.key in keys:
-            raise ScenarioError(exc.file, exc.key, f"{exc.problem} (from --set)") from None
-        raise
+    base = raw.pop("extends", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str):
+        raise ScenarioError(file, "extends", f"must be a file name, got {_show(base)}")
+    base_path = (path.parent / base).resolve()
+    if base_path in chain or base_path == path.resolve():
+        raise ScenarioError(file, "extends", f"{base} extends itself")
+    if not base_path.is_file():
+        raise ScenarioError(file, "extends", f"no such file: {base_path}")
+    merged = _read_toml(base_path, chain + (path.resolve(),))
+    _deep_merge(merged, raw)
+    return merged
+
+
+def _deep_merge(into: dict, over: dict) -> None:
+    for key, val in over.items():
+        if isinstance(val, dict) and isinstance(into.get(key), dict):
+            _deep_merge(into[key], val)
+        else:
+            into[key] = val
 
 
 def parse_override(item: str) -> tuple[str, Any]:

@@ -276,3 +276,25 @@ class FormationActuator:
         for vid in self.ids:
             self._call(self.conn.vehicle.remove, vid)
         self.inserted = False
+
+    def clear(self, ids: Sequence[str]) -> None:
+        """Remove other (background) vehicles, e.g. where the formation enters live
+        traffic (the insertion policy 'clear'); one call per vehicle."""
+        for vid in ids:
+            self._call(self.conn.vehicle.remove, vid)
+
+    def define(self, length_m: float, width_m: float, max_speed_mps: float,
+               route_edges: Sequence[str], color: tuple[int, int, int, int] = (255, 0, 0, 255)) -> None:
+        """Create the formation vType and route in a running simulation when they are
+        missing (a simulation the user started on their own network); existing ones are
+        left as they are."""
+        conn = self.conn
+        if self.type_id not in conn.vehicletype.getIDList():
+            self._call(conn.vehicletype.copy, "DEFAULT_VEHTYPE", self.type_id)
+            self._call(conn.vehicletype.setLength, self.type_id, float(length_m))
+            self._call(conn.vehicletype.setWidth, self.type_id, float(width_m))
+            self._call(conn.vehicletype.setMaxSpeed, self.type_id, float(max_speed_mps))
+            self._call(conn.vehicletype.setMinGap, self.type_id, 0.5)
+            self._call(conn.vehicletype.setColor, self.type_id, color)
+        if self.route_id not in conn.route.getIDList():
+            self._call(conn.route.add, self.route_id, list(route_edges))

@@ -1,0 +1,318 @@
+"""A formation attached to a running SUMO simulation, as a ``traci.StepListener``.
+
+After every SUMO step the listener reads what SUMO made of the last step (the formation
+vehicles and everything around them, through subscriptions, one call each), advances the
+plant and the controller by ``step_length / dt`` control steps, and places every
+formation vehicle for the coming step through the actuator. It works the same on libsumo
+and on traci (``conn`` is either module, or a traci connection)::
+
+    import libsumo
+    from sumo_formation.sumo.listener import attach
+
+    libsumo.start(["sumo", "-c", "my.sumocfg"])
+    formation = attach("scenarios/paper.toml", libsumo)   # inserts the formation now
+    while formation.active:
+        libsumo.simulationStep()
+    formation.result.write("runs/mine")
+
+Only ``traci.step`` (the StepListener base class) and ``traci.constants`` are imported
+here, both plain Python; every write to SUMO goes through the actuator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from traci import constants as tc
+from traci.step import StepListener
+
+from ..road import RoadFrame
+from ..scenario import Scenario, load
+from ..simulation import Simulation
+from . import SumoStepError
+from .actuator import FormationActuator
+
+#: Range of the context subscription around each formation vehicle [m].
+CONTEXT_RANGE_M = 150.0
+#: Deceleration a background vehicle behind an entering formation vehicle is given room
+#: for under the 'clear' insertion policy [m/s^2].
+CLEAR_DECEL_MPS2 = 3.0
+#: Below this speed the heading follows the road rather than the velocity [m/s].
+HEADING_MIN_SPEED_MPS = 0.5
+SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
+                   "headway_s", "distance_m")
+_VARS = (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_LENGTH, tc.VAR_WIDTH)
+
+
+@dataclass
+class InsertionReport:
+    """What the insertion policy did when the formation entered live traffic."""
+
+    policy: str
+    sumo_time_s: float = float("nan")
+    cleared: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"policy": self.policy, "sumo_time_s": self.sumo_time_s,
+                "cleared": len(self.cleared), "cleared_ids": list(self.cleared)}
+
+
+class FormationListener(StepListener):
+    """Drive a formation inside a running SUMO simulation.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A co-simulation scenario (with ``[road]``); its ``[sumo]`` step length must equal
+        the running simulation's.
+    conn : module or traci connection
+        ``libsumo``, ``traci`` or a ``traci.connection.Connection``.
+    road : RoadFrame, optional
+        Built from ``scenario.road`` when not given.
+    start_s : float, optional
+        SUMO time at which the formation enters [s]; default: at :meth:`attach`.
+    measure : bool
+        Record spacing to the vehicles around each formation vehicle every step.
+    on_finish : {'release', 'remove', 'hold'}
+        At the end of the scenario, hand the vehicles back to SUMO's models, remove them,
+        or leave them driving at their last speed.
+
+    Attributes
+    ----------
+    result : RunResult
+        The controller's record (vehicles.csv etc.).
+    active : bool
+        False once the scenario has ended.
+    sumo_start_s : float
+        SUMO time of the formation's t = 0 [s].
+    """
+
+    def __init__(self, scenario: Scenario, conn: Any, road: RoadFrame | None = None, *,
+                 start_s: float | None = None, measure: bool = True,
+                 on_finish: str = "release", type_id: str = "formation",
+                 route_id: str = "formation"):
+        if not scenario.cosim:
+            raise ValueError("the scenario has no [road]: it runs standalone, not in SUMO")
+        if on_finish not in ("release", "remove", "hold"):
+            raise ValueError(f"on_finish must be 'release', 'remove' or 'hold', got {on_finish!r}")
+        self.conn = conn
+        self.sim = Simulation(scenario)
+        sc = self.sim.scenario
+        self.scenario = sc
+        self.road = road or RoadFrame.from_net(sc.road.network, sc.road.route,
+                                               sc.road.reference_lane, sc.road.start_m)
+        self.ids = self.sim.ids
+        self.length_m, self.width_m = sc.metrics.footprint_m
+        self.actuator = FormationActuator(conn, self.ids, type_id, route_id)
+        delta = float(conn.simulation.getDeltaT())
+        self.step_length_s = delta
+        per = delta / sc.dt_s
+        if abs(per - round(per)) > 1e-9 or round(per) < 1:
+            raise ValueError(f"SUMO's step length {delta} s is not a multiple of the control "
+                             f"step {sc.dt_s} s")
+        self.per_step = int(round(per))
+        self.start_s = start_s
+        self.measure = measure
+        self.on_finish = on_finish
+        self.active = True
+        self.inserted = False
+        self.sumo_start_s = float("nan")
+        self.insertion = InsertionReport(sc.insertion.policy if sc.insertion else "none")
+        self.sumo_steps = 0
+        self._spacing: list[tuple] = []
+        self.lost: list[str] = []
+
+    # ------------------------------------------------------------------ geometry
+    def pose(self) -> tuple[np.ndarray, ...]:
+        """SUMO x, y [m], angle [deg] and speed [m/s] of the plant state, shape (n,) each.
+
+        The paper's x is the route position from ``road.start_m``, its y the lateral
+        offset from the reference lane; the vehicle's reference point is its front
+        bumper, as SUMO's. The heading is the velocity's (the road's below
+        ``HEADING_MIN_SPEED_MPS``), the speed the magnitude of the velocity.
+        """
+        x, v = self.sim.ps.x + self.sim.origin, self.sim.ps.v
+        s, d = x[:, 0], x[:, 1]
+        X, Y, _ = self.road.to_xy(s, d)
+        vx, vy = self.road.velocity_to_xy(s, d, v[:, 0], v[:, 1])
+        speed = np.hypot(vx, vy)
+        moving = speed > HEADING_MIN_SPEED_MPS
+        angle = self.road.vehicle_angle_deg(s, d, np.where(moving, np.abs(v[:, 0]), 1.0),
+                                            np.where(moving, v[:, 1], 0.0))
+        return np.asarray(X), np.asarray(Y), np.asarray(angle), speed
+
+    # ------------------------------------------------------------------ lifecycle
+    def attach(self) -> None:
+        """Insert the formation now (at SUMO's current time), clearing its footprints
+        of background vehicles first under the 'clear' insertion policy."""
+        conn = self.conn
+        self.sumo_start_s = float(conn.simulation.getTime())
+        self.actuator.define(self.length_m, self.width_m, 70.0, self.scenario.road.route)
+        if self.insertion.policy == "clear":
+            self.insertion.cleared = self._to_clear()
+            self.actuator.clear(self.insertion.cleared)
+        self.insertion.sumo_time_s = self.sumo_start_s
+        X, Y, ang, v = self.pose()
+        lanes = self.road.lane_index_at(self.sim.ps.x[:, 1] + self.sim.origin[:, 1])
+        self.actuator.insert(X, Y, ang, v, lane=np.asarray(lanes))
+        if self.measure:
+            for vid in self.ids:
+                conn.vehicle.subscribe(vid, _VARS)
+                conn.vehicle.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE,
+                                              CONTEXT_RANGE_M, _VARS)
+        self.inserted = True
+
+    def _to_clear(self) -> list[str]:
+        """Background vehicles the formation cannot enter beside: those whose footprint
+        overlaps a formation vehicle's footprint extended by ``clear_ahead_m`` ahead and,
+        behind, by ``clear_behind_m`` plus the distance the background vehicle needs to
+        brake to the formation vehicle's speed at ``CLEAR_DECEL_MPS2``, laterally by
+        ``clear_lateral_m`` beyond the two half widths."""
+        ins = self.scenario.insertion
+        veh = self.conn.vehicle
+        own = set(self.ids)
+        ids = [v for v in veh.getIDList() if v not in own]
+        if not ids:
+            return []
+        xy = np.array([veh.getPosition(v) for v in ids], dtype=float)
+        length = np.array([veh.getLength(v) for v in ids])
+        width = np.array([veh.getWidth(v) for v in ids])
+        speed = np.array([veh.getSpeed(v) for v in ids])
+        s, d = (np.asarray(a) for a in self.road.to_road(xy[:, 0], xy[:, 1]))
+        fx = self.sim.ps.x + self.sim.origin  # (n, 2): front bumpers, road coordinates
+        fv = self.sim.ps.v[:, :1]
+        brake = np.maximum(speed[None, :] - fv, 0.0) ** 2 / (2 * CLEAR_DECEL_MPS2)
+        # background [s - L_b, s] against formation [s_f - L - behind - brake, s_f + ahead]
+        lon = ((s[None, :] > fx[:, :1] - self.length_m - ins.clear_behind_m - brake)
+               & (s[None, :] - length[None, :] < fx[:, :1] + ins.clear_ahead_m))
+        lat = (np.abs(d[None, :] - fx[:, 1:])
+               < (width[None, :] + self.width_m) / 2 + ins.clear_lateral_m)
+        hit = (lon & lat).any(axis=0)
+        return [v for v, h in zip(ids, hit) if h]
+
+    def step(self, t: float = 0) -> bool:
+        """Called by SUMO after every simulation step; returns False when done."""
+        if not self.active:
+            return False
+        conn = self.conn
+        if not self.inserted:
+            if self.start_s is not None and conn.simulation.getTime() + 1e-9 >= self.start_s:
+                self.attach()
+            return True
+        self.sumo_steps += 1
+        missing = self._check_present()
+        if missing:
+            self.lost = missing
+            self.active = False
+            raise SumoStepError(f"SUMO removed formation vehicle(s) {', '.join(missing)} at "
+                                f"SUMO time {conn.simulation.getTime() - self.step_length_s:g} s")
+        if self.measure:
+            self._measure()
+        sim = self.sim
+        if sim.k >= sim.n_steps:  # the final state has been shown: done
+            self._finish()
+            return False
+        for _ in range(min(self.per_step, sim.n_steps - sim.k)):
+            sim.step()
+        if sim.k >= sim.n_steps:
+            sim.finish()
+        self.actuator.place(*self.pose())
+        return True
+
+    def _check_present(self) -> list[str]:
+        arrived = set(self.conn.simulation.getArrivedIDList())
+        return [v for v in self.ids if v in arrived]
+
+    def _finish(self) -> None:
+        self.active = False
+        if self.on_finish == "release":
+            self.actuator.release()
+        elif self.on_finish == "remove":
+            self.actuator.remove()
+
+    # ------------------------------------------------------------------ measurement
+    def _measure(self) -> None:
+        """Spacing of every formation vehicle in the state SUMO just computed."""
+        veh = self.conn.vehicle
+        own = veh.getAllSubscriptionResults()
+        ctx = veh.getAllContextSubscriptionResults()
+        others: dict[str, dict] = {}
+        for ego in self.ids:
+            for vid, vals in ctx.get(ego, {}).items():
+                others[vid] = vals
+        for vid in self.ids:
+            others.pop(vid, None)
+        fids = list(self.ids)
+        all_ids = fids + list(others)
+        rows = [own[v] for v in fids] + list(others.values())
+        xy = np.array([r[tc.VAR_POSITION] for r in rows], dtype=float)
+        speed = np.array([r[tc.VAR_SPEED] for r in rows], dtype=float)
+        length = np.array([r[tc.VAR_LENGTH] for r in rows], dtype=float)
+        width = np.array([r[tc.VAR_WIDTH] for r in rows], dtype=float)
+        s, d = (np.asarray(a) for a in self.road.to_road(xy[:, 0], xy[:, 1]))
+        n = len(fids)
+        sumo_t = round(float(self.conn.simulation.getTime()) - self.step_length_s, 9)
+        t = round(sumo_t - self.sumo_start_s, 9)
+        ds = s[None, :] - s[:n, None]  # (n, m): other ahead > 0
+        same_path = np.abs(d[None, :] - d[:n, None]) < (width[None, :] + width[:n, None]) / 2
+        np.fill_diagonal(same_path[:, :n], False)
+        ahead = same_path & (ds >= 0)
+        behind = same_path & (ds < 0)
+        big = np.inf
+        lead = np.where(ahead, ds, big).argmin(axis=1)
+        follow = np.where(behind, -ds, big).argmin(axis=1)
+        for i, vid in enumerate(fids):
+            if ahead[i].any():
+                j = lead[i]
+                gap = s[j] - length[j] - s[i]
+                hw = gap / speed[i] if speed[i] > 0.1 else np.nan
+                self._spacing.append((t, sumo_t, vid, "lead", all_ids[j], gap, hw,
+                                      float(np.hypot(ds[i, j], d[j] - d[i]))))
+            if behind[i].any():
+                j = follow[i]
+                gap = s[i] - length[i] - s[j]
+                hw = gap / speed[j] if speed[j] > 0.1 else np.nan
+                self._spacing.append((t, sumo_t, vid, "follow", all_ids[j], gap, hw,
+                                      float(np.hypot(ds[i, j], d[j] - d[i]))))
+            for j in range(i + 1, n):
+                gx = abs(ds[i, j]) - self.length_m
+                gy = abs(d[j] - d[i]) - self.width_m
+                gap = float(np.hypot(gx, gy)) if gx > 0 and gy > 0 else max(gx, gy)
+                self._spacing.append((t, sumo_t, vid, "formation", fids[j], gap, np.nan,
+                                      float(np.hypot(ds[i, j], d[j] - d[i]))))
+
+    def spacing(self) -> pd.DataFrame:
+        """Per formation vehicle and SUMO step: the nearest vehicle ahead ('lead') and
+        behind ('follow') whose footprint overlaps its lateral extent, with the bumper
+        gap [m] and time headway [s] (gap / speed of the follower), and every other
+        formation vehicle ('formation': footprint gap, negative when overlapping)."""
+        return pd.DataFrame(self._spacing, columns=SPACING_COLUMNS)
+
+
+def attach(scenario: Scenario | str, conn: Any, *, start_s: float | None = None,
+           overrides: list[str] | tuple[str, ...] = (), **kwargs) -> FormationListener:
+    """Attach a formation to a simulation that is already running, in one call.
+
+    Parameters
+    ----------
+    scenario : Scenario or path
+        A co-simulation scenario (with ``[road]`` naming the network the simulation runs).
+    conn : module or traci connection
+        ``libsumo`` or ``traci`` after ``start()``, or a traci connection.
+    start_s : float, optional
+        SUMO time at which the formation enters [s]; default now.
+
+    Returns
+    -------
+    FormationListener
+        Registered with ``conn.addStepListener``; ``.active`` turns False at the end.
+    """
+    sc = load(scenario, list(overrides)) if not isinstance(scenario, Scenario) else scenario
+    listener = FormationListener(sc, conn, start_s=start_s, **kwargs)
+    if start_s is None:
+        listener.attach()
+    conn.addStepListener(listener)
+    return listener
