@@ -172,15 +172,12 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         listener = FormationListener(sc, sess.conn)
         listener.attach()
         sess.conn.addStepListener(listener)
-        listener.sim.status = "running"
-        t_ctrl = time.perf_counter()
         for k in range(n_run):
             sess.step()
             if progress is not None and k % 20 == 0:
                 progress((n_warm + k) / total)
-        listener.sim.status = "finished" if not listener.active else "failed"
-        listener.sim.result.finalize(listener.sim.status, listener.sim.k,
-                                     time.perf_counter() - t_ctrl)
+        if listener.active:  # pragma: no cover - the step count above ends the scenario
+            raise RuntimeError("the formation did not finish in the scheduled SUMO steps")
     t0 = listener.sumo_start_s
     return CoSimResult(
         run=listener.sim.result, sumo_start_s=t0, spacing=listener.spacing(),

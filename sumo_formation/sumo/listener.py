@@ -21,6 +21,7 @@ here, both plain Python; every write to SUMO goes through the actuator.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -164,6 +165,8 @@ class FormationListener(StepListener):
                 conn.vehicle.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE,
                                               CONTEXT_RANGE_M, _VARS)
         self.inserted = True
+        self.sim.status = "running"
+        self._t_start = time.perf_counter()
 
     def _to_clear(self) -> list[str]:
         """Background vehicles the formation cannot enter beside: those whose footprint
@@ -226,8 +229,15 @@ class FormationListener(StepListener):
         arrived = set(self.conn.simulation.getArrivedIDList())
         return [v for v in self.ids if v in arrived]
 
+    @property
+    def result(self):
+        """The controller's RunResult (vehicles.csv, triggers.csv, ... via ``write``)."""
+        return self.sim.result
+
     def _finish(self) -> None:
         self.active = False
+        self.sim.status = "finished"
+        self.sim.result.finalize("finished", self.sim.k, time.perf_counter() - self._t_start)
         if self.on_finish == "release":
             self.actuator.release()
         elif self.on_finish == "remove":
