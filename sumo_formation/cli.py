@@ -23,6 +23,7 @@ Examples:
   sumo-formation run scenarios/paper-standalone.toml --out runs/literal --set controller.preset=literal
   sumo-formation run scenarios/paper-standalone.toml --out runs/cont --set trigger.rule=continuous
   sumo-formation validate scenarios/paper-standalone.toml
+  sumo-formation plot runs/paper --animate
 """
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -81,8 +82,18 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="KEY=VALUE", help="override a scenario key (repeatable), "
                      "e.g. --set trigger.rule=static")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--plot", action="store_true",
+                     help="after the run, write the figures into OUT/figures")
     run.add_argument("--gui", action="store_true",
                      help="show a SUMO scenario live in sumo-gui (through traci)")
+
+    plot = sub.add_parser("plot", help="figures, the trigger table (and an animation) of a run")
+    plot.add_argument("run_dir", metavar="RUN_DIR")
+    plot.add_argument("--out", default=None, metavar="DIR", help="default: RUN_DIR/figures")
+    plot.add_argument("--comparison", default=None, metavar="DIR",
+                      help="run folder for the trigger table's Rate* column (e.g. a static-rule run)")
+    plot.add_argument("--animate", action="store_true",
+                      help="also write formation.gif (about 12 s for 50 s)")
 
     val = sub.add_parser("validate", help="check a scenario file and print what it resolves to")
     val.add_argument("scenario")
@@ -97,6 +108,20 @@ def _cmd_validate(args) -> int:
     print(f"{args.scenario}: ok ({len(sc.vehicles) * sc.fleet.copies} vehicles, "
           f"{sc.duration_s:g} s at dt = {sc.dt_s:g} s, preset {sc.controller.preset}, "
           f"trigger {sc.trigger.rule})")
+    return EXIT_OK
+
+
+def _cmd_plot(args) -> int:
+    from .plots import plot_run
+
+    try:
+        paths = plot_run(args.run_dir, args.out, comparison_dir=args.comparison,
+                         animation=args.animate)
+    except FileNotFoundError as exc:  # "...: not a run folder (missing ...)"
+        print(f"sumo-formation: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    for p in paths:
+        print(p)
     return EXIT_OK
 
 
@@ -132,6 +157,10 @@ def _cmd_run(args) -> int:
         print(f"sumo-formation: error: --out {out}: cannot write: {exc.strerror or exc}",
               file=sys.stderr)
         return EXIT_FAILED
+    if args.plot:
+        from .plots import plot_run
+
+        plot_run(out)
     if not args.quiet:
         _print_headline(result, out)
         if cosim is not None:
@@ -170,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "validate":
             return _cmd_validate(args)
+        if args.command == "plot":
+            return _cmd_plot(args)
         return _cmd_run(args)
     except FormationError as exc:
         print(f"sumo-formation: error: {exc}", file=sys.stderr)
