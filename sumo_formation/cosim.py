@@ -25,6 +25,7 @@ from .results import RunResult, atomic_write
 from .scenario import Scenario
 from .sumo import detectors as det
 from .sumo import traffic as trf
+from .sumo import SumoError
 from .sumo.session import SumoOptions, SumoSession, _stderr_to_file
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
@@ -50,15 +51,26 @@ class CoSimResult:
     insertion: dict
     sumo_dir: Path
     wall_time_s: float
+    supervisor: pd.DataFrame | None = None
+    leader: pd.DataFrame | None = None
 
     def sumo_summary(self) -> dict:
         ids = set(self.run.ids)
         col = self.collisions
         bg = self.tripinfo[~self.tripinfo.id.isin(ids)]
         ttc = self.conflicts.min_ttc_s if "min_ttc_s" in self.conflicts else pd.Series(dtype=float)
+        sup = self.supervisor
         return {
             "sumo_start_s": self.sumo_start_s,
             "insertion": self.insertion,
+            "supervisor": None if sup is None else {
+                "interventions": int(len(sup)),
+                "lane_waits": int((sup.kind == "lane_wait").sum()),
+                "lane_wait_s": float(sup[sup.kind == "lane_wait"].duration_s.sum()),
+                "governed_s": float(sup[sup.kind == "govern"].duration_s.sum()),
+                "final_lag_m": float(self.leader.lag_m.iloc[-1]) if len(self.leader) else 0.0,
+                "switch": self.switch_completion(),
+            },
             "collisions": {
                 "total": int(len(col)),
                 "involving_formation": int((col.collider.isin(ids) | col.victim.isin(ids)).sum())
@@ -67,7 +79,8 @@ class CoSimResult:
                           for k, v in r.items()} for r in col.to_dict("records")[:200]],
             },
             "conflicts": {"total": int(len(self.conflicts)),
-                          "min_ttc_s": float(ttc.min()) if ttc.notna().any() else None},
+                          "min_ttc_s": float(ttc.min()) if ttc.notna().any() else None,
+                          "min_footprint_ttc_s": _min_or_none(self.spacing.ttc_s)},
             "background": {
                 "vehicles": int(len(bg)),
                 "finished": int(bg.finished.sum()) if len(bg) else 0,
@@ -78,11 +91,40 @@ class CoSimResult:
             },
         }
 
+    def switch_completion(self, band_m: float | None = None) -> list[dict]:
+        """Per formation phase: the time after its start from which every vehicle stays
+        within ``band_m`` of its nominal slot behind the governed leader (None: never)."""
+        run, sc = self.run, self.run.scenario
+        band = sc.metrics.settle_band_m if band_m is None else band_m
+        m = run.n_recorded
+        times = np.round(run.times[:m], 9)
+        lead = self.leader
+        if lead is None or not len(lead):
+            return []
+        lag = np.interp(times, lead.time_s.to_numpy(), lead.lag_m.to_numpy())
+        starts = [f.t_s for f in sc.formation]
+        out = []
+        for p, t0 in enumerate(starts):
+            t1 = starts[p + 1] if p + 1 < len(starts) else np.inf
+            sel = (times >= t0) & (times < t1) if np.isfinite(t1) else times >= t0
+            nominal = np.array(sc.formation[p].offsets_m)
+            pos, _ = zip(*(Simulation_leader_at(sc, t) for t in times[sel]))
+            slot = np.array(pos)[:, None, :] - np.stack([lag[sel], np.zeros(sel.sum())], 1)[:, None, :] + nominal[None]
+            err = np.abs(run.x[:m][sel] - slot).max(axis=(1, 2))
+            bad = np.flatnonzero(err > band)
+            t_sel = times[sel]
+            done = (0.0 if bad.size == 0 else None if bad[-1] == t_sel.size - 1
+                    else round(float(t_sel[bad[-1] + 1] - t0), 9))
+            out.append({"phase_start_s": t0, "band_m": band, "completed_after_s": done})
+        return out
+
     def write(self, out_dir: str | Path) -> Path:
         out = self.run.write(out_dir)
-        for name, frame in (("spacing", self.spacing), ("flow", self.flow),
-                            ("conflicts", self.conflicts), ("collisions", self.collisions),
-                            ("traffic", self.traffic)):
+        frames = [("spacing", self.spacing), ("flow", self.flow), ("conflicts", self.conflicts),
+                  ("collisions", self.collisions), ("traffic", self.traffic)]
+        if self.supervisor is not None:
+            frames += [("supervisor", self.supervisor), ("leader", self.leader)]
+        for name, frame in frames:
             atomic_write(out / f"{name}.csv", lambda f, fr=frame: fr.to_csv(f, index=False))
         summary = json.loads((out / "summary.json").read_text())
         summary["sumo"] = self.sumo_summary()
@@ -91,6 +133,22 @@ class CoSimResult:
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False,
                                                   default=_json_default) + "\n"))
         return out
+
+
+def Simulation_leader_at(sc: Scenario, t: float):
+    """The nominal leader of a scenario at time t (position, velocity)."""
+    from .simulation import Leader
+
+    cache = _LEADERS.setdefault(id(sc), Leader.from_scenario(sc))
+    return cache.at(t)
+
+
+_LEADERS: dict = {}
+
+
+def _min_or_none(series: pd.Series) -> float | None:
+    series = series.dropna()
+    return float(series.min()) if len(series) else None
 
 
 def _json_default(obj):
@@ -127,7 +185,7 @@ def write_inputs(sc: Scenario, sumo_dir: Path) -> tuple[Path, Path, pd.DataFrame
         flows = (trf.per_lane_flows(list(tr.lane_demand_vph), **kw) if tr.lane_demand_vph
                  else trf.per_lane_flows(tr.demand_vph / n_lanes, n_lanes, **kw))
     vtypes = trf.default_background_vtypes(tr.car_share, tr.car_following,
-                                           tr.lane_change or None)
+                                           tr.lane_change or None, tr.min_gap_lat_m)
     end = sc.sumo.warmup_s + sc.duration_s + 10 * sc.sumo.step_length_s
     routes = trf.write_routes(sumo_dir / ROUTES_FILE, road.route, flows, vtypes, begin_s=0.0,
                               end_s=end)
@@ -164,20 +222,37 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     # SUMO's warnings go to sumo/sumo.log (and, with libsumo, its console to
     # sumo/console.log) rather than over the terminal
     quiet = contextlib.nullcontext() if gui else _stderr_to_file(sumo_dir / "console.log")
+    listener = None
+    status, message = "finished", ""
     with quiet, SumoSession(sc.road.network, [routes], [adds], options, sumo_dir, gui=gui) as sess:
-        for k in range(n_warm):
-            sess.step()
-            if progress is not None and k % 50 == 0:
-                progress(k / total)
-        listener = FormationListener(sc, sess.conn)
-        listener.attach()
-        sess.conn.addStepListener(listener)
-        for k in range(n_run):
-            sess.step()
-            if progress is not None and k % 20 == 0:
-                progress((n_warm + k) / total)
-        if listener.active:  # pragma: no cover - the step count above ends the scenario
-            raise RuntimeError("the formation did not finish in the scheduled SUMO steps")
+        try:
+            for k in range(n_warm):
+                sess.step()
+                if progress is not None and k % 50 == 0:
+                    progress(k / total)
+            listener = FormationListener(sc, sess.conn)
+            listener.attach()
+            sess.conn.addStepListener(listener)
+            for k in range(n_run):
+                sess.step()
+                if progress is not None and k % 20 == 0:
+                    progress((n_warm + k) / total)
+        except KeyboardInterrupt:
+            if listener is None:
+                raise
+            status = "interrupted"
+            message = f"interrupted at t = {listener.sim.k * sc.dt_s:.3f} s"
+        except SumoError as exc:
+            if listener is None:  # before the formation entered: nothing of it to keep
+                raise
+            status = "failed"
+            message = f"{exc} (at t = {listener.sim.k * sc.dt_s:.3f} s)"
+        if status == "finished" and listener.active:  # pragma: no cover
+            status, message = "failed", "the formation did not finish in the scheduled steps"
+    if status != "finished":
+        listener.sim.status = status
+        listener.sim.result.message = message
+        listener.sim.result.finalize(status, listener.sim.k, time.perf_counter() - start)
     t0 = listener.sumo_start_s
     return CoSimResult(
         run=listener.sim.result, sumo_start_s=t0, spacing=listener.spacing(),
@@ -187,7 +262,10 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         collisions=_shift(det.read_collisions(sess.outputs["collisions"]), t0, ("time_s",)),
         traffic=_traffic(sumo_dir, t0), tripinfo=det.read_tripinfo(sess.outputs["tripinfo"]),
         insertion=listener.insertion.to_dict(), sumo_dir=sumo_dir,
-        wall_time_s=time.perf_counter() - start)
+        wall_time_s=time.perf_counter() - start,
+        supervisor=None if listener.supervisor is None else
+        listener.supervisor.interventions(sc.duration_s, t0),
+        leader=None if listener.supervisor is None else listener.supervisor.leader_frame(t0))
 
 
 def _shift(frame: pd.DataFrame, t0: float, cols: tuple[str, ...]) -> pd.DataFrame:

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .controller import PRESET_DEFAULTS, PRESETS
+from .supervisor import SupervisorConfig
 from .errors import ScenarioError
 from .trigger import RULES
 
@@ -156,6 +157,7 @@ class TrafficConfig:
     car_following: str  # SUMO car-following model of the background
     lane_change: str  # SUMO lane-change model ('' : SUMO's default for the sublane setting)
     depart_speed: str  # SUMO departSpeed ('desired', 'max', ... or a number in m/s)
+    min_gap_lat_m: float  # lateral gap SUMO's sublane model keeps (vType minGapLat) [m]
 
 
 @dataclass(frozen=True)
@@ -194,6 +196,7 @@ class Scenario:
     traffic: TrafficConfig | None = None
     detectors: DetectorConfig | None = None
     insertion: InsertionConfig | None = None
+    supervisor: "SupervisorConfig | None" = None
 
     @property
     def cosim(self) -> bool:
@@ -363,7 +366,7 @@ def _multiple(value: float, step: float) -> bool:
 
 SECTIONS = ("name", "description", "simulation", "vehicles", "leader", "formation",
             "controller", "trigger", "plant", "metrics", "fleet", "road", "sumo", "traffic",
-            "detectors", "insertion")
+            "detectors", "insertion", "supervisor")
 COLLISION_ACTIONS = ("warn", "teleport", "remove", "none")
 CAR_FOLLOWING = ("Krauss", "IDM", "EIDM", "ACC", "CACC", "KraussPS", "W99")
 LANE_CHANGE = ("", "LC2013", "SL2015")
@@ -420,6 +423,7 @@ def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, "(syntax)", f"not valid TOML: {exc}") from None
+    _resolve_paths(raw, path.parent)
     base = raw.pop("extends", None)
     if base is None:
         return raw
@@ -433,6 +437,19 @@ def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict:
     merged = _read_toml(base_path, chain + (path.resolve(),))
     _deep_merge(merged, raw)
     return merged
+
+
+#: Keys holding file names; a relative one is relative to the file that sets it.
+PATH_KEYS = (("road", "network"),)
+
+
+def _resolve_paths(raw: dict, folder: Path) -> None:
+    for section, key in PATH_KEYS:
+        table = raw.get(section)
+        if isinstance(table, dict) and isinstance(table.get(key), str):
+            value = Path(table[key])
+            if not value.is_absolute():
+                table[key] = str((folder / value).resolve())
 
 
 def _deep_merge(into: dict, over: dict) -> None:
@@ -514,14 +531,15 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     plant = _plant(file, top.raw("plant", {}), dt)
     metrics = _metrics(file, top.raw("metrics", {}), duration)
     fleet = _fleet(file, top.raw("fleet", {}))
-    sumo_sections = ("road", "sumo", "traffic", "detectors", "insertion")
-    road = sumo = traffic = detectors = insertion = None
+    sumo_sections = ("road", "sumo", "traffic", "detectors", "insertion", "supervisor")
+    road = sumo = traffic = detectors = insertion = supervisor = None
     if "road" in raw:
         road = _road(file, top.raw("road"))
         sumo = _sumo(file, top.raw("sumo", {}), dt)
         traffic = _traffic(file, top.raw("traffic", {}))
         detectors = _detectors(file, top.raw("detectors", {}))
         insertion = _insertion(file, top.raw("insertion", {}))
+        supervisor = _supervisor(file, top.raw("supervisor", {}))
     else:
         for sec in sumo_sections[1:]:
             if sec in raw:
@@ -530,7 +548,7 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     top.done()
     return Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
                     formation, controller, trigger, plant, metrics, fleet, road, sumo,
-                    traffic, detectors, insertion)
+                    traffic, detectors, insertion, supervisor)
 
 
 def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:
@@ -751,6 +769,7 @@ def _traffic(file: str, table: Any) -> TrafficConfig:
     cf = r.text("car_following", "Krauss", choices=CAR_FOLLOWING)
     lc = r.text("lane_change", "", choices=LANE_CHANGE)
     depart = r.raw("depart_speed", "desired")
+    gap_lat = r.number("min_gap_lat_m", 1.0, check=_non_negative)
     r.done()
     if isinstance(depart, bool) or not isinstance(depart, (str, int, float)):
         raise r.fail("depart_speed", f"must be a SUMO departSpeed keyword or a number, got {_show(depart)}")
@@ -761,7 +780,7 @@ def _traffic(file: str, table: Any) -> TrafficConfig:
     elif depart not in ("desired", "max", "avg", "speedLimit", "random", "last"):
         raise r.fail("depart_speed", "must be one of desired, max, avg, speedLimit, random, "
                      f"last or a number; got {depart!r}")
-    return TrafficConfig(enabled, demand, lanes, share, cf, lc, depart)
+    return TrafficConfig(enabled, demand, lanes, share, cf, lc, depart, gap_lat)
 
 
 def _detectors(file: str, table: Any) -> DetectorConfig:
@@ -782,3 +801,19 @@ def _insertion(file: str, table: Any) -> InsertionConfig:
     lateral = r.number("clear_lateral_m", 0.5, check=_non_negative)
     r.done()
     return InsertionConfig(policy, ahead, behind, lateral)
+
+
+def _supervisor(file: str, table: Any) -> SupervisorConfig:
+    r = _Reader(file, "supervisor", table)
+    d = SupervisorConfig()
+    vals = {"enabled": _boolean(r, "enabled", d.enabled)}
+    for key in ("min_gap_m", "standstill_m", "corridor_margin_m"):
+        vals[key] = r.number(key, getattr(d, key), check=_non_negative)
+    for key in ("gap_time_s", "headway_s"):
+        vals[key] = r.number(key, getattr(d, key), check=_non_negative)
+    vals["courtesy_after_s"] = r.number("courtesy_after_s", d.courtesy_after_s,
+                                        check=_non_negative, allow_inf=True)
+    for key in ("accept_decel_mps2", "slow_rate_mps2", "release_rate_mps2", "courtesy_decel_mps2"):
+        vals[key] = r.number(key, getattr(d, key), check=_positive)
+    r.done()
+    return SupervisorConfig(**vals)

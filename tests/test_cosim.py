@@ -37,6 +37,17 @@ def default_run(tmp_path_factory):
     return out, proc
 
 
+@pytest.fixture(scope="module")
+def unsupervised_run(tmp_path_factory):
+    """The main job without the supervisor: the paper's controller alone in traffic."""
+    out = tmp_path_factory.mktemp("unsupervised")
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation.cli", "run", "--out", str(out),
+                           "--set", "supervisor.enabled=false"],
+                          capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    return out, proc
+
+
 def fcd_road(run_dir: Path, scenario) -> pd.DataFrame:
     """fcd.xml of the formation vehicles in road coordinates, on the formation's clock."""
     sc = load(scenario) if not hasattr(scenario, "road") else scenario
@@ -74,8 +85,8 @@ def test_fcd_positions_and_speeds_match_vehicles_csv(default_run):
     assert (m.speed - np.hypot(m.vx_mps, m.vy_mps)).abs().max() < 0.01
 
 
-def test_every_collision_is_reported(default_run):
-    out, proc = default_run
+def test_every_collision_is_reported(unsupervised_run):
+    out, proc = unsupervised_run
     xml_count = len(ET.parse(out / "sumo" / "collisions.xml").getroot().findall("collision"))
     csv = pd.read_csv(out / "collisions.csv")
     summary = json.loads((out / "summary.json").read_text())["sumo"]["collisions"]
@@ -83,8 +94,21 @@ def test_every_collision_is_reported(default_run):
     # the unsupervised formation does collide at this seed (AV2 moving into lane 1 at the
     # switch): the run says so on the terminal, never silently
     assert xml_count > 0
+    assert not (out / "supervisor.csv").exists()
     assert f"SUMO detected {xml_count} collision(s)" in proc.stdout
     assert set(csv.collider).union(csv.victim) & set(IDS)
+
+
+def test_supervised_main_job_has_no_collision(default_run):
+    out, proc = default_run
+    summary = json.loads((out / "summary.json").read_text())["sumo"]
+    assert summary["collisions"]["total"] == 0
+    assert "SUMO detected" not in proc.stdout
+    sup = pd.read_csv(out / "supervisor.csv")
+    assert set(sup.kind) <= {"lane_wait", "govern"} and len(sup) == summary["supervisor"]["interventions"]
+    assert summary["supervisor"]["switch"][-1]["completed_after_s"] is not None
+    leader = pd.read_csv(out / "leader.csv")
+    assert len(leader) == 500 and (leader.governed_x_m <= leader.nominal_x_m + 1e-9).all()
 
 
 def test_spacing_and_flow_tables(default_run):
@@ -114,6 +138,8 @@ def test_coupling_does_not_change_the_controller(tmp_path):
     for col in ("x_m", "y_m", "vx_mps", "vy_mps", "u_x_mps2", "a_y_mps2"):
         assert np.abs(a[col].to_numpy() - b[col].to_numpy()).max() <= 1e-9, col
     assert cos.sumo_summary()["background"]["vehicles"] == 0
+    # the supervisor (on by default) never intervenes without other road users
+    assert len(cos.supervisor) == 0 and (cos.leader.lag_m == 0).all()
 
 
 def test_curved_road_tracks_as_the_straight_one(tmp_path):
@@ -155,8 +181,10 @@ def test_speed_sumo_holds_is_the_plants(tmp_path):
             v_cmd = np.hypot(*lis.sim.ps.v.T)
         assert steps == 50
         assert worst < 0.01
-        # moveToXY + setSpeed per vehicle and step (no blinkers here), 4 calls each to release
-        assert lis.actuator.calls - calls0 == steps * 2 * 4 + 4 * 4
+        # per vehicle and step: moveToXY, setSpeed and (blinker on or going off) setSignals;
+        # 4 calls each to release at the end
+        calls = lis.actuator.calls - calls0
+        assert steps * 2 * 4 + 4 * 4 <= calls <= steps * 3 * 4 + 4 * 4
 
 
 def test_background_only_flows_match_the_demand(tmp_path):

@@ -277,6 +277,17 @@ class FormationActuator:
             self._call(self.conn.vehicle.remove, vid)
         self.inserted = False
 
+    def courtesy(self, vehicle: str, speed_mps: float | None) -> None:
+        """Ask a background vehicle to let a formation vehicle in: it approaches and holds
+        ``speed_mps`` within its own acceleration limits (``vehicle.setSpeed`` under its
+        default speed mode); ``None`` hands it back to SUMO's models. Ignored when the
+        vehicle has left the simulation."""
+        try:
+            self._call(self.conn.vehicle.setSpeed, vehicle,
+                       -1.0 if speed_mps is None else float(speed_mps))
+        except SumoStepError:
+            pass
+
     def clear(self, ids: Sequence[str]) -> None:
         """Remove other (background) vehicles, e.g. where the formation enters live
         traffic (the insertion policy 'clear'); one call per vehicle."""

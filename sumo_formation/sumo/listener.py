@@ -32,19 +32,21 @@ from traci.step import StepListener
 
 from ..road import RoadFrame
 from ..scenario import Scenario, load
+from .. import controller as ctl
 from ..simulation import Simulation
+from ..supervisor import Supervisor, Traffic
 from . import SumoStepError
 from .actuator import FormationActuator
 
 #: Range of the context subscription around each formation vehicle [m].
-CONTEXT_RANGE_M = 150.0
+CONTEXT_RANGE_M = 200.0
 #: Deceleration a background vehicle behind an entering formation vehicle is given room
 #: for under the 'clear' insertion policy [m/s^2].
 CLEAR_DECEL_MPS2 = 3.0
 #: Below this speed the heading follows the road rather than the velocity [m/s].
 HEADING_MIN_SPEED_MPS = 0.5
 SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
-                   "headway_s", "distance_m")
+                   "headway_s", "ttc_s", "distance_m")
 _VARS = (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_LENGTH, tc.VAR_WIDTH)
 
 
@@ -80,6 +82,9 @@ class FormationListener(StepListener):
     on_finish : {'release', 'remove', 'hold'}
         At the end of the scenario, hand the vehicles back to SUMO's models, remove them,
         or leave them driving at their last speed.
+    stream_to : path, optional
+        Stream the controller's vehicles.csv and events.csv into this folder as they
+        are recorded (``Simulation(stream_to=...)``, memory flat over long runs).
 
     Attributes
     ----------
@@ -94,13 +99,13 @@ class FormationListener(StepListener):
     def __init__(self, scenario: Scenario, conn: Any, road: RoadFrame | None = None, *,
                  start_s: float | None = None, measure: bool = True,
                  on_finish: str = "release", type_id: str = "formation",
-                 route_id: str = "formation"):
+                 route_id: str = "formation", stream_to: str | None = None):
         if not scenario.cosim:
             raise ValueError("the scenario has no [road]: it runs standalone, not in SUMO")
         if on_finish not in ("release", "remove", "hold"):
             raise ValueError(f"on_finish must be 'release', 'remove' or 'hold', got {on_finish!r}")
         self.conn = conn
-        self.sim = Simulation(scenario)
+        self.sim = Simulation(scenario, stream_to=stream_to)
         sc = self.sim.scenario
         self.scenario = sc
         self.road = road or RoadFrame.from_net(sc.road.network, sc.road.route,
@@ -124,6 +129,7 @@ class FormationListener(StepListener):
         self.insertion = InsertionReport(sc.insertion.policy if sc.insertion else "none")
         self.sumo_steps = 0
         self._spacing: list[tuple] = []
+        self.supervisor: Supervisor | None = None
         self.lost: list[str] = []
 
     # ------------------------------------------------------------------ geometry
@@ -159,11 +165,16 @@ class FormationListener(StepListener):
         X, Y, ang, v = self.pose()
         lanes = self.road.lane_index_at(self.sim.ps.x[:, 1] + self.sim.origin[:, 1])
         self.actuator.insert(X, Y, ang, v, lane=np.asarray(lanes))
-        if self.measure:
+        if self.measure or (self.scenario.supervisor and self.scenario.supervisor.enabled):
             for vid in self.ids:
                 conn.vehicle.subscribe(vid, _VARS)
                 conn.vehicle.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE,
                                               CONTEXT_RANGE_M, _VARS)
+        cfg = self.scenario.supervisor
+        if cfg is not None and cfg.enabled:
+            self.supervisor = Supervisor(cfg, self.ids, self.sim.origin, self.road.lane_index_at,
+                                         self.road.lane_centre_d, self.width_m, self.length_m)
+            self.sim.supervisor = self.supervisor
         self.inserted = True
         self.sim.status = "running"
         self._t_start = time.perf_counter()
@@ -212,18 +223,38 @@ class FormationListener(StepListener):
             self.active = False
             raise SumoStepError(f"SUMO removed formation vehicle(s) {', '.join(missing)} at "
                                 f"SUMO time {conn.simulation.getTime() - self.step_length_s:g} s")
+        snap = self._observe() if (self.measure or self.supervisor is not None) else None
         if self.measure:
-            self._measure()
+            self._measure(snap)
         sim = self.sim
         if sim.k >= sim.n_steps:  # the final state has been shown: done
             self._finish()
             return False
-        for _ in range(min(self.per_step, sim.n_steps - sim.k)):
-            sim.step()
+        if self.supervisor is not None:
+            self._supervise(snap)
+        # the compiled kernel where available (kernel.py); without a supervisor the next
+        # SUMO step's control steps are computed while SUMO runs that step
+        sim.advance(self.per_step, prefetch=self.supervisor is None)
         if sim.k >= sim.n_steps:
             sim.finish()
         self.actuator.place(*self.pose())
         return True
+
+    def _supervise(self, snap: dict) -> None:
+        """Let the supervisor decide the slots and the governed leader of the coming step."""
+        sim, sup = self.sim, self.supervisor
+        t = sim.k * sim.dt
+        pos, vel = sim.leader.at(t)
+        sup.update(t, self.step_length_s, sim.ps.x + sim.origin, sim.ps.v, sim.schedule.at(t),
+                   pos, vel, self._traffic(snap))
+        if sim.k == 0 and sup.held.any():
+            # the filter starts from the reference actually tracked
+            x_r, v_r = sim.reference(0.0)
+            sim.ctrl = ctl.init_state(sim.ps.x, sim.ps.v, x_r, v_r, len(sim.law.centres), sim.law)
+        self.actuator.signals(sup.want_dir > 0, sup.want_dir < 0)
+        for what, vid, speed in sup.courtesy:
+            self.actuator.courtesy(vid, speed if what == "yield" else None)
+        sup.courtesy.clear()
 
     def _check_present(self) -> list[str]:
         arrived = set(self.conn.simulation.getArrivedIDList())
@@ -244,27 +275,41 @@ class FormationListener(StepListener):
             self.actuator.remove()
 
     # ------------------------------------------------------------------ measurement
-    def _measure(self) -> None:
-        """Spacing of every formation vehicle in the state SUMO just computed."""
+    def _observe(self) -> dict:
+        """The state SUMO just computed: formation vehicles (own subscription) first, then
+        everything within CONTEXT_RANGE_M of them (context subscriptions), in road
+        coordinates; two SUMO calls."""
         veh = self.conn.vehicle
         own = veh.getAllSubscriptionResults()
         ctx = veh.getAllContextSubscriptionResults()
         others: dict[str, dict] = {}
         for ego in self.ids:
-            for vid, vals in ctx.get(ego, {}).items():
-                others[vid] = vals
+            others.update(ctx.get(ego, {}))
         for vid in self.ids:
             others.pop(vid, None)
-        fids = list(self.ids)
-        all_ids = fids + list(others)
-        rows = [own[v] for v in fids] + list(others.values())
+        rows = [own[v] for v in self.ids] + list(others.values())
         xy = np.array([r[tc.VAR_POSITION] for r in rows], dtype=float)
-        speed = np.array([r[tc.VAR_SPEED] for r in rows], dtype=float)
-        length = np.array([r[tc.VAR_LENGTH] for r in rows], dtype=float)
-        width = np.array([r[tc.VAR_WIDTH] for r in rows], dtype=float)
         s, d = (np.asarray(a) for a in self.road.to_road(xy[:, 0], xy[:, 1]))
+        return {
+            "ids": list(self.ids) + list(others), "s": s, "d": d,
+            "v": np.array([r[tc.VAR_SPEED] for r in rows], dtype=float),
+            "length": np.array([r[tc.VAR_LENGTH] for r in rows], dtype=float),
+            "width": np.array([r[tc.VAR_WIDTH] for r in rows], dtype=float),
+            "sumo_time_s": round(float(self.conn.simulation.getTime()) - self.step_length_s, 9),
+        }
+
+    def _traffic(self, snap: dict) -> Traffic:
+        n = len(self.ids)
+        return Traffic(snap["ids"][n:], snap["s"][n:], snap["d"][n:], snap["v"][n:],
+                       snap["length"][n:], snap["width"][n:])
+
+    def _measure(self, snap: dict) -> None:
+        """Spacing of every formation vehicle in the state SUMO just computed."""
+        all_ids, s, d = snap["ids"], snap["s"], snap["d"]
+        speed, length, width = snap["v"], snap["length"], snap["width"]
+        fids = list(self.ids)
         n = len(fids)
-        sumo_t = round(float(self.conn.simulation.getTime()) - self.step_length_s, 9)
+        sumo_t = snap["sumo_time_s"]
         t = round(sumo_t - self.sumo_start_s, 9)
         ds = s[None, :] - s[:n, None]  # (n, m): other ahead > 0
         same_path = np.abs(d[None, :] - d[:n, None]) < (width[None, :] + width[:n, None]) / 2
@@ -280,26 +325,34 @@ class FormationListener(StepListener):
                 gap = s[j] - length[j] - s[i]
                 hw = gap / speed[i] if speed[i] > 0.1 else np.nan
                 self._spacing.append((t, sumo_t, vid, "lead", all_ids[j], gap, hw,
+                                      _ttc(gap, speed[i] - speed[j]),
                                       float(np.hypot(ds[i, j], d[j] - d[i]))))
             if behind[i].any():
                 j = follow[i]
                 gap = s[i] - length[i] - s[j]
                 hw = gap / speed[j] if speed[j] > 0.1 else np.nan
                 self._spacing.append((t, sumo_t, vid, "follow", all_ids[j], gap, hw,
+                                      _ttc(gap, speed[j] - speed[i]),
                                       float(np.hypot(ds[i, j], d[j] - d[i]))))
             for j in range(i + 1, n):
                 gx = abs(ds[i, j]) - self.length_m
                 gy = abs(d[j] - d[i]) - self.width_m
                 gap = float(np.hypot(gx, gy)) if gx > 0 and gy > 0 else max(gx, gy)
-                self._spacing.append((t, sumo_t, vid, "formation", fids[j], gap, np.nan,
+                self._spacing.append((t, sumo_t, vid, "formation", fids[j], gap, np.nan, np.nan,
                                       float(np.hypot(ds[i, j], d[j] - d[i]))))
 
     def spacing(self) -> pd.DataFrame:
         """Per formation vehicle and SUMO step: the nearest vehicle ahead ('lead') and
         behind ('follow') whose footprint overlaps its lateral extent, with the bumper
-        gap [m] and time headway [s] (gap / speed of the follower), and every other
+        gap [m], time headway [s] (gap / speed of the follower) and time to collision [s]
+        (gap / closing speed, NaN when not closing), and every other
         formation vehicle ('formation': footprint gap, negative when overlapping)."""
         return pd.DataFrame(self._spacing, columns=SPACING_COLUMNS)
+
+
+def _ttc(gap: float, closing: float) -> float:
+    """Time to collision at constant speeds [s]; NaN when not closing."""
+    return gap / closing if closing > 1e-6 else float("nan")
 
 
 def attach(scenario: Scenario | str, conn: Any, *, start_s: float | None = None,

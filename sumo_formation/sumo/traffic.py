@@ -143,7 +143,8 @@ class VehicleTypeSpec:
 
 
 def default_background_vtypes(car_share: float = 0.9, car_follow_model: str = "Krauss",
-                              lane_change_model: str | None = None) -> tuple[VehicleTypeSpec, ...]:
+                              lane_change_model: str | None = None,
+                              min_gap_lat_m: float | None = None) -> tuple[VehicleTypeSpec, ...]:
     """Motorway mix: passenger cars and trucks.
 
     Parameters
@@ -154,6 +155,9 @@ def default_background_vtypes(car_share: float = 0.9, car_follow_model: str = "K
         For both types (``"Krauss"`` or ``"IDM"``, ...).
     lane_change_model : str or None
         For both types (``"LC2013"``, ``"SL2015"`` or ``None``).
+    min_gap_lat_m : float or None
+        Lateral gap the sublane model keeps to other vehicles (vType ``minGapLat``) [m];
+        None: SUMO's default (0.6 m).
 
     Returns
     -------
@@ -163,15 +167,18 @@ def default_background_vtypes(car_share: float = 0.9, car_follow_model: str = "K
     """
     if not 0 <= car_share <= 1:
         raise ValueError(f"car_share must be in [0, 1], got {car_share}")
+    lat = {} if min_gap_lat_m is None else {"minGapLat": _num(min_gap_lat_m)}
     car = VehicleTypeSpec(id="bg_car", vclass="passenger", length_m=4.5, width_m=1.8,
                           max_speed_mps=55.0, accel_mps2=2.6, decel_mps2=4.5,
                           probability=car_share, color="0.8,0.8,0.8",
-                          car_follow_model=car_follow_model, lane_change_model=lane_change_model)
+                          car_follow_model=car_follow_model, lane_change_model=lane_change_model,
+                          attributes=lat)
     truck = VehicleTypeSpec(id="bg_truck", vclass="truck", length_m=12.0, width_m=2.55,
                             min_gap_m=2.5, max_speed_mps=25.0, accel_mps2=1.0, decel_mps2=4.0,
                             emergency_decel_mps2=7.0, speed_factor=0.9, speed_dev=0.05,
                             probability=1.0 - car_share, color="0.4,0.4,0.6",
-                            car_follow_model=car_follow_model, lane_change_model=lane_change_model)
+                            car_follow_model=car_follow_model, lane_change_model=lane_change_model,
+                            attributes=lat)
     return tuple(t for t in (car, truck) if t.probability > 0)
 
 
