@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
+import signal
 import sys
 import time
 from pathlib import Path
@@ -82,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="KEY=VALUE", help="override a scenario key (repeatable), "
                      "e.g. --set trigger.rule=static")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the outputs of an earlier run in --out")
     run.add_argument("--plot", action="store_true",
                      help="after the run, write the figures into OUT/figures")
     run.add_argument("--gui", action="store_true",
@@ -99,6 +103,22 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("scenario")
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     return p
+
+
+#: What a run writes into its output folder; ``--overwrite`` removes these, nothing else.
+OUTPUT_NAMES = ("vehicles.csv", "triggers.csv", "events.csv", "summary.json", "flow.csv",
+                "spacing.csv", "conflicts.csv", "collisions.csv", "traffic.csv",
+                "supervisor.csv", "leader.csv", "sumo", "figures")
+
+
+def clear_outputs(out: Path) -> None:
+    """Remove an earlier run's outputs from ``out`` so that runs never mix."""
+    for name in OUTPUT_NAMES:
+        p = out / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
 
 
 def _cmd_validate(args) -> int:
@@ -135,6 +155,13 @@ def _cmd_run(args) -> int:
     if out.exists() and not out.is_dir():
         print(f"sumo-formation: error: --out {out}: exists and is not a folder", file=sys.stderr)
         return EXIT_USAGE
+    if out.is_dir() and any(out.iterdir()):
+        if not args.overwrite:
+            print(f"sumo-formation: error: --out {out}: not empty (another run's outputs?); "
+                  "choose another folder or pass --overwrite", file=sys.stderr)
+            return EXIT_USAGE
+        clear_outputs(out)
+    created = not out.exists()
     bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
     try:
         if sc.cosim:
@@ -149,6 +176,10 @@ def _cmd_run(args) -> int:
                 return EXIT_USAGE
             cosim = None
             result = Simulation(sc).run(progress=bar)
+    except FormationError:
+        if created:  # SUMO refused to start: leave nothing behind
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     finally:
         bar.close()
     try:
@@ -194,8 +225,14 @@ def _print_sumo_headline(s: dict) -> None:
               f"formation vehicles: see collisions.csv")
 
 
+def _sigterm(signum, frame):  # pragma: no cover - exercised in a subprocess test
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _sigterm)  # stop as on Ctrl-C: outputs kept, status said
     try:
         if args.command == "validate":
             return _cmd_validate(args)
