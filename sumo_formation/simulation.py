@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from . import controller as ctl
+from . import kernel
 from . import plant as plt_
 from .results import RunResult
 from .scenario import Scenario
@@ -143,6 +145,15 @@ class Simulation:
     ----------
     scenario : Scenario
         Validated scenario; fleet copies are expanded here.
+    backend : {'auto', 'numba', 'numpy'}
+        What :meth:`advance` (and so :meth:`run`) steps with: the compiled kernel
+        (:mod:`sumo_formation.kernel`, equal to the NumPy path to the last bits of the
+        transcendental functions) or :func:`control_step`, the reference; ``auto`` takes
+        numba when it imports. :meth:`step` is always the NumPy path.
+    stream_to : path, optional
+        Stream vehicles.csv and events.csv into this folder as they are recorded
+        (:class:`sumo_formation.recorder.StreamedResult`: memory does not grow with the
+        simulated time); ``result.write()`` finishes the files there.
 
     Attributes
     ----------
@@ -153,7 +164,9 @@ class Simulation:
         Each vehicle's first formation offset [m]; ``ps.x`` is relative to it.
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, backend: str = "auto",
+                 stream_to: str | Path | None = None):
+        self.supervisor = None  # set by a co-simulation that governs the references
         base = scenario
         self.scenario = sc = scenario.expanded()
         self.ids = tuple(v.id for v in sc.vehicles)
@@ -180,12 +193,23 @@ class Simulation:
         self.delay = plt_.DelayLine(self.plant.delay_steps, (n, 2))
         self.k = 0
         self.status = "ready"
-        self.result = RunResult.allocate(sc, self.ids)
+        if stream_to is None:
+            self.result = RunResult.allocate(sc, self.ids)
+        else:  # recorder.py: streamed to disk, bounded memory
+            from .recorder import StreamedResult
+
+            self.result = StreamedResult.open(sc, self.ids, stream_to)
+        # backend of advance() (sumo_formation/kernel.py)
+        self.backend = kernel.resolve_backend(backend)
+        self._kernel = kernel.Kernel(self) if self.backend == "numba" else None
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference positions relative to ``origin`` [m] and velocities [m/s], (n, 2)."""
         pos, vel = self.leader.at(t)
-        return pos + self.schedule.at(t), np.broadcast_to(vel, (self.n, 2))
+        offsets = self.schedule.at(t)
+        if self.supervisor is not None:  # governed leader and held slots (supervisor.py)
+            pos, vel, offsets = self.supervisor.adjust(t, pos, vel, offsets)
+        return pos + offsets, np.broadcast_to(vel, (self.n, 2))
 
     def step(self) -> StepOutput:
         """Take one control step; record it if it falls on the recording grid."""
@@ -203,6 +227,23 @@ class Simulation:
                        self.ctrl.u, out.applied)
         self.k += 1
         return out
+
+    def advance(self, n_steps: int, prefetch: bool = False) -> int:
+        """Take up to ``n_steps`` control steps (fewer at the scenario's end), recording as
+        :meth:`step` does, through the backend; returns the steps taken.
+
+        ``prefetch``: then start computing the next ``n_steps`` in a thread, on a copy of
+        the state (numba backend, no supervisor), for the next call to take over: the
+        controller runs while the caller steps SUMO (``Kernel.prefetch``)."""
+        n_steps = max(min(int(n_steps), self.n_steps - self.k), 0)
+        if self._kernel is not None:
+            self._kernel.advance(self, n_steps)
+            if prefetch:
+                self._kernel.prefetch(self, min(n_steps, self.n_steps - self.k))
+        else:
+            for _ in range(n_steps):
+                self.step()
+        return n_steps
 
     def finish(self) -> None:
         """Record the final state at t = duration (the law evaluated, the command held)."""
@@ -229,8 +270,8 @@ class Simulation:
         every = max(self.n_steps // 200, 1)
         try:
             while self.k < self.n_steps:
-                self.step()
-                if progress is not None and self.k % every == 0:
+                self.advance(every - self.k % every)
+                if progress is not None:
                     progress(self.k / self.n_steps)
             self.finish()
             self.status = "finished"

@@ -1,0 +1,861 @@
+"""The per-step update of :func:`sumo_formation.simulation.control_step`, compiled.
+
+One numba function, :func:`advance_block`, advances every vehicle by ``K`` control steps
+at once: the virtual leader and the formation schedule come in as arrays (piecewise
+polynomials, offset table), the constants of the law, the trigger and the plant as a
+float vector and a few integers, and the state arrays of :class:`Simulation` (plant
+``x``, ``v`` relative to ``origin``; the controller's ``psi1 ... u``; the delay ring
+buffer and its head) are updated in place. The per-step outputs the run's
+:class:`~sumo_formation.results.RunResult` needs (trigger and barrier-onset flags with
+the triggered values, the recorded samples every ``record_every`` steps, the largest
+|applied input| and |law|, barrier and trigger counts) go into preallocated arrays.
+
+Equations and order are those of ``control_step`` (``controller.evaluate``,
+``trigger_mask``, ``DelayLine.push``, ``controller.integrate``, ``plant.advance``), operand
+by operand, so the compiled path differs from the NumPy one only where NumPy's
+vectorised ``exp``/``tanh``/``sin`` and its ``einsum`` summation order differ from the C
+library's scalar functions and a left-to-right sum: in the last bit of a step, about
+1e-7 m of position after the paper's 50 s closed loop (``tests/test_kernel.py``). The
+NumPy path (``Simulation(..., backend="numpy")``) stays the reference.
+
+Every vehicle is independent of every other one (the reference is the shared leader),
+so the vehicle loop is the outer one (``prange``: one thread per core for large
+fleets) and each vehicle's state stays in registers over the K steps. The numbers a
+vehicle gets do not depend on K, on the number of vehicles beside it or on the thread
+that computes it: running 50 s in one block, in 1 ms blocks or in SUMO's 0.1 s steps
+gives the same bits.
+
+Backends: ``"numpy"`` (the reference loop), ``"numba"`` (this kernel; an ImportError
+if numba is missing), ``"auto"`` (numba if it imports, else numpy).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .simulation import Simulation
+
+try:  # numba is a dependency; the NumPy path must keep working without it
+    import numba
+    from numba import njit, prange
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is not installed
+    numba = None
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):  # noqa: D103 - a stand-in decorator
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+    prange = range
+
+BACKENDS = ("numpy", "numba", "auto")
+RULE_CODES = {"dynamic": 0, "static": 1, "continuous": 2}
+#: Fleets at least this large run the kernel on every core (numba ``parallel=True``);
+#: below it the thread start costs more than it saves.
+PARALLEL_MIN_VEHICLES = 256
+#: Smallest block (control steps x vehicles) computed ahead in a thread by
+#: Kernel.prefetch: below it the thread's start and the hand-over of the GIL cost more
+#: than the kernel (a 4-vehicle SUMO step of 100 control steps takes 50 us).
+PREFETCH_MIN_VEHICLE_STEPS = 20_000
+#: Vehicles per block of the kernel: a thread's unit of work, and the batch of values
+#: NumPy's exp and tanh loops get per step.
+VEHICLE_BLOCK = 64
+#: Upper bound of steps x vehicles x 2 in one kernel call (the per-step flag and
+#: value arrays are that large: 8 MB of float64 at most).
+MAX_BLOCK_ENTRIES = 1 << 20
+
+# Indices into the float constant vector ``cf``.
+(O1, O2, B1, B2, G, S, L, SIGMA2, VM, RATE, C, DELTA, WIDTH, RHO, RHO_BAR, EPS_X, EPS_Y,
+ Q_STAR, T_RHO, T_PHI, T_THRESHOLD, DT) = range(22)
+N_CONST = 22
+# Bits of the per-step flag array.
+FLAG_TRIGGER = 1
+FLAG_ONSET = 2
+
+
+# -- NumPy's own exp and tanh, called from the kernel -----------------------------------
+# NumPy evaluates exp and tanh of float64 arrays with its own SIMD routines (on AVX512 or
+# AVX2 machines), which differ from the C library's scalar ones in the last bit of about
+# one value in four (tanh). In this event-triggered closed loop such a bit eventually
+# moves a trigger by one step (0.02 m after 50 s on the paper's scenario). So the kernel
+# calls NumPy's own inner loops for 'd->d' exp and tanh, found through the public
+# PyUFuncObject struct (numpy/ufuncobject.h: the loop table ``functions`` and its type
+# signatures ``types``), on a block of values per step exactly as NumPy's vectorised
+# evaluation does. Where the struct does not look as expected the kernel falls back to
+# the C library's math.exp / math.tanh (then equal to the last bit only).
+
+def _ufunc_loop(uf) -> int | None:
+    """Address of the float64 -> float64 inner loop of a NumPy ufunc, or None."""
+    import ctypes
+
+    try:
+        base = id(uf)
+        rd = lambda off, t: t.from_address(base + off).value  # noqa: E731
+        nin, nout, nargs = rd(16, ctypes.c_int), rd(20, ctypes.c_int), rd(24, ctypes.c_int)
+        functions, ntypes = rd(32, ctypes.c_void_p), rd(48, ctypes.c_int)
+        name, types = rd(56, ctypes.c_void_p), rd(64, ctypes.c_void_p)
+        if (nin, nout, nargs) != (1, 1, 2) or ntypes != uf.ntypes or not functions:
+            return None
+        if ctypes.string_at(name).decode() != uf.__name__:
+            return None
+        codes = ctypes.string_at(types, ntypes * nargs)
+        k = uf.types.index("d->d")
+        if codes[2 * k:2 * k + 2] != bytes([np.dtype("d").num] * 2):
+            return None
+        addr = ctypes.c_void_p.from_address(functions + ctypes.sizeof(ctypes.c_void_p) * k).value
+        if not addr:
+            return None
+        # the loop must give what the ufunc gives
+        loop = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                                ctypes.c_void_p)(addr)
+        probe = np.linspace(-40.0, 3.0, 1001) ** 3 / 100.0
+        out = np.empty_like(probe)
+        loop((ctypes.c_void_p * 2)(probe.ctypes.data, out.ctypes.data),
+             (ctypes.c_ssize_t * 1)(probe.size), (ctypes.c_ssize_t * 2)(8, 8), None)
+        return addr if np.array_equal(out, uf(probe)) else None
+    except Exception:  # pragma: no cover - an unexpected NumPy build
+        return None
+
+
+NP_LOOPS = False
+if HAVE_NUMBA and os.environ.get("SUMO_FORMATION_KERNEL_LIBM") is None:
+    _exp_addr, _tanh_addr = _ufunc_loop(np.exp), _ufunc_loop(np.tanh)
+    if _exp_addr and _tanh_addr:
+        import llvmlite.binding as _llvm
+
+        _llvm.add_symbol("sumo_formation_np_exp_d", _exp_addr)
+        _llvm.add_symbol("sumo_formation_np_tanh_d", _tanh_addr)
+        NP_LOOPS = True
+if HAVE_NUMBA:
+    from numba.core import types as _nt
+
+    # void loop(char **args, npy_intp const *dimensions, npy_intp const *steps, void *data),
+    # every argument passed as an address
+    _loop_sig = _nt.void(_nt.intp, _nt.intp, _nt.intp, _nt.intp)
+    _np_exp_loop = _nt.ExternalFunction("sumo_formation_np_exp_d", _loop_sig)
+    _np_tanh_loop = _nt.ExternalFunction("sumo_formation_np_tanh_d", _loop_sig)
+    if not NP_LOOPS:  # the symbols must exist for linking; these are never called
+        import llvmlite.binding as _llvm
+        import ctypes as _ct
+
+        _libm_stub = _ct.CFUNCTYPE(None, _ct.c_void_p, _ct.c_void_p, _ct.c_void_p,
+                                   _ct.c_void_p)(lambda *a: None)
+        _llvm.add_symbol("sumo_formation_np_exp_d", _ct.cast(_libm_stub, _ct.c_void_p).value)
+        _llvm.add_symbol("sumo_formation_np_tanh_d", _ct.cast(_libm_stub, _ct.c_void_p).value)
+else:  # pragma: no cover
+    _np_exp_loop = _np_tanh_loop = None
+
+
+# -- np.einsum's summation order ----------------------------------------------------------
+# controller.evaluate sums the RBF products with np.einsum("ijk,ijk->ij"), whose inner
+# loop for a contiguous reduction (sum_of_products_contig_contig_outstride0_two at
+# NumPy's x86-64 baseline) keeps two lanes: lane l takes the products l, l + 2, ...; in
+# each block of eight a lane adds its four products from the last to the first, the
+# rest goes in pairs (a missing second product counts as 0 * 0), and the output is
+# 0 + (lane 0 + lane 1). The kernel sums in that order when it reproduces np.einsum here
+# (checked at import on random data), else left to right.
+
+def _einsum_order(a, b) -> float:
+    """Reference (pure Python) of the order :func:`_einsum_dot` sums in."""
+    l0 = l1 = 0.0
+    n, k = len(a), 0
+    while n - k >= 8:
+        for o in (6, 4, 2, 0):
+            l0 = a[k + o] * b[k + o] + l0
+            l1 = a[k + o + 1] * b[k + o + 1] + l1
+        k += 8
+    while k < n:
+        l0 = a[k] * b[k] + l0
+        l1 = (a[k + 1] * b[k + 1] if k + 1 < n else 0.0 * 0.0) + l1
+        k += 2
+    return 0.0 + (l0 + l1)
+
+
+def _einsum_order_matches() -> bool:
+    rng = np.random.default_rng(12345)
+    for m in (1, 2, 3, 7, 8, 11, 16, 19):
+        a = rng.normal(size=(40, 2, m)) * np.exp(3 * rng.normal(size=(40, 2, m)))
+        b = rng.random((40, 2, m))
+        want = np.einsum("ijk,ijk->ij", a, b)
+        for i in range(40):
+            for j in range(2):
+                if _einsum_order(a[i, j].tolist(), b[i, j].tolist()) != want[i, j]:
+                    return False
+    return True
+
+
+EINSUM_PAIRS = _einsum_order_matches()
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _einsum_dot(a, b, m):
+    """sum(a[:m] * b[:m]) in np.einsum's order (see _einsum_order)."""
+    l0 = 0.0
+    l1 = 0.0
+    k = 0
+    while m - k >= 8:
+        l0 = a[k + 6] * b[k + 6] + l0
+        l1 = a[k + 7] * b[k + 7] + l1
+        l0 = a[k + 4] * b[k + 4] + l0
+        l1 = a[k + 5] * b[k + 5] + l1
+        l0 = a[k + 2] * b[k + 2] + l0
+        l1 = a[k + 3] * b[k + 3] + l1
+        l0 = a[k] * b[k] + l0
+        l1 = a[k + 1] * b[k + 1] + l1
+        k += 8
+    while k < m:
+        l0 = a[k] * b[k] + l0
+        if k + 1 < m:
+            l1 = a[k + 1] * b[k + 1] + l1
+        else:
+            l1 = 0.0 * 0.0 + l1
+        k += 2
+    return 0.0 + (l0 + l1)
+
+
+def resolve_backend(backend: str) -> str:
+    """``"numpy"`` or ``"numba"`` for a requested backend (``"auto"``: numba if it
+    imports)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "auto":
+        return "numba" if HAVE_NUMBA else "numpy"
+    if backend == "numba" and not HAVE_NUMBA:
+        raise ImportError("backend 'numba' needs the numba package (pip install numba)")
+    return backend
+
+
+def _build(vehicle_range):
+    """The kernel's Python function, looping over vehicles with ``vehicle_range``
+    (``prange`` or ``range``; a closure, so that numba's cache keeps the parallel and the
+    serial build apart: its key hashes the closure's contents, not the compile flags)."""
+
+    def advance_block(k0, n_steps, cf, literal, rule, delay_steps, every, rec_first,
+                      lead_starts, lead_coeffs, lead_dcoeffs, sched_times, sched_offsets,
+                      ref_given, ref_x, ref_v, np_loops, einsum_pairs, centres, drag_k, mass, dist_amp, dist_omega, dist_phase, dist_axis, origin,
+                      x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, w_hat, u, buf, head,
+                      trigger_counts, update_counts, max_abs_a, max_abs_w, barrier_counts,
+                      prev_violated, flags, values, rec_t, rec_x, rec_v, rec_ref, rec_err, rec_w,
+                      rec_u, rec_a):
+        """Advance all vehicles from global step ``k0`` by ``n_steps`` control steps.
+
+        Every per-vehicle array comes flattened, (vehicle, axis) -> 2 i + j: the state
+        (``x ... u`` shape (2n,), ``w_hat`` (2n m,), ``buf`` (max(D, 1), 2n)), the
+        accumulators (``trigger_counts`` ... ``prev_violated``, (2n,); ``update_counts``
+        (n,)), ``sched_offsets`` (F, 2n), ``origin`` (2n,), and they are updated in place.
+        ``flags[s, 2i+j]`` gets FLAG_TRIGGER / FLAG_ONSET bits of step ``k0 + s`` and
+        ``values[s, 2i+j]`` the law's value (the held command's new value where it
+        triggered). Samples at global steps ``k`` with ``k % every == 0`` go to row
+        ``k // every - rec_first`` of the ``rec_*`` arrays ((R, 2n); ``rec_t`` (R,)). With
+        ``ref_given`` the reference of step ``k0 + s`` is ``ref_x[s]``, ``ref_v[s]`` ((2n,)
+        each, as ``Simulation.reference`` gives it) instead of the leader's polynomial plus
+        the schedule's offsets. Returns the delay line's new head.
+        """
+        n = x.shape[0] // 2
+        m = centres.shape[0]
+        n_seg = lead_starts.shape[0]
+        n_deg = lead_coeffs.shape[2]
+        n_ddeg = lead_dcoeffs.shape[2]
+        n_sched = sched_times.shape[0]
+        n_terms = dist_amp.shape[0]
+        dt = cf[DT]
+
+        # -- what every vehicle shares: leader, schedule row, disturbance, per step ---------
+        lead_pos = np.empty((n_steps, 2))
+        lead_vel = np.empty((n_steps, 2))
+        sched_row = np.empty(n_steps, dtype=np.int64)
+        dist = np.empty((n_steps, 2))
+        for s in range(n_steps):
+            k = k0 + s
+            t = k * dt
+            # Leader.at: segment = searchsorted(starts, t, 'right') - 1, at least 0
+            seg = 0
+            for q in range(n_seg):
+                if lead_starts[q] <= t:
+                    seg = q
+            # Schedule.at, likewise
+            row = 0
+            for q in range(n_sched):
+                if sched_times[q] <= t:
+                    row = q
+            sched_row[s] = row
+            for j in range(2):
+                # polyval: Horner from the highest coefficient
+                p = lead_coeffs[seg, j, n_deg - 1]
+                for q in range(n_deg - 2, -1, -1):
+                    p = lead_coeffs[seg, j, q] + p * t
+                lead_pos[s, j] = p
+                p = lead_dcoeffs[seg, j, n_ddeg - 1]
+                for q in range(n_ddeg - 2, -1, -1):
+                    p = lead_dcoeffs[seg, j, q] + p * t
+                lead_vel[s, j] = p
+                # disturbance_force: np.add.at over the terms in order, from 0
+                f = 0.0
+                for q in range(n_terms):
+                    if dist_axis[q] == j:
+                        f += dist_amp[q] * math.sin(dist_omega[q] * t + dist_phase[q])
+                dist[s, j] = f
+            if k % every == 0:
+                rec_t[k // every - rec_first] = t
+
+        o1, o2, b1, b2, g = cf[O1], cf[O2], cf[B1], cf[B2], cf[G]
+        s_gain, leak = cf[S], cf[L]
+        sigma2, vm, rate_limit, c, delta = cf[SIGMA2], cf[VM], cf[RATE], cf[C], cf[DELTA]
+        width, rho, rho_bar, q_star = cf[WIDTH], cf[RHO], cf[RHO_BAR], cf[Q_STAR]
+        t_rho, t_phi, t_threshold = cf[T_RHO], cf[T_PHI], cf[T_THRESHOLD]
+        sig2 = sigma2 * sigma2
+        floor = 1e-6 * sig2
+        gain_w = -(1.0 + rho)
+        two_delta = 2.0 * delta
+        neg_two_delta_c = -two_delta * c
+        c_over_two_delta = c / two_delta
+        s_l = s_gain * leak
+        half_dt2 = 0.5 * dt * dt
+
+        n_blocks = (n + VEHICLE_BLOCK - 1) // VEHICLE_BLOCK
+        for blk in vehicle_range(n_blocks):
+            # a block of vehicles, as its nb * 2 (vehicle, axis) entries e = 2 b + j, global
+            # index g = g0 + e into the flattened (n, 2) arrays: every loop below runs over
+            # contiguous memory (SIMD), the RBF arrays transposed to (node, entry)
+            i0 = blk * VEHICLE_BLOCK
+            nb = min(n, i0 + VEHICLE_BLOCK) - i0
+            E = 2 * nb
+            g0 = 2 * i0
+            W = np.empty((m, E))
+            for e in range(E):
+                for q in range(m):
+                    W[q, e] = w_hat[(g0 + e) * m + q]
+            ex_in = np.empty((m, E))
+            ex_out = np.empty((m, E))
+            th_in = np.empty(2 * E)
+            th_out = np.empty(2 * E)
+            ex_args = np.empty(2, dtype=np.intp)
+            ex_args[0] = ex_in.ctypes.data
+            ex_args[1] = ex_out.ctypes.data
+            th_args = np.empty(2, dtype=np.intp)
+            th_args[0] = th_in.ctypes.data
+            th_args[1] = th_out.ctypes.data
+            ex_dims = np.empty(1, dtype=np.intp)
+            ex_dims[0] = m * E
+            th_dims = np.empty(1, dtype=np.intp)
+            th_dims[0] = 2 * E
+            unit = np.empty(2, dtype=np.intp)
+            unit[0] = 8
+            unit[1] = 8
+            eps_e = np.empty(E)
+            mass_e = np.empty(E)
+            negk_e = np.empty(E)
+            for e in range(E):
+                eps_e[e] = cf[EPS_X + (e & 1)]
+                mass_e[e] = mass[i0 + (e >> 1)]
+                negk_e[e] = -drag_k[i0 + (e >> 1)]
+            x_r_ = np.empty(E)
+            alpha_ = np.empty(E)
+            s_m_ = np.empty(E)
+            f_hat_ = np.empty(E)
+            barrier_ = np.empty(E)
+            U_ = np.empty(E)
+            violated_ = np.empty(E, dtype=np.bool_)
+            l0 = np.empty(E)
+            l1 = np.empty(E)
+            trig_ = np.empty(E, dtype=np.bool_)
+            h = head
+            for s in range(n_steps):
+                k = k0 + s
+                first = k == 0
+                record = k % every == 0
+                r = k // every - rec_first
+                row = sched_row[s]
+                lp0, lp1 = lead_pos[s, 0], lead_pos[s, 1]
+                lv0, lv1 = lead_vel[s, 0], lead_vel[s, 1]
+                d0, d1 = dist[s, 0], dist[s, 1]
+                # -- phase 1: the RBF arguments, exp -------------------------------------
+                for q in range(m):
+                    cq = centres[q]
+                    for e in range(E):
+                        d = (v[g0 + e] - cq) / width
+                        ex_in[q, e] = -d * d
+                if np_loops:
+                    _np_exp_loop(ex_args.ctypes.data, ex_dims.ctypes.data, unit.ctypes.data, 0)
+                else:
+                    for q in range(m):
+                        for e in range(E):
+                            ex_out[q, e] = math.exp(ex_in[q, e])
+                # -- phase 2: controller.evaluate up to the tanh arguments ---------------
+                # f_hat's sum over the nodes, in np.einsum's order (see _einsum_order)
+                if einsum_pairs:
+                    for e in range(E):
+                        l0[e] = 0.0
+                        l1[e] = 0.0
+                    q = 0
+                    while m - q >= 8:
+                        for o in range(6, -1, -2):
+                            for e in range(E):
+                                l0[e] = W[q + o, e] * ex_out[q + o, e] + l0[e]
+                                l1[e] = W[q + o + 1, e] * ex_out[q + o + 1, e] + l1[e]
+                        q += 8
+                    while q < m:
+                        for e in range(E):
+                            l0[e] = W[q, e] * ex_out[q, e] + l0[e]
+                        if q + 1 < m:
+                            for e in range(E):
+                                l1[e] = W[q + 1, e] * ex_out[q + 1, e] + l1[e]
+                        else:
+                            for e in range(E):
+                                l1[e] = 0.0 * 0.0 + l1[e]
+                        q += 2
+                    for e in range(E):
+                        f_hat_[e] = (0.0 + (l0[e] + l1[e])) / g
+                else:
+                    for e in range(E):
+                        acc_f = 0.0
+                        for q in range(m):
+                            acc_f += W[q, e] * ex_out[q, e]
+                        f_hat_[e] = acc_f / g
+                for e in range(E):
+                    gi = g0 + e
+                    xi = x[gi]
+                    vi = v[gi]
+                    if ref_given:
+                        x_r = ref_x[s, gi]
+                        v_r = ref_v[s, gi]
+                    else:
+                        x_r = (lp0 if (e & 1) == 0 else lp1) + sched_offsets[row, gi]
+                        v_r = lv0 if (e & 1) == 0 else lv1
+                    x_r_[e] = x_r
+                    p1 = psi1[gi]
+                    p2 = psi2[gi]
+                    xi1 = xi - x_r - p1
+                    alpha = -o1 * xi1 - b1 * p1 + v_r
+                    lim = alpha - v_r
+                    lim = -vm if lim < -vm else lim
+                    lim = vm if lim > vm else lim
+                    alpha_[e] = alpha
+                    s_m_[e] = v_r + lim
+                    if literal:
+                        xi2 = vi - vs[gi] - v_r - p2
+                        feed_forward = v_r
+                    else:
+                        xi2 = vi - xs[gi] - p2
+                        feed_forward = c * vs[gi]
+                    z2 = xi2 - eta2[gi]
+                    d_hat = h_hat[gi] + g * vi
+                    denom = sig2 - z2 * z2
+                    violated_[e] = denom <= 0.0
+                    barrier = z2 / (denom if (denom > floor or denom != denom) else floor)
+                    barrier_[e] = barrier
+                    U = (-o2 * xi2 - b2 * p2 + feed_forward - eta1[gi] - d_hat - barrier
+                         - f_hat_[e])
+                    U_[e] = U
+                    th_in[2 * e] = U * z2 / eps_e[e]
+                    th_in[2 * e + 1] = rho_bar * z2 / eps_e[e]
+                if np_loops:
+                    _np_tanh_loop(th_args.ctypes.data, th_dims.ctypes.data, unit.ctypes.data, 0)
+                else:
+                    for e in range(2 * E):
+                        th_out[e] = math.tanh(th_in[e])
+                if record:
+                    for e in range(E):
+                        gi = g0 + e
+                        rec_x[r, gi] = x[gi] + origin[gi]
+                        rec_v[r, gi] = v[gi]
+                        rec_ref[r, gi] = x_r_[e] + origin[gi]
+                        rec_err[r, gi] = x[gi] - x_r_[e]
+                # -- phase 3: the law, trigger, delay line, integration, plant -----------
+                for e in range(E):
+                    gi = g0 + e
+                    xi = x[gi]
+                    vi = v[gi]
+                    U = U_[e]
+                    w = gain_w * (U * th_out[2 * e] + rho_bar * th_out[2 * e + 1])
+                    # trigger_mask
+                    ui = u[gi]
+                    if first or rule == 2:
+                        trig = True
+                    elif rule == 0:
+                        trig = abs(w - ui) >= t_rho * abs(ui) + t_phi
+                    else:
+                        trig = abs(w - ui) >= t_threshold
+                    trig_[e] = trig
+                    ui = w if trig else ui
+                    u[gi] = ui
+                    values[s, gi] = w
+                    trigger_counts[gi] += 1 if trig else 0
+                    # DelayLine.push, saturate
+                    if delay_steps == 0:
+                        delayed = ui
+                    else:
+                        delayed = buf[h, gi]
+                        buf[h, gi] = ui
+                    applied = -q_star if delayed < -q_star else delayed
+                    applied = q_star if applied > q_star else applied
+                    sat_u = -q_star if ui < -q_star else ui
+                    sat_u = q_star if sat_u > q_star else sat_u
+                    acc = (negk_e[e] * vi * abs(vi) + (d0 if (e & 1) == 0 else d1) / mass_e[e]
+                           + applied)
+                    # RunResult.observe_step
+                    aa = abs(applied)
+                    if aa > max_abs_a[gi] or aa != aa:
+                        max_abs_a[gi] = aa
+                    aw = abs(w)
+                    if aw > max_abs_w[gi] or aw != aw:
+                        max_abs_w[gi] = aw
+                    violated = violated_[e]
+                    onset = violated and not prev_violated[gi]
+                    barrier_counts[gi] += 1 if violated else 0
+                    prev_violated[gi] = violated
+                    flags[s, gi] = (FLAG_TRIGGER if trig else 0) | (FLAG_ONSET if onset else 0)
+                    if record:
+                        rec_w[r, gi] = w
+                        rec_u[r, gi] = ui
+                        rec_a[r, gi] = applied
+                    # controller.integrate
+                    p1 = psi1[gi]
+                    p2 = psi2[gi]
+                    xs_ = xs[gi]
+                    vs_ = vs[gi]
+                    e1 = eta1[gi]
+                    e2 = eta2[gi]
+                    hh = h_hat[gi]
+                    alpha = alpha_[e]
+                    dpsi1 = p2 - b1 * p1
+                    dpsi2 = -b2 * p2 - sat_u + applied
+                    if literal:
+                        dxs = c * vs_
+                        dvs = neg_two_delta_c * vs_ - c * (xs_ - alpha)
+                        deta1 = -o1 * e1 + e2 + (vs_ - alpha)
+                    else:
+                        rate = c_over_two_delta * (s_m_[e] - xs_)
+                        rate = -rate_limit if rate < -rate_limit else rate
+                        rate = rate_limit if rate > rate_limit else rate
+                        dxs = c * vs_
+                        dvs = two_delta * (rate - c * vs_)
+                        deta1 = -o1 * e1 + e2 + (xs_ - alpha)
+                    deta2 = -o2 * e2 - e1
+                    dh = -g * hh - g * (g * vi + f_hat_[e] + applied)
+                    psi1[gi] = p1 + dt * dpsi1
+                    psi2[gi] = p2 + dt * dpsi2
+                    xs[gi] = xs_ + dt * dxs
+                    vs[gi] = vs_ + dt * dvs
+                    eta1[gi] = e1 + dt * deta1
+                    eta2[gi] = e2 + dt * deta2
+                    h_hat[gi] = hh + dt * dh
+                    # plant.advance
+                    x[gi] = xi + (dt * vi + half_dt2 * acc)
+                    v[gi] = vi + dt * acc
+                for b in range(nb):
+                    if trig_[2 * b] or trig_[2 * b + 1]:
+                        update_counts[i0 + b] += 1
+                # the RBF weights (controller.integrate, last)
+                for q in range(m):
+                    for e in range(E):
+                        dw = s_gain * (barrier_[e] * ex_out[q, e]) - s_l * W[q, e]
+                        W[q, e] = W[q, e] + dt * dw
+                if delay_steps > 0:
+                    h = (h + 1) % delay_steps
+            for e in range(E):
+                for q in range(m):
+                    w_hat[(g0 + e) * m + q] = W[q, e]
+        if delay_steps > 0:
+            return (head + n_steps) % delay_steps
+        return head
+
+    return advance_block
+
+
+_advance_serial = _build(range)
+_advance_prange = _build(prange)
+if HAVE_NUMBA:
+    advance_block = njit(cache=True, nogil=True, error_model="numpy")(_advance_serial)
+    advance_block_parallel = njit(cache=True, nogil=True, parallel=True,
+                                  error_model="numpy")(_advance_prange)
+else:  # pragma: no cover
+    advance_block = advance_block_parallel = None
+
+
+def compile_seconds() -> float:
+    """Seconds numba takes to compile the serial kernel from scratch (not from its
+    cache and without touching it), for reporting compile time apart."""
+    import time
+
+    if not HAVE_NUMBA:  # pragma: no cover
+        return 0.0
+    fresh = njit(cache=False, nogil=True, error_model="numpy")(_build(range))
+    sig = advance_block.signatures
+    t0 = time.perf_counter()
+    if sig:
+        fresh.compile(sig[0])
+    else:  # pragma: no cover - called before the kernel ran once
+        raise RuntimeError("run the kernel once before timing its compilation")
+    return time.perf_counter() - t0
+
+
+class Kernel:
+    """The compiled step loop of one :class:`~sumo_formation.simulation.Simulation`.
+
+    Holds the constants packed for :func:`advance_block`; :meth:`advance` runs it on the
+    simulation's own state arrays and feeds its RunResult exactly as ``Simulation.step``
+    and ``RunResult.observe_step`` / ``record`` do.
+    """
+
+    def __init__(self, sim: "Simulation", parallel: bool | None = None):
+        if not HAVE_NUMBA:  # pragma: no cover
+            raise ImportError("the compiled kernel needs numba")
+        law, thr, plant = sim.law, sim.thr, sim.plant
+        cf = np.empty(N_CONST)
+        cf[[O1, O2, B1, B2, G, S, L, SIGMA2, VM, RATE, C, DELTA, WIDTH, RHO, RHO_BAR]] = (
+            law.o1, law.o2, law.b1, law.b2, law.g, law.s, law.l, law.sigma2, law.vm,
+            law.rate_limit, law.c, law.delta, law.width, law.rho, law.rho_bar)
+        cf[[EPS_X, EPS_Y]] = law.eps
+        cf[Q_STAR] = plant.q_star
+        cf[[T_RHO, T_PHI, T_THRESHOLD]] = thr.rho, thr.phi, thr.threshold
+        cf[DT] = sim.dt
+        if law.q_star != plant.q_star:  # pragma: no cover - build_params makes them equal
+            raise ValueError("the law's and the plant's saturation bounds differ")
+        if thr.rule not in RULE_CODES:
+            raise ValueError(f"unknown trigger rule {thr.rule!r}")
+        self.cf = cf
+        self.literal = bool(law.literal)
+        self.rule = RULE_CODES[thr.rule]
+        self.delay_steps = int(plant.delay_steps)
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        self.lead = (f64(sim.leader.starts), f64(sim.leader.coeffs), f64(sim.leader.dcoeffs))
+        offsets = f64(sim.schedule.offsets)
+        self.sched = (f64(sim.schedule.times), offsets.reshape(offsets.shape[0], -1))
+        self.centres = f64(law.centres)
+        self.drag_k = f64(plant.drag_k.reshape(-1))
+        self.mass = f64(plant.mass)
+        self.dist = (f64(plant.dist_amp), f64(plant.dist_omega), f64(plant.dist_phase),
+                     np.ascontiguousarray(plant.dist_axis, dtype=np.int64))
+        self.origin = f64(sim.origin).reshape(-1)
+        if parallel is None:
+            parallel = sim.n >= PARALLEL_MIN_VEHICLES
+        self.parallel = bool(parallel)
+        self.fn = advance_block_parallel if self.parallel else advance_block
+        self.block = max(MAX_BLOCK_ENTRIES // (2 * sim.n), 1)
+        self._no_ref = np.zeros((1, 2))
+        self._pending: _Job | None = None
+
+    def advance(self, sim: "Simulation", n_steps: int) -> None:
+        """Take ``n_steps`` control steps of ``sim`` (in blocks), recording as ``step``.
+
+        A block :meth:`prefetch` computed ahead is taken when it starts at ``sim.k`` and
+        nothing it depends on changed (else it is dropped and computed again)."""
+        job, self._pending = self._pending, None
+        if job is not None:
+            job.thread.join()
+            if job.error is not None:
+                raise job.error
+            if (job.k0 == sim.k and job.n_steps <= n_steps and job.ctrl is sim.ctrl
+                    and getattr(sim, "supervisor", None) is None):
+                self._commit(sim, job)
+                n_steps -= job.n_steps
+        while n_steps > 0:
+            todo = min(n_steps, self.block)
+            job = self._prepare(sim, todo, private=False)
+            job.head = self.fn(*job.args)
+            self._finish(sim, job)
+            n_steps -= todo
+
+    def prefetch(self, sim: "Simulation", n_steps: int) -> bool:
+        """Start computing the next ``n_steps`` (one block at most) in a thread, on a
+        private copy of the state, while the caller does something else (SUMO's step:
+        the kernel runs without the GIL). The next :meth:`advance` takes it over. Not
+        with a supervisor, whose references are decided between the blocks; returns
+        whether a block was started."""
+        n_steps = min(n_steps, self.block)
+        if (n_steps <= 0 or self._pending is not None or getattr(sim, "supervisor", None)
+                or n_steps * sim.n < PREFETCH_MIN_VEHICLE_STEPS):
+            return False
+        job = self._prepare(sim, n_steps, private=True)
+        started = threading.Event()
+
+        def work():
+            started.set()
+            try:
+                job.head = self.fn(*job.args)
+            except BaseException as exc:  # pragma: no cover - raised again in advance
+                job.error = exc
+
+        job.thread = threading.Thread(target=work, name="sumo_formation-kernel", daemon=True)
+        job.thread.start()
+        started.wait()
+        self._pending = job
+        return True
+
+    def _prepare(self, sim: "Simulation", n_steps: int, private: bool) -> "_Job":
+        """The kernel's arguments for the block ``sim.k .. sim.k + n_steps - 1``: the
+        simulation's own arrays, or (``private``) copies of them."""
+        rec_obj = sim.result
+        every = rec_obj.every
+        k0 = sim.k
+        first = -(-k0 // every)  # first recorded sample index in [k0, k0 + n_steps)
+        last = (k0 + n_steps - 1) // every
+        n_rec = max(last - first + 1, 0)
+        n = sim.n
+        ps, st = sim.ps, sim.ctrl
+        for name in ("x", "v"):
+            _check(getattr(ps, name), name)
+        for name in ("psi1", "psi2", "xs", "vs", "eta1", "eta2", "h_hat", "w_hat", "u"):
+            _check(getattr(st, name), name)
+        _check(sim.delay.buffer, "delay buffer")
+        sup = getattr(sim, "supervisor", None)
+        if sup is not None and getattr(sup, "intervening", True):
+            # a governed reference (supervisor.py): Simulation.reference, step by step
+            # (a supervisor that does not intervene leaves the references nominal)
+            ref_x, ref_v = governed_reference(sim, sup, k0, n_steps)
+            ref = (True, ref_x.reshape(n_steps, 2 * n), ref_v.reshape(n_steps, 2 * n))
+        else:
+            ref = (False, self._no_ref, self._no_ref)
+        job = _Job(k0, n_steps, first, n_rec, st)
+        if private:
+            job.views = (np.empty(n_rec),) + tuple(np.empty((n_rec, n, 2)) for _ in range(7))
+            cp = lambda a: a.copy()  # noqa: E731
+        else:
+            job.views = record_views(rec_obj, first, n_rec)
+            cp = lambda a: a  # noqa: E731
+        job.state = [cp(a) for a in (ps.x, ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
+                                      st.eta2, st.h_hat, st.w_hat, st.u, sim.delay.buffer)]
+        job.accum = [cp(a) for a in (rec_obj.trigger_counts, rec_obj.update_counts,
+                                      rec_obj.max_abs_a, rec_obj.max_abs_w,
+                                      rec_obj.barrier_counts, rec_obj._prev_violated)]
+        job.flags = np.empty((n_steps, 2 * n), dtype=np.uint8)
+        job.values = np.empty((n_steps, 2 * n))
+        flat = lambda a: a.reshape(-1)  # noqa: E731 - views: the arrays are C-contiguous
+        rec_t, *rec = job.views
+        buf = job.state[-1]
+        tc, uc, ma, mw, bc, pv = job.accum
+        job.args = (
+            k0, n_steps, self.cf, self.literal, self.rule, self.delay_steps, every, first,
+            *self.lead, self.sched[0], self.sched[1], *ref, NP_LOOPS, EINSUM_PAIRS,
+            self.centres, self.drag_k, self.mass, *self.dist, self.origin,
+            *(flat(a) for a in job.state[:-1]), buf.reshape(buf.shape[0], 2 * n),
+            sim.delay.head, flat(tc), uc, flat(ma), flat(mw), flat(bc), flat(pv),
+            job.flags, job.values, rec_t, *(a.reshape(n_rec, 2 * n) for a in rec))
+        return job
+
+    def _commit(self, sim: "Simulation", job: "_Job") -> None:
+        """Take over a prefetched block: its state, counters and records."""
+        ps, st, rec_obj = sim.ps, sim.ctrl, sim.result
+        for dst, src in zip((ps.x, ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1, st.eta2,
+                             st.h_hat, st.w_hat, st.u, sim.delay.buffer), job.state):
+            np.copyto(dst, src)
+        for dst, src in zip((rec_obj.trigger_counts, rec_obj.update_counts, rec_obj.max_abs_a,
+                             rec_obj.max_abs_w, rec_obj.barrier_counts, rec_obj._prev_violated),
+                            job.accum):
+            np.copyto(dst, src)
+        own = job.views
+        job.views = record_views(rec_obj, job.first, job.n_rec)
+        for dst, src in zip(job.views, own):
+            np.copyto(dst, src)
+        self._finish(sim, job)
+
+    def _finish(self, sim: "Simulation", job: "_Job") -> None:
+        rec_obj = sim.result
+        sim.delay.head = int(job.head)
+        sim.k = job.k0 + job.n_steps
+        if job.n_rec:
+            commit_records(rec_obj, job.first, job.n_rec, job.views)
+        flags, values, k0 = job.flags, job.values, job.k0
+        trig = flags & FLAG_TRIGGER
+        if trig.any():
+            kk, gg = np.nonzero(trig)
+            add_events(rec_obj, kk + k0, gg >> 1, gg & 1, values[kk, gg])
+        onset = flags & FLAG_ONSET
+        if onset.any():
+            kk, gg = np.nonzero(onset)
+            rec_obj._onsets.extend((int(k) * rec_obj.dt, int(g) >> 1, int(g) & 1)
+                                   for k, g in zip(kk + k0, gg))
+
+
+class _Job:
+    """One kernel call: its block, arguments, outputs and (prefetch) thread."""
+
+    def __init__(self, k0: int, n_steps: int, first: int, n_rec: int, ctrl):
+        self.k0, self.n_steps, self.first, self.n_rec, self.ctrl = k0, n_steps, first, n_rec, ctrl
+        self.head = None
+        self.error = None
+        self.thread = None
+        self.views = self.state = self.accum = self.args = None
+        self.flags = self.values = None
+
+
+def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """``Simulation.reference`` at steps ``k0 .. k0 + n_steps - 1``, shape (K, n, 2) each:
+    the leader and the schedule evaluated for the whole block with NumPy (the same
+    element-wise operations as ``Leader.at`` / ``Schedule.at``, so the same bits), then
+    the supervisor's ``adjust`` (its ``adjust_block`` when it has one) per step."""
+    ts = (k0 + np.arange(n_steps)) * sim.dt
+    lead = sim.leader
+    seg = np.maximum(np.searchsorted(lead.starts, ts, side="right") - 1, 0)
+    pos = _polyval_rows(ts, lead.coeffs[seg])
+    vel = (_polyval_rows(ts, lead.dcoeffs[seg]) if lead.dcoeffs.shape[-1]
+           else np.zeros((n_steps, 2)))
+    rows = np.maximum(np.searchsorted(sim.schedule.times, ts, side="right") - 1, 0)
+    offsets = sim.schedule.offsets[rows]  # (K, n, 2)
+    n = sim.n
+    ref_x = np.empty((n_steps, n, 2))
+    ref_v = np.empty((n_steps, n, 2))
+    block = getattr(sup, "adjust_block", None)
+    if block is not None:
+        p, v, o = block(ts, pos, vel, offsets)
+        ref_x[:] = p[:, None, :] + o
+        ref_v[:] = np.broadcast_to(v[:, None, :], (n_steps, n, 2))
+        return ref_x, ref_v
+    for s in range(n_steps):
+        p, v, o = sup.adjust(float(ts[s]), pos[s], vel[s], offsets[s])
+        ref_x[s] = p + o
+        ref_v[s] = v
+    return ref_x, ref_v
+
+
+def _polyval_rows(ts: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
+    """``polyval(ts[k], coeffs[k].T)`` for every k (Horner from the highest coefficient,
+    as numpy.polynomial.polynomial.polyval), shape (K, 2)."""
+    t = ts[:, None]
+    c0 = coeffs[:, :, -1] + t * 0
+    for i in range(2, coeffs.shape[-1] + 1):
+        c0 = coeffs[:, :, -i] + c0 * t
+    return c0
+
+
+def _check(arr: np.ndarray, name: str) -> None:
+    if arr.dtype != np.float64 or not arr.flags.c_contiguous:
+        raise ValueError(f"{name} must be a C-contiguous float64 array for the kernel")
+
+
+# -- the RunResult side: plain (preallocated) or streamed (sumo_formation.recorder) -------
+
+def record_views(rec, first: int, n_rec: int) -> tuple[np.ndarray, ...]:
+    """Arrays the kernel writes samples ``first .. first + n_rec - 1`` into: slices of a
+    preallocated RunResult's arrays, or buffers of a streamed one."""
+    if hasattr(rec, "record_buffers"):
+        return rec.record_buffers(first, n_rec)
+    sl = slice(first, first + n_rec)
+    return (rec.times[sl], rec.x[sl], rec.v[sl], rec.ref[sl], rec.err[sl], rec.w[sl],
+            rec.u[sl], rec.a[sl])
+
+
+def commit_records(rec, first: int, n_rec: int, views) -> None:
+    if hasattr(rec, "commit_records"):
+        rec.commit_records(first, n_rec, views)
+    else:
+        rec.n_recorded = first + n_rec
+
+
+def add_events(rec, k, i, j, values) -> None:
+    """Triggers, in (step, vehicle, axis) order, as ``RunResult.observe_step`` keeps them."""
+    if hasattr(rec, "add_events"):
+        rec.add_events(k, i, j, values)
+    else:
+        rec._events.append((k.astype(np.int64), i, j, values))

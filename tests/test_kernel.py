@@ -1,0 +1,289 @@
+"""The compiled per-step kernel against the NumPy reference path.
+
+The contract (the issue's): over the paper's 50 s, trigger counts exactly equal and
+positions within 1e-6 m, for both presets and every trigger rule, and for a fleet. The
+kernel in fact evaluates exp and tanh with NumPy's own loops and sums the RBF products
+in np.einsum's order, so where those are found (kernel.NP_LOOPS, kernel.EINSUM_PAIRS) it
+reproduces the NumPy path to the last bit, which is asserted too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import PAPER, ROOT
+from sumo_formation import kernel
+from sumo_formation import scenario as scn
+from sumo_formation.simulation import Simulation
+
+pytestmark = pytest.mark.skipif(not kernel.HAVE_NUMBA, reason="numba is not installed")
+BITWISE = kernel.NP_LOOPS and kernel.EINSUM_PAIRS
+FIELDS = ("x", "v", "ref", "err", "w", "u", "a")
+
+
+def pair(*over):
+    sc = scn.load(PAPER, list(over))
+    return (Simulation(sc, backend="numba").run(), Simulation(sc, backend="numpy").run())
+
+
+def assert_equal_runs(fast, ref, *, pos_tol=1e-6):
+    assert fast.status == ref.status == "finished"
+    assert fast.steps == ref.steps and fast.n_recorded == ref.n_recorded
+    np.testing.assert_array_equal(fast.trigger_counts, ref.trigger_counts)
+    np.testing.assert_array_equal(fast.update_counts, ref.update_counts)
+    np.testing.assert_array_equal(fast.barrier_counts, ref.barrier_counts)
+    assert np.abs(fast.x - ref.x).max() <= pos_tol
+    assert np.abs(fast.err - ref.err).max() <= pos_tol
+    ev_f, ev_r = fast.events(), ref.events()
+    pd.testing.assert_frame_equal(ev_f[["time_s", "vehicle", "axis"]],
+                                  ev_r[["time_s", "vehicle", "axis"]])
+    assert [o[1:] for o in fast._onsets] == [o[1:] for o in ref._onsets]
+    if BITWISE:
+        for name in FIELDS + ("times",):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
+        np.testing.assert_array_equal(fast.max_abs_a, ref.max_abs_a)
+        np.testing.assert_array_equal(fast.max_abs_w, ref.max_abs_w)
+        pd.testing.assert_frame_equal(ev_f, ev_r)
+        assert fast._onsets == ref._onsets
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("over", [(), ("controller.preset=literal",)],
+                         ids=["consistent-dynamic", "literal-dynamic"])
+def test_kernel_equals_numpy_over_the_papers_50_s(over):
+    fast, ref = pair(*over)
+    assert fast.trigger_counts.sum() > 100
+    assert_equal_runs(fast, ref)
+
+
+@pytest.mark.parametrize("over", [
+    ("trigger.rule=static",), ("trigger.rule=continuous",),
+    ("controller.preset=literal", "trigger.rule=static"),
+    ("controller.preset=literal", "trigger.rule=continuous"),
+], ids=["consistent-static", "consistent-continuous", "literal-static",
+        "literal-continuous"])
+def test_kernel_equals_numpy_for_every_rule(over):
+    fast, ref = pair(*over, "simulation.duration_s=10.0")
+    assert_equal_runs(fast, ref)
+
+
+def test_kernel_literal_barrier_onsets():
+    """The literal preset violates the barrier (|z2| >= sigma2) early on: counts and onsets."""
+    fast, ref = pair("controller.preset=literal", "controller.sigma2=2.0",
+                     "simulation.duration_s=3.0")
+    assert ref.barrier_counts.sum() > 0 and ref._onsets
+    assert_equal_runs(fast, ref)
+
+
+def test_kernel_zero_delay_and_no_disturbance():
+    fast, ref = pair("plant.tau_s=0.0", "plant.disturbance=[]", "simulation.duration_s=3.0")
+    assert_equal_runs(fast, ref)
+
+
+def test_kernel_fleet_equals_numpy_and_each_copy():
+    fast, ref = pair("fleet.copies=5", "fleet.shift_m=[-100.0, 0.0]",
+                     "simulation.duration_s=10.0")
+    assert fast.x.shape[1] == 20
+    assert_equal_runs(fast, ref)
+    # every copy tracks as the first, bit for bit (relative integration)
+    for name in ("err", "v", "u", "a"):
+        arr = getattr(fast, name).reshape(-1, 5, 4, 2)
+        assert np.array_equal(arr, np.broadcast_to(arr[:, :1], arr.shape)), name
+
+
+@pytest.mark.slow
+def test_kernel_fleet_over_the_papers_50_s():
+    fast, ref = pair("fleet.copies=3", "fleet.shift_m=[-60.0, 0.0]")
+    assert_equal_runs(fast, ref)
+
+
+def test_parallel_kernel_equals_serial():
+    sc = scn.load(PAPER, ["fleet.copies=70", "simulation.duration_s=2.0"])
+    serial = Simulation(sc, backend="numba")
+    serial._kernel = kernel.Kernel(serial, parallel=False)
+    par = Simulation(sc, backend="numba")
+    par._kernel = kernel.Kernel(par, parallel=True)
+    a, b = serial.run(), par.run()
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(a.trigger_counts, b.trigger_counts)
+
+
+def test_blocks_of_any_length_give_the_same_bits():
+    """Advancing in 1 ms, 7 ms, SUMO's 100 ms or one long block changes nothing."""
+    sc = scn.load(PAPER, ["simulation.duration_s=2.0"])
+    whole = Simulation(sc, backend="numba").run()
+    sim = Simulation(sc, backend="numba")
+    for n in [1, 7, 100, 3, 250] * 100:
+        sim.advance(n)
+    sim.finish()
+    assert sim.k == sc.n_steps
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(sim.result, name), getattr(whole, name), err_msg=name)
+    pd.testing.assert_frame_equal(sim.result.events(), whole.events())
+
+
+def test_written_files_have_the_same_format(tmp_path):
+    fast, ref = pair("simulation.duration_s=2.0")
+    fast.write(tmp_path / "fast")
+    ref.write(tmp_path / "ref")
+    for name in ("vehicles.csv", "triggers.csv", "events.csv"):
+        f = (tmp_path / "fast" / name).read_text().splitlines()
+        r = (tmp_path / "ref" / name).read_text().splitlines()
+        assert f[0] == r[0] and len(f) == len(r), name
+        if BITWISE:
+            assert f == r, name
+
+
+class _Governor:
+    """A stand-in for supervisor.Supervisor: lags the leader and holds one slot."""
+
+    def __init__(self, n):
+        self.held = np.zeros(n, dtype=bool)
+        self.held[1] = True
+        self.held_rel = np.zeros((n, 2))
+        self.held_rel[1] = (-3.0, 2.0)
+
+    intervening = True
+
+    def adjust(self, t, pos, vel, offsets):
+        lag = 0.3 * t + 0.01 * t * t
+        pos = pos - np.array([lag, 0.0])
+        vel = vel - np.array([0.3 + 0.02 * t, 0.0])
+        return pos, vel, np.where(self.held[:, None], self.held_rel, offsets)
+
+
+def test_governed_reference_equals_numpy():
+    """With a supervisor setting the reference the kernel takes Simulation.reference."""
+    sc = scn.load(PAPER, ["simulation.duration_s=3.0"])
+    runs = []
+    for backend in ("numba", "numpy"):
+        sim = Simulation(sc, backend=backend)
+        sim.supervisor = _Governor(sim.n)
+        runs.append(sim.run())
+    assert_equal_runs(*runs)
+
+
+def test_libm_fallback_stays_within_the_tolerance():
+    """Without NumPy's loops (SUMO_FORMATION_KERNEL_LIBM) the kernel uses the C library's
+    exp and tanh: equal to the last bit per step, within the contract over 10 s."""
+    code = ("import numpy as np; from sumo_formation import kernel, scenario as s;"
+            "from sumo_formation.simulation import Simulation;"
+            f"sc = s.load({str(PAPER)!r}, ['simulation.duration_s=10.0']);"
+            "a = Simulation(sc, backend='numba').run(); b = Simulation(sc, backend='numpy').run();"
+            "assert not kernel.NP_LOOPS;"
+            "assert (a.trigger_counts == b.trigger_counts).all();"
+            "print(np.abs(a.x - b.x).max())")
+    env = {**os.environ, "SUMO_FORMATION_KERNEL_LIBM": "1",
+           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=600, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert float(out.stdout.split()[-1]) <= 1e-6
+
+
+def test_backend_choice():
+    sc = scn.load(PAPER, ["simulation.duration_s=0.1"])
+    assert Simulation(sc).backend == "numba"
+    assert Simulation(sc, backend="numpy")._kernel is None
+    with pytest.raises(ValueError, match="backend"):
+        Simulation(sc, backend="fortran")
+
+
+# -- computing ahead (Kernel.prefetch) ---------------------------------------------------
+
+def test_prefetched_blocks_give_the_same_bits():
+    """advance(n, prefetch=True), as the SUMO listener calls it, equals plain advance."""
+    sc = scn.load(PAPER, ["fleet.copies=60", "simulation.duration_s=2.0"])
+    assert 100 * 240 >= kernel.PREFETCH_MIN_VEHICLE_STEPS
+    plain = Simulation(sc, backend="numba")
+    ahead = Simulation(sc, backend="numba")
+    for sim, pre in ((plain, False), (ahead, True)):
+        while sim.k < sim.n_steps:
+            sim.advance(100, prefetch=pre)
+        sim.finish()
+    assert ahead._kernel._pending is None
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(ahead.result, name), getattr(plain.result, name))
+    np.testing.assert_array_equal(ahead.result.trigger_counts, plain.result.trigger_counts)
+    pd.testing.assert_frame_equal(ahead.result.events(), plain.result.events())
+
+
+def test_a_prefetched_block_is_dropped_when_the_state_was_replaced():
+    sc = scn.load(PAPER, ["fleet.copies=60", "simulation.duration_s=0.5"])
+    sim = Simulation(sc, backend="numba")
+    sim.advance(100, prefetch=True)
+    assert sim._kernel._pending is not None
+    sim.ctrl = sim.ctrl.copy()  # as the listener's supervisor does at t = 0
+    sim.advance(100)
+    ref = Simulation(sc, backend="numba")
+    ref.advance(200)
+    np.testing.assert_array_equal(sim.ps.x, ref.ps.x)
+    assert sim.k == ref.k == 200
+
+
+# -- streamed recording (sumo_formation.recorder) -----------------------------------------
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_streamed_files_equal_the_in_memory_ones(tmp_path, monkeypatch, backend):
+    from sumo_formation import recorder
+
+    monkeypatch.setattr(recorder, "FLUSH_ROWS", 37)  # many small chunks
+    over = ["controller.preset=literal", "controller.sigma2=2.0", "simulation.duration_s=4.0",
+            "fleet.copies=2", "fleet.shift_m=[0.0, 0.0]"]  # onsets, ties in the gap
+    sc = scn.load(PAPER, over)
+    ref = Simulation(sc, backend=backend).run()
+    ref.write(tmp_path / "ref")
+    streamed = Simulation(sc, backend=backend, stream_to=tmp_path / "s").run()
+    assert isinstance(streamed, recorder.StreamedResult)
+    assert streamed.times.shape[0] < sc.n_steps // sc.record_every
+    streamed.write()
+    for name in ("vehicles.csv", "events.csv", "triggers.csv"):
+        assert (tmp_path / "s" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+    assert not list((tmp_path / "s").glob(".*.part"))
+    a = json.loads((tmp_path / "ref" / "summary.json").read_text())
+    b = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert a["metrics"]["barrier_violations"]["onsets_total"] > 0
+    assert a["metrics"] == b["metrics"]
+    assert b["recording"]["rows"] == len(ref.to_frame())
+    pd.testing.assert_frame_equal(streamed.to_frame(), pd.read_csv(tmp_path / "ref" / "vehicles.csv"))
+
+
+def test_streamed_files_hold_complete_lines_while_running(tmp_path, monkeypatch):
+    from sumo_formation import recorder
+
+    monkeypatch.setattr(recorder, "FLUSH_ROWS", 40)
+    sc = scn.load(PAPER, ["simulation.duration_s=2.0"])
+    sim = Simulation(sc, stream_to=tmp_path)
+    sim.advance(1000)
+    part = (tmp_path / ".vehicles.csv.part").read_text()
+    assert part.endswith("\n") and len(part.splitlines()) > 1
+    assert not (tmp_path / "vehicles.csv").exists()  # complete only once written
+    sim.run().write()
+    assert (tmp_path / "vehicles.csv").exists() and (tmp_path / "summary.json").exists()
+
+
+def test_streamed_memory_stays_flat(tmp_path, monkeypatch):
+    """Peak traced memory of a streamed run does not grow with the simulated time."""
+    import tracemalloc
+
+    from sumo_formation import recorder
+
+    monkeypatch.setattr(recorder, "FLUSH_ROWS", 2000)
+    peaks = {}
+    for duration in (3.0, 12.0):
+        sc = scn.load(PAPER, ["fleet.copies=5", f"simulation.duration_s={duration}"])
+        Simulation(sc, stream_to=tmp_path / "warm").run()  # numba's cache, imports
+        tracemalloc.start()
+        sim = Simulation(sc, stream_to=tmp_path / f"d{duration}")
+        sim.run().write()
+        peaks[duration] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    assert peaks[12.0] < 1.25 * peaks[3.0], peaks
