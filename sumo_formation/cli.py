@@ -162,6 +162,12 @@ def _cmd_run(args) -> int:
             return EXIT_USAGE
         clear_outputs(out)
     created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"sumo-formation: error: --out {out}: cannot create: {exc.strerror or exc}",
+              file=sys.stderr)
+        return EXIT_USAGE
     bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
     try:
         if sc.cosim:

@@ -101,21 +101,28 @@ class CoSimResult:
         lead = self.leader
         if lead is None or not len(lead):
             return []
+        from .simulation import Leader
+
+        leader = Leader.from_scenario(sc)
         lag = np.interp(times, lead.time_s.to_numpy(), lead.lag_m.to_numpy())
         starts = [f.t_s for f in sc.formation]
         out = []
         for p, t0 in enumerate(starts):
             t1 = starts[p + 1] if p + 1 < len(starts) else np.inf
-            sel = (times >= t0) & (times < t1) if np.isfinite(t1) else times >= t0
-            nominal = np.array(sc.formation[p].offsets_m)
-            pos, _ = zip(*(Simulation_leader_at(sc, t) for t in times[sel]))
-            slot = np.array(pos)[:, None, :] - np.stack([lag[sel], np.zeros(sel.sum())], 1)[:, None, :] + nominal[None]
-            err = np.abs(run.x[:m][sel] - slot).max(axis=(1, 2))
+            sel = np.flatnonzero((times >= t0) & (times < t1))
+            entry = {"phase_start_s": t0, "band_m": band, "completed_after_s": None}
+            out.append(entry)
+            if sel.size == 0:  # the run ended before this phase
+                continue
+            pos = np.array([leader.at(t)[0] for t in times[sel]])  # (k, 2)
+            pos[:, 0] -= lag[sel]
+            slot = pos[:, None, :] + np.array(sc.formation[p].offsets_m)[None]
+            err = np.abs(run.x[sel] - slot).max(axis=(1, 2))
             bad = np.flatnonzero(err > band)
-            t_sel = times[sel]
-            done = (0.0 if bad.size == 0 else None if bad[-1] == t_sel.size - 1
-                    else round(float(t_sel[bad[-1] + 1] - t0), 9))
-            out.append({"phase_start_s": t0, "band_m": band, "completed_after_s": done})
+            if bad.size == 0:
+                entry["completed_after_s"] = 0.0
+            elif bad[-1] < sel.size - 1:
+                entry["completed_after_s"] = round(float(times[sel][bad[-1] + 1] - t0), 9)
         return out
 
     def write(self, out_dir: str | Path) -> Path:
@@ -133,17 +140,6 @@ class CoSimResult:
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False,
                                                   default=_json_default) + "\n"))
         return out
-
-
-def Simulation_leader_at(sc: Scenario, t: float):
-    """The nominal leader of a scenario at time t (position, velocity)."""
-    from .simulation import Leader
-
-    cache = _LEADERS.setdefault(id(sc), Leader.from_scenario(sc))
-    return cache.at(t)
-
-
-_LEADERS: dict = {}
 
 
 def _min_or_none(series: pd.Series) -> float | None:
@@ -211,7 +207,14 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     """
     from .sumo.listener import FormationListener
 
+    from .road import RoadFrame
+    from .sumo.listener import check_on_road
+
     start = time.perf_counter()
+    road = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,
+                              sc.road.start_m)
+    x0 = np.array([v.position_m for v in sc.expanded().vehicles], dtype=float)
+    check_on_road(sc, x0, road, sc.metrics.footprint_m[0])
     sumo_dir = Path(out_dir) / "sumo"
     sumo_dir.mkdir(parents=True, exist_ok=True)
     routes, adds, layout = write_inputs(sc, sumo_dir)
@@ -230,7 +233,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
                 sess.step()
                 if progress is not None and k % 50 == 0:
                     progress(k / total)
-            listener = FormationListener(sc, sess.conn)
+            listener = FormationListener(sc, sess.conn, road)
             listener.attach()
             sess.conn.addStepListener(listener)
             for k in range(n_run):
@@ -247,7 +250,12 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
                 raise
             status = "failed"
             message = f"{exc} (at t = {listener.sim.k * sc.dt_s:.3f} s)"
-        if status == "finished" and listener.active:  # pragma: no cover
+        finally:
+            if listener is not None and listener.registered:
+                listener.active = False  # libsumo's step listeners are process-global
+                with contextlib.suppress(Exception):
+                    sess.conn.removeStepListener(listener.getID())
+        if status == "finished" and listener.sim.status != "finished":  # pragma: no cover
             status, message = "failed", "the formation did not finish in the scheduled steps"
     if status != "finished":
         listener.sim.status = status

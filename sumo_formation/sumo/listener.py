@@ -112,6 +112,7 @@ class FormationListener(StepListener):
                                                sc.road.reference_lane, sc.road.start_m)
         self.ids = self.sim.ids
         self.length_m, self.width_m = sc.metrics.footprint_m
+        check_on_road(scenario, self.sim.ps.x + self.sim.origin, self.road, self.length_m)
         self.actuator = FormationActuator(conn, self.ids, type_id, route_id)
         delta = float(conn.simulation.getDeltaT())
         self.step_length_s = delta
@@ -130,6 +131,8 @@ class FormationListener(StepListener):
         self.sumo_steps = 0
         self._spacing: list[tuple] = []
         self.supervisor: Supervisor | None = None
+        self._ID = None  # set by addStepListener
+        self.registered = False
         self.lost: list[str] = []
 
     # ------------------------------------------------------------------ geometry
@@ -257,8 +260,20 @@ class FormationListener(StepListener):
         sup.courtesy.clear()
 
     def _check_present(self) -> list[str]:
-        arrived = set(self.conn.simulation.getArrivedIDList())
-        return [v for v in self.ids if v in arrived]
+        """Formation vehicles SUMO took out in the last step (arrived, i.e. removed after
+        a collision, or starting a teleport); one or two SUMO calls."""
+        sim = self.conn.simulation
+        gone = set(sim.getArrivedIDList()) | set(sim.getStartingTeleportIDList())
+        return [v for v in self.ids if v in gone]
+
+    def setID(self, ID) -> None:
+        """Called by ``addStepListener``."""
+        super().setID(ID)
+        self.registered = True
+
+    def cleanUp(self) -> None:
+        """Called by ``removeStepListener`` (also when :meth:`step` returned False)."""
+        self.registered = False
 
     @property
     def result(self):
@@ -348,6 +363,25 @@ class FormationListener(StepListener):
         (gap / closing speed, NaN when not closing), and every other
         formation vehicle ('formation': footprint gap, negative when overlapping)."""
         return pd.DataFrame(self._spacing, columns=SPACING_COLUMNS)
+
+
+def check_on_road(sc: Scenario, x: np.ndarray, road: RoadFrame, length_m: float) -> None:
+    """Every formation vehicle must start on the route (SUMO crashes on a vehicle moved
+    far off its network); raises ScenarioError naming the key that put it off."""
+    from ..errors import ScenarioError
+
+    s = x[:, 0]
+    lo, hi = road.s_min + length_m, road.s_max
+    bad = np.flatnonzero((s < lo) | (s > hi) | (np.abs(x[:, 1]) > 20.0))
+    if bad.size == 0:
+        return
+    i = int(bad[0])
+    n_base = len(sc.vehicles)
+    key = "fleet.copies" if i >= n_base else f"vehicles.{i}.position_m"
+    raise ScenarioError(sc.source, key, f"vehicle {i} starts at route position "
+                        f"{s[i] + sc.road.start_m:.1f} m, lateral {x[i, 1]:.1f} m: off the "
+                        f"route's {road.s_min + sc.road.start_m:.0f}..{road.s_max + sc.road.start_m:.0f} m "
+                        "(see road.start_m and fleet.shift_m)")
 
 
 def _ttc(gap: float, closing: float) -> float:

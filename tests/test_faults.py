@@ -1,0 +1,144 @@
+"""Faults during a run: each ends with summary.json saying failed or interrupted, why and
+when, every CSV complete up to its last sample, and a non-zero exit code."""
+
+from __future__ import annotations
+
+import errno
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from conftest import PAPER, ROOT
+from sumo_formation import cli, load, results
+from sumo_formation.cosim import run_cosim
+from sumo_formation.sumo import SumoStepError
+from sumo_formation.sumo import actuator as act
+from sumo_formation.sumo import listener as lis
+
+COSIM = ROOT / "scenarios" / "paper.toml"
+SHORT = ["sumo.warmup_s=10.0", "simulation.duration_s=20.0"]
+
+
+def assert_complete(out, status, words):
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == status
+    for w in words:
+        assert w in summary["message"], summary["message"]
+    veh = pd.read_csv(out / "vehicles.csv")
+    assert not veh.isna().any().any()  # no half line, no unrecorded sample
+    assert len(veh) % 4 == 0
+    return summary, veh
+
+
+@pytest.mark.sumo
+def test_sumo_removes_a_formation_vehicle(tmp_path, monkeypatch):
+    original = lis.FormationListener.step
+
+    def step(self, t=0):
+        if self.sumo_steps == 50:
+            self.conn.vehicle.remove("AV3")  # as SUMO would after a teleport or a collision
+        return original(self, t)
+
+    monkeypatch.setattr(lis.FormationListener, "step", step)
+    res = run_cosim(load(COSIM, SHORT), tmp_path)
+    res.write(tmp_path)
+    summary, veh = assert_complete(tmp_path, "failed", ["AV3", "removed", "t = 5.0"])
+    assert veh.time_s.max() == pytest.approx(5.0, abs=0.011)
+
+
+@pytest.mark.sumo
+def test_move_to_xy_failure(tmp_path, monkeypatch):
+    original = act.FormationActuator.place
+    calls = {"n": 0}
+
+    def place(self, *a):
+        calls["n"] += 1
+        if calls["n"] == 30:
+            raise SumoStepError("SUMO moveToXY('AV1',) failed: simulated")
+        return original(self, *a)
+
+    monkeypatch.setattr(act.FormationActuator, "place", place)
+    res = run_cosim(load(COSIM, SHORT), tmp_path)
+    res.write(tmp_path)
+    assert_complete(tmp_path, "failed", ["moveToXY", "simulated", "t = 3.0"])
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_interrupted_run_keeps_its_outputs(tmp_path, sig):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sumo_formation.cli", "run", str(COSIM),
+                             "--out", str(out), "--set", "sumo.warmup_s=10.0",
+                             # 1 ms SUMO steps: a run of about a minute to interrupt
+                             "--set", "sumo.step_length_s=0.001"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    summary, veh = assert_complete(out, "interrupted", ["interrupted at t ="])
+    assert 0 < veh.time_s.max() < 50.0
+
+
+def test_disk_full_leaves_no_half_file(tmp_path, monkeypatch, capsys):
+    original = results.atomic_write
+
+    def full(path, write):
+        if path.name == "vehicles.csv":
+            with open(path.parent / f".{path.name}.tmp", "w") as f:  # partially written
+                f.write("time_s,vehicle\n0.0,AV")
+            (path.parent / f".{path.name}.tmp").unlink()
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return original(path, write)
+
+    monkeypatch.setattr(results, "atomic_write", full)
+    out = tmp_path / "out"
+    code = cli.main(["run", str(PAPER), "--out", str(out), "--quiet",
+                     "--set", "simulation.duration_s=1.0"])
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0]
+    assert not (out / "vehicles.csv").exists()
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_output_folder_that_cannot_be_created(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code = cli.main(["run", str(PAPER), "--out", str(blocker / "sub"), "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot create" in err[0]
+
+
+def test_non_empty_output_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "vehicles.csv").write_text("an earlier run\n")
+    assert cli.main(["run", str(PAPER), "--out", str(out), "--quiet",
+                     "--set", "simulation.duration_s=0.5"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert (out / "vehicles.csv").read_text() == "an earlier run\n"  # untouched
+    assert cli.main(["run", str(PAPER), "--out", str(out), "--quiet", "--overwrite",
+                     "--set", "simulation.duration_s=0.5"]) == 0
+    assert pd.read_csv(out / "vehicles.csv").time_s.max() == 0.5
+
+
+@pytest.mark.sumo
+def test_same_scenario_and_seed_give_byte_identical_csv(tmp_path):
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        assert cli.main(["run", str(COSIM), "--out", str(out), "--quiet"] +
+                        sum((["--set", s] for s in SHORT), [])) == 0
+        outs.append(out)
+    names = sorted(p.name for p in outs[0].glob("*.csv"))
+    assert len(names) >= 10
+    for name in names:
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
