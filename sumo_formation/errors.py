@@ -23,3 +23,8 @@ class ScenarioError(FormationError):
     def __init__(self, file: str, key: str, problem: str):
         self.file, self.key, self.problem = str(file), key, problem
         super().__init__(f"{self.file}: {key}: {problem}")
+
+
+class RunFailed(FormationError):
+    """The run cannot go on: a non-finite state, or a barrier violation under
+    ``simulation.on_barrier = "stop"``. The run ends with status ``failed``."""

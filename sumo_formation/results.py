@@ -272,7 +272,7 @@ class RunResult:
             "steps": self.steps,
             "simulated_time_s": round(self.steps * self.dt, 9),
             "wall_time_s": round(self.wall_time_s, 3),
-            "metrics": self.metrics() if self.n_recorded else {},
+            "metrics": _jsonable(self.metrics()) if self.n_recorded else {},
             "versions": versions(),
             "scenario": _jsonable(self.scenario.to_dict()),
         }
@@ -352,6 +352,8 @@ def _jsonable(obj: Any) -> Any:
         return {k: _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
     if isinstance(obj, float) and not math.isfinite(obj):
         return str(obj)  # "inf": JSON has no infinity
     return obj

@@ -197,6 +197,8 @@ class Scenario:
     detectors: DetectorConfig | None = None
     insertion: InsertionConfig | None = None
     supervisor: "SupervisorConfig | None" = None
+    on_nonfinite: str = "stop"  # a non-finite plant state: 'stop' (failed) or 'continue'
+    on_barrier: str = "record"  # |z2| >= sigma2: 'record' and go on, or 'stop' (failed)
 
     @property
     def cosim(self) -> bool:
@@ -517,6 +519,8 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     duration = sim.number("duration_s", check=_positive)
     rec = sim.number("record_interval_s", 0.01, check=_positive)
     seed = sim.integer("seed", 0, minimum=0)
+    on_nonfinite = sim.text("on_nonfinite", "stop", choices=("stop", "continue"))
+    on_barrier = sim.text("on_barrier", "record", choices=("record", "stop"))
     sim.done()
     if not _multiple(duration, dt):
         raise sim.fail("duration_s", f"must be a multiple of simulation.dt_s = {dt}, got {duration}")
@@ -548,7 +552,7 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     top.done()
     return Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
                     formation, controller, trigger, plant, metrics, fleet, road, sumo,
-                    traffic, detectors, insertion, supervisor)
+                    traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier)
 
 
 def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:

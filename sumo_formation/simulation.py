@@ -18,6 +18,7 @@ import numpy as np
 from . import controller as ctl
 from . import kernel
 from . import plant as plt_
+from .errors import RunFailed
 from .results import RunResult
 from .scenario import Scenario
 from .trigger import TriggerThresholds, trigger_mask
@@ -238,12 +239,34 @@ class Simulation:
         n_steps = max(min(int(n_steps), self.n_steps - self.k), 0)
         if self._kernel is not None:
             self._kernel.advance(self, n_steps)
+            self.check()
             if prefetch:
                 self._kernel.prefetch(self, min(n_steps, self.n_steps - self.k))
         else:
             for _ in range(n_steps):
                 self.step()
+            self.check()
         return n_steps
+
+    def check(self) -> None:
+        """Apply the scenario's fault settings to the state reached: a non-finite plant or
+        controller state stops the run (``simulation.on_nonfinite``), a barrier violation stops it
+        under ``simulation.on_barrier = "stop"``; both raise :class:`RunFailed`."""
+        sc = self.scenario
+        if sc.on_nonfinite == "stop":
+            st = self.ctrl
+            bad = np.zeros(self.n, dtype=bool)
+            for arr in (self.ps.x, self.ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
+                        st.eta2, st.h_hat, st.u, st.w_hat):
+                bad |= ~np.isfinite(arr.reshape(self.n, -1)).all(axis=1)
+            if bad.any():
+                names = [self.ids[i] for i in np.flatnonzero(bad)[:5]]
+                raise RunFailed(f"non-finite state of {', '.join(names)} at t = "
+                                f"{self.k * self.dt:.3f} s")
+        if sc.on_barrier == "stop" and self.result.barrier_counts.any():
+            i, j = np.argwhere(self.result.barrier_counts)[0]
+            raise RunFailed(f"barrier violated (abs z2 >= sigma2) by {self.ids[i]} on axis "
+                            f"{'xy'[j]} by t = {self.k * self.dt:.3f} s")
 
     def finish(self) -> None:
         """Record the final state at t = duration (the law evaluated, the command held)."""
@@ -278,7 +301,7 @@ class Simulation:
         except KeyboardInterrupt:
             self.status = "interrupted"
             self.result.message = f"interrupted at t = {self.k * self.dt:.3f} s"
-        except FloatingPointError as exc:  # pragma: no cover - numpy errstate is not raised by default
+        except RunFailed as exc:
             self.status = "failed"
             self.result.message = str(exc)
         self.result.finalize(self.status, self.k, time.perf_counter() - start)

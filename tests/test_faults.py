@@ -24,13 +24,14 @@ COSIM = ROOT / "scenarios" / "paper.toml"
 SHORT = ["sumo.warmup_s=10.0", "simulation.duration_s=20.0"]
 
 
-def assert_complete(out, status, words):
+def assert_complete(out, status, words, finite=True):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == status
     for w in words:
         assert w in summary["message"], summary["message"]
     veh = pd.read_csv(out / "vehicles.csv")
-    assert not veh.isna().any().any()  # no half line, no unrecorded sample
+    cols = veh.columns if finite else ["time_s", "vehicle", "x_m", "y_m"]
+    assert not veh[cols].isna().any().any()  # no half line, no unrecorded sample
     assert len(veh) % 4 == 0
     return summary, veh
 
@@ -142,3 +143,31 @@ def test_same_scenario_and_seed_give_byte_identical_csv(tmp_path):
     assert len(names) >= 10
     for name in names:
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
+def test_non_finite_state_stops_the_run(tmp_path):
+    out = tmp_path / "out"
+    # an absurd adaptation gain makes the RBF weights overflow within a second
+    code = cli.main(["run", str(PAPER), "--out", str(out), "--quiet",
+                     "--set", "controller.s=1e300", "--set", "simulation.duration_s=5.0"])
+    assert code == 1
+    # the law itself went non-finite first: its columns say so, the rest is complete
+    summary, veh = assert_complete(out, "failed", ["non-finite state", "at t ="], finite=False)
+    assert veh.time_s.max() < 5.0
+    # the setting 'continue' records it and goes on
+    out2 = tmp_path / "out2"
+    assert cli.main(["run", str(PAPER), "--out", str(out2), "--quiet",
+                     "--set", "controller.s=1e300", "--set", "simulation.duration_s=5.0",
+                     "--set", "simulation.on_nonfinite=\"continue\""]) == 0
+
+
+def test_barrier_violation_record_or_stop(tmp_path):
+    sets = ["--set", "controller.sigma2=0.5", "--set", "simulation.duration_s=5.0"]
+    out = tmp_path / "rec"
+    assert cli.main(["run", str(PAPER), "--out", str(out), "--quiet"] + sets) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["metrics"]["barrier_violations"]["steps"] > 0
+    out2 = tmp_path / "stop"
+    assert cli.main(["run", str(PAPER), "--out", str(out2), "--quiet", "--set",
+                     "simulation.on_barrier=\"stop\""] + sets) == 1
+    assert_complete(out2, "failed", ["barrier violated"])
