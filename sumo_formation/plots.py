@@ -16,6 +16,20 @@
 ``formation.gif``      top-down animation, only with ``animation=True`` (cf. Fig. 3)
 =====================  ==================================================================
 
+A SUMO run (its folder has ``flow.csv``) adds, from ``flow.csv``, ``spacing.csv``,
+``conflicts.csv``, ``collisions.csv``, ``supervisor.csv``, ``leader.csv`` and
+``sumo/fcd.xml`` (parsed once, :func:`fcd_road`):
+
+=====================  ==================================================================
+``flow.png``           flow and speed at the detector stations over time
+``spacetime.png``      space-time diagram of the traffic with the formation over it
+``ttc.png``            distribution of the time to collision (SSM and footprint)
+``supervisor.png``     nominal and governed leader, the supervisor's interventions
+=====================  ==================================================================
+
+and its snapshots and animation draw SUMO's traffic in grey, every vehicle with its
+position at the front bumper (SUMO's reference point).
+
 Figure numbers are those of the paper's LaTeX source, counted in caption order.
 
 Reading the plotted data back
@@ -34,7 +48,11 @@ label ``"<who> <quantity>"``:
 - ``"leader vx_mps"``, ``"leader vy_mps"``: the leader's velocity from
   ``summary.json`` ``scenario.leader``;
 - guides: ``"+q*"``, ``"-q*"`` (at +-``scenario.plant.saturation_mps2``),
-  ``"safe_distance_m"``.
+  ``"safe_distance_m"``, ``"ssm_ttc_s"``;
+- SUMO runs: ``"station 1 flow_vph"`` (:func:`station_aggregates` against the interval
+  middle), ``"AV1 x_m"`` in the space-time diagram (from ``fcd.xml``, equal to
+  ``vehicles.csv`` within 0.1 mm), ``"footprint vs background ttc_s"`` (an ECDF,
+  :func:`ttc_samples`), ``"leader lag_m"``.
 
 :func:`plotted_lines` lists them. Legends are drawn from proxy artists, so ``ax.lines``
 holds only the data and the guides.
@@ -89,12 +107,16 @@ class RunData:
         ``vehicles.csv``, ``triggers.csv``, ``events.csv``.
     summary : dict
         ``summary.json``.
+    run_dir : Path or None
+        The folder it was read from (None for a run in memory); a SUMO run's other files
+        (:class:`SumoData`) are read from there.
     """
 
     vehicles: pd.DataFrame
     triggers: pd.DataFrame
     events: pd.DataFrame
     summary: dict
+    run_dir: Path | None = None
 
     @classmethod
     def read(cls, run_dir: str | Path) -> "RunData":
@@ -106,7 +128,7 @@ class RunData:
             raise FileNotFoundError(f"{d}: not a run folder (missing {', '.join(missing)})")
         return cls(pd.read_csv(d / "vehicles.csv"), pd.read_csv(d / "triggers.csv"),
                    pd.read_csv(d / "events.csv"),
-                   json.loads((d / "summary.json").read_text(encoding="utf-8")))
+                   json.loads((d / "summary.json").read_text(encoding="utf-8")), d)
 
     @classmethod
     def from_result(cls, result: "RunResult") -> "RunData":
@@ -132,6 +154,17 @@ class RunData:
         """Vehicle length and width [m]."""
         length, width = self.scenario["metrics"]["footprint_m"]
         return float(length), float(width)
+
+    @property
+    def is_sumo(self) -> bool:
+        """A run in SUMO (its scenario has a ``[road]``; ``summary.json`` has ``sumo``)."""
+        return bool(self.scenario.get("road")) and "sumo" in self.summary
+
+    @property
+    def anchor(self) -> str:
+        """Where a vehicle's position sits on its footprint: ``"front"`` (the front-bumper
+        centre, SUMO's reference point, in a SUMO run) or ``"centre"`` (standalone)."""
+        return "front" if self.is_sumo else "centre"
 
 
 def _data(run: "str | Path | RunData") -> RunData:
@@ -563,8 +596,10 @@ def save_figure(fig: "Figure", path: str | Path, dpi: int = DPI) -> Path:
 
 
 def figures(run: "str | Path | RunData", vehicles: Sequence[str] | None = None,
-            safe_distance_m: float = 0.0) -> dict[str, "Figure"]:
-    """The figures of a run, by name (:data:`FIGURES`), without writing them."""
+            safe_distance_m: float = 0.0, background: pd.DataFrame | None = None
+            ) -> dict[str, "Figure"]:
+    """The figures of a run, by name (:data:`FIGURES`), without writing them;
+    ``background``: vehicles drawn in grey in the snapshots (a SUMO run's traffic)."""
     d = _data(run)
     ids = _select(d.ids, vehicles)
     s = d.summary
@@ -574,7 +609,8 @@ def figures(run: "str | Path | RunData", vehicles: Sequence[str] | None = None,
         "inputs": inputs_figure(d.vehicles, d.q_star, s, ids),
         "trigger_intervals": trigger_intervals_figure(d.events, ids, s),
         "distances": distances_figure(d.vehicles, d.footprint, safe_distance_m, s, ids),
-        "snapshots": snapshots_figure(d.vehicles, d.footprint, ids=ids),
+        "snapshots": snapshots_figure(d.vehicles, d.footprint, ids=ids, anchor=d.anchor,
+                                      background=background),
     }
 
 
@@ -585,16 +621,27 @@ def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, *,
     """Write the run's figures (PNG), the trigger table (Markdown and CSV) and, with
     ``animation``, ``formation.gif`` into ``out_dir`` (default ``run_dir/figures``).
 
+    A SUMO run (:func:`is_sumo_run`) adds ``flow.png``, ``spacetime.png``, ``ttc.png`` and,
+    with the supervisor, ``supervisor.png`` (:func:`sumo_figures`); its animation draws
+    SUMO's traffic in grey. ``sumo/fcd.xml`` is parsed once for both.
+
     Returns the written paths.
     """
     d = RunData.read(run_dir)
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
     out.mkdir(parents=True, exist_ok=True)
+    fcd = background = None
+    if d.is_sumo and is_sumo_run(run_dir):
+        fcd = fcd_road(run_dir, d.summary, d.ids)
+        background = fcd[~fcd.formation]
     written = [save_figure(fig, out / f"{name}.png", dpi)
-               for name, fig in figures(d, vehicles, safe_distance_m).items()]
+               for name, fig in figures(d, vehicles, safe_distance_m, background).items()]
     written += write_trigger_table(trigger_table(d, comparison_dir), out)
+    if fcd is not None:
+        written += [save_figure(fig, out / f"{name}.png", dpi)
+                    for name, fig in sumo_figures(d, vehicles, fcd).items()]
     if animation:
-        animate(d, out / "formation.gif")
+        animate(d, out / "formation.gif", background=background)
         written.append(out / "formation.gif")
     return written
 
@@ -608,11 +655,17 @@ def frame_times(duration_s: float, every_s: float) -> np.ndarray:
     return np.arange(n) * every_s
 
 
-def _boxes(x: np.ndarray, y: np.ndarray, length: float, width: float) -> np.ndarray:
-    """Corners of road-aligned rectangles centred on (x, y), shape (n, 4, 2) [m]."""
-    hx, hy = length / 2, width / 2
-    cx = np.array([-hx, hx, hx, -hx])
-    cy = np.array([-hy, -hy, hy, hy])
+def _boxes(x: np.ndarray, y: np.ndarray, length, width, anchor: str = "centre") -> np.ndarray:
+    """Corners of road-aligned rectangles, shape (n, 4, 2) [m]: centred on (x, y)
+    (``anchor="centre"``) or with (x, y) the centre of the front edge (``"front"``, SUMO's
+    front bumper). ``length`` and ``width`` are scalars or one per vehicle."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    n = x.size
+    length = np.broadcast_to(np.asarray(length, dtype=float), (n,))[:, None]
+    hy = np.broadcast_to(np.asarray(width, dtype=float), (n,))[:, None] / 2
+    lo, hi = (-length, 0.0 * length) if anchor == "front" else (-length / 2, length / 2)
+    cx = np.concatenate([lo, hi, hi, lo], axis=1)
+    cy = np.concatenate([-hy, -hy, hy, hy], axis=1)
     return np.stack([x[:, None] + cx, y[:, None] + cy], axis=-1)
 
 
@@ -642,14 +695,15 @@ def _auto_window(x: np.ndarray) -> float:
 class _RoadView:
     """The paper's four-lane road on one Axes, with the formation's vehicles (filled,
     ``gid`` "vehicles"), their reference slots (dashed outlines, "references") and
-    background vehicles (grey, "background") as PolyCollections updated in place."""
+    background vehicles (grey, "background") as PolyCollections updated in place.
+    ``anchor``: where a position sits on its footprint (:func:`_boxes`)."""
 
     def __init__(self, ax, ids: Sequence[str], x_range: tuple[float, float], window_m: float,
                  footprint: tuple[float, float], bg_footprint: tuple[float, float],
-                 fontsize: float = 7):
+                 fontsize: float = 7, anchor: str = "centre"):
         from matplotlib.collections import LineCollection, PolyCollection
 
-        self.ax, self.window_m = ax, window_m
+        self.ax, self.window_m, self.anchor = ax, window_m, anchor
         self.footprint, self.bg_footprint = footprint, bg_footprint
         col = _colours(ids)
         top, bottom = max(LANE_LINES_M), min(LANE_LINES_M)
@@ -678,30 +732,68 @@ class _RoadView:
         ax.set_yticks(LANE_CENTRES_M)
         ax.tick_params(labelsize=fontsize)
 
-    def show(self, x, y, rx, ry, bg: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+    def show(self, x, y, rx, ry, bg: tuple[np.ndarray, ...] | None = None) -> None:
+        """Draw one instant; ``bg``: (x, y) of the background vehicles, optionally with
+        their lengths and widths (else ``bg_footprint``)."""
         length, width = self.footprint
-        centre = float(np.nanmean(x))
+        centre = float(np.nanmean(x)) - (length / 2 if self.anchor == "front" else 0.0)
         self.ax.set_xlim(centre - self.window_m / 2, centre + self.window_m / 2)
-        self.avs.set_verts(_boxes(x, y, length, width))
-        self.refs.set_verts(_boxes(rx, ry, length, width))
-        self.bg.set_verts(_boxes(bg[0], bg[1], *self.bg_footprint) if bg is not None else [])
+        self.avs.set_verts(_boxes(x, y, length, width, self.anchor))
+        self.refs.set_verts(_boxes(rx, ry, length, width, self.anchor))
+        if bg is not None:
+            size = bg[2:4] if len(bg) >= 4 else self.bg_footprint
+            self.bg.set_verts(_boxes(bg[0], bg[1], *size, self.anchor))
+        else:
+            self.bg.set_verts([])
+        shift = -length / 2 if self.anchor == "front" else 0.0
         for lab, xi, yi in zip(self.labels, x, y):
-            lab.set_position((xi, yi + width / 2 + 0.2))
+            lab.set_position((xi + shift, yi + width / 2 + 0.2))
 
 
 def _road_height_m() -> float:
     return max(LANE_LINES_M) - min(LANE_LINES_M) + 4.0
 
 
+class _Background:
+    """Background vehicles (columns time_s, x_m, y_m, optionally length_m, width_m) by
+    sample time: :meth:`at` gives those of the sample nearest to ``t`` within ``tol``."""
+
+    def __init__(self, background: pd.DataFrame | None, every_s: float = 0.0):
+        self.groups: dict[float, tuple[np.ndarray, ...]] = {}
+        if background is not None and len(background):
+            sized = {"length_m", "width_m"} <= set(background.columns)
+            self.groups = {float(t): (g.x_m.to_numpy(float), g.y_m.to_numpy(float))
+                           + ((g.length_m.to_numpy(float), g.width_m.to_numpy(float))
+                              if sized else ())
+                           for t, g in background.groupby("time_s")}
+        self.times = np.array(sorted(self.groups))
+        step = float(np.min(np.diff(self.times))) if self.times.size > 1 else 0.0
+        self.tol = max(every_s, step) / 2
+
+    def __bool__(self) -> bool:
+        return bool(self.groups)
+
+    def at(self, t: float) -> tuple[np.ndarray, ...] | None:
+        if not self.times.size:
+            return None
+        j = int(_nearest(self.times, np.array([t]))[0])
+        return self.groups[float(self.times[j])] if abs(self.times[j] - t) <= self.tol + 1e-9 \
+            else None
+
+
 def snapshots_figure(vehicles: pd.DataFrame, footprint: tuple[float, float],
                      times: Sequence[float] | None = None, ids: Sequence[str] | None = None,
-                     window_m: float | None = None) -> "Figure":
+                     window_m: float | None = None, anchor: str = "centre",
+                     background: pd.DataFrame | None = None) -> "Figure":
     """Top-down views of the formation at a few times (two columns, in reading order),
     like the stills of the paper's Fig. 3 (its 3D video): vehicles filled, their
     reference slots dashed, each view centred on the formation's mean x.
 
     ``times`` default: six, evenly from 0 to the last sample (0, 10, ..., 50 s for the
-    paper). Each view shows the sample nearest to its time.
+    paper). Each view shows the sample nearest to its time. ``anchor``: ``"centre"`` (the
+    position is the footprint's centre) or ``"front"`` (its front-bumper centre, as in a
+    SUMO run; :attr:`RunData.anchor`). ``background``: other vehicles drawn in grey, as
+    :func:`animate` takes them (a SUMO run's traffic, :func:`fcd_road`).
     """
     ids = _select(list(pd.unique(vehicles.vehicle)), ids)
     t_all, tr = _tracks(vehicles, ids)
@@ -717,37 +809,50 @@ def snapshots_figure(vehicles: pd.DataFrame, footprint: tuple[float, float],
     for ax in axs[len(idx):]:
         ax.set_visible(False)
     rng = (float(np.nanmin(tr["x_m"])), float(np.nanmax(tr["x_m"])))
+    bg = _Background(background)
     for ax, k in zip(axs, idx):
-        view = _RoadView(ax, ids, rng, window_m, footprint, footprint)
-        view.show(tr["x_m"][k], tr["y_m"][k], tr["ref_x_m"][k], tr["ref_y_m"][k])
+        view = _RoadView(ax, ids, rng, window_m, footprint, footprint, anchor=anchor)
+        view.show(tr["x_m"][k], tr["y_m"][k], tr["ref_x_m"][k], tr["ref_y_m"][k],
+                  bg.at(float(t_all[k])))
         ax.set_aspect("equal")
         ax.set_title(f"t = {t_all[k]:g} s", fontsize=9, loc="left", pad=2)
         ax.set_ylabel("y [m]", fontsize=8)
         ax.set_xlabel("x [m]", fontsize=8, labelpad=1)
     fig.suptitle("The formation from above (cf. paper Fig. 3): filled vehicle, dashed "
-                 "its reference slot", fontsize=10)
+                 "its reference slot" + (", grey: SUMO traffic" if bg else ""), fontsize=10)
     return fig
 
 
 def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 10,
             every_s: float = 0.1, background: pd.DataFrame | None = None,
             window_m: float | None = None, dpi: int = 80,
-            background_footprint: tuple[float, float] | None = None) -> int:
+            background_footprint: tuple[float, float] | None = None,
+            sumo_background: bool = True, start_s: float | None = None,
+            end_s: float | None = None) -> int:
     """Top-down GIF of the formation on the paper's four-lane road (cf. the paper's Fig. 3).
 
     Each frame shows the recorded sample nearest to ``k * every_s``: the vehicles as
     filled footprint rectangles (``metrics.footprint_m``) in their figure colours, their
     reference slots as dashed outlines, ``background`` vehicles (columns time_s, vehicle,
-    x_m, y_m, paper frame; e.g. SUMO traffic) in grey, each at its sample nearest in time
-    (within ``every_s / 2``, else not drawn), and the time. The view follows the
+    x_m, y_m, paper frame, optionally length_m and width_m; e.g. SUMO traffic) in grey,
+    each at its sample nearest in time (within half the larger of ``every_s`` and the
+    background's sampling step, else not drawn), and the time. The view follows the
     formation's mean x over ``window_m`` (default: the formation's largest x spread plus
     25 m, at least 50 m). Frames are rendered with Agg and written with Pillow, each
     quantized to 64 colours as it is drawn (Pillow's GIF writer; matplotlib's
     PillowWriter would hold every frame as full RGBA).
 
+    For a SUMO run read from its folder, ``background=None`` and ``sumo_background``
+    draw SUMO's traffic from ``sumo/fcd.xml`` (:func:`fcd_road`, every vehicle but the
+    formation, at its own length and width), and the vehicles are drawn with their
+    position at the front bumper (:attr:`RunData.anchor`); the clock shows SUMO's time
+    beside the paper's t.
+
+    ``start_s``, ``end_s``: only that part of the run (default: all of it).
+
     Returns the number of frames, ``floor(T / every_s) + 1`` with T the last recorded
-    time (:func:`frame_times`); every frame differs (the time label changes), so the
-    GIF holds exactly that many.
+    time (:func:`frame_times`), or ``floor((end_s - start_s) / every_s) + 1``; every frame
+    differs (the time label changes), so the GIF holds exactly that many.
     """
     from PIL import Image
 
@@ -757,12 +862,20 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
     step = float(np.min(np.diff(times))) if times.size > 1 else 1.0
     if every_s < step - 1e-9:
         raise ValueError(f"every_s = {every_s:g} s is finer than the recorded samples ({step:g} s)")
-    idx = _nearest(times, frame_times(float(times[-1]), every_s))
-    bg_groups: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-    if background is not None and len(background):
-        bg_groups = {float(t): (g.x_m.to_numpy(float), g.y_m.to_numpy(float))
-                     for t, g in background.groupby("time_s")}
-    bg_times = np.array(sorted(bg_groups))
+    first = float(times[0]) if start_s is None else max(float(start_s), float(times[0]))
+    last = float(times[-1]) if end_s is None else min(float(end_s), float(times[-1]))
+    if last < first:
+        raise ValueError(f"empty time span {start_s}..{end_s} s")
+    idx = _nearest(times, first + frame_times(last - first, every_s))
+    t0 = None
+    if d.is_sumo:
+        t0 = float(d.summary["sumo"]["sumo_start_s"])
+        if background is None and sumo_background and d.run_dir is not None \
+                and (d.run_dir / "sumo" / "fcd.xml").is_file():
+            fcd = fcd_road(d.run_dir, d.summary, d.ids)
+            background = fcd[~fcd.formation & (fcd.time_s >= times[0] - 1e-9)
+                             & (fcd.time_s <= times[-1] + 1e-9)]
+    bg = _Background(background, every_s)
 
     window_m = window_m or _auto_window(tr["x_m"])
     # margins in inches around an axes box with the road's aspect, 1 m = 1 m
@@ -774,11 +887,13 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
     ax = fig.add_axes((left / width_in, below / height_in, (width_in - left - right) / width_in,
                        ax_h / height_in))
     view = _RoadView(ax, ids, (float(np.nanmin(tr["x_m"])), float(np.nanmax(tr["x_m"]))),
-                     window_m, d.footprint, background_footprint or d.footprint)
+                     window_m, d.footprint, background_footprint or d.footprint,
+                     anchor=d.anchor)
     ax.set_xlabel("x [m]", fontsize=8, labelpad=1)
     ax.set_ylabel("y [m]", fontsize=8, labelpad=1)
     clock = ax.text(0.005, 1.03, "", transform=ax.transAxes, fontsize=9, ha="left", va="bottom")
-    ax.text(0.995, 1.03, "filled: vehicle, dashed: reference slot", transform=ax.transAxes,
+    ax.text(0.995, 1.03, "filled: vehicle, dashed: reference slot"
+            + (", grey: SUMO traffic" if bg else ""), transform=ax.transAxes,
             fontsize=7, ha="right", va="bottom", color="0.3")
     # enough decimals that distinct samples print differently: no two frames are identical
     # (Pillow would merge them into one)
@@ -786,13 +901,10 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
 
     frames: list[Image.Image] = []
     for k in idx:
-        bg = None
-        if bg_times.size:
-            j = int(_nearest(bg_times, np.array([times[k]]))[0])
-            if abs(bg_times[j] - times[k]) <= every_s / 2 + 1e-9:
-                bg = bg_groups[float(bg_times[j])]
-        view.show(tr["x_m"][k], tr["y_m"][k], tr["ref_x_m"][k], tr["ref_y_m"][k], bg)
-        clock.set_text(f"t = {times[k]:.{decimals}f} s")
+        view.show(tr["x_m"][k], tr["y_m"][k], tr["ref_x_m"][k], tr["ref_y_m"][k],
+                  bg.at(float(times[k])))
+        clock.set_text(f"t = {times[k]:.{decimals}f} s" if t0 is None else
+                       f"t = {times[k]:.{decimals}f} s   (SUMO {t0 + times[k]:.{decimals}f} s)")
         fig.canvas.draw()
         rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
         frames.append(Image.fromarray(rgb).quantize(colors=64, method=Image.Quantize.FASTOCTREE,
@@ -803,3 +915,580 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
         tmp, format="GIF", save_all=True, append_images=frames[1:],
         duration=int(round(1000.0 / fps)), loop=0))
     return len(frames)
+
+
+# -- SUMO runs ----------------------------------------------------------------------------
+
+#: Figures a SUMO run adds (``supervisor`` only with ``supervisor.csv``).
+SUMO_FIGURES = ("flow", "spacetime", "ttc", "supervisor")
+#: SUMO's default vehicle size, for a vType the route file does not define [m].
+_DEFAULT_SIZE = (5.0, 1.8)
+
+
+def is_sumo_run(run_dir: str | Path) -> bool:
+    """Whether a run folder holds a SUMO run (it has ``flow.csv``)."""
+    return (Path(run_dir) / "flow.csv").is_file()
+
+
+@dataclass(frozen=True)
+class SumoData:
+    """The CSV files a SUMO run adds, as read.
+
+    Attributes
+    ----------
+    flow, spacing, conflicts : DataFrame
+        ``flow.csv``, ``spacing.csv``, ``conflicts.csv``.
+    supervisor, leader : DataFrame or None
+        ``supervisor.csv``, ``leader.csv`` (None in a run without the supervisor).
+    collisions : DataFrame or None
+        ``collisions.csv``.
+    """
+
+    flow: pd.DataFrame
+    spacing: pd.DataFrame
+    conflicts: pd.DataFrame
+    supervisor: pd.DataFrame | None = None
+    leader: pd.DataFrame | None = None
+    collisions: pd.DataFrame | None = None
+
+    @classmethod
+    def read(cls, run_dir: str | Path) -> "SumoData":
+        d = Path(run_dir)
+        missing = [n for n in ("flow.csv", "spacing.csv", "conflicts.csv")
+                   if not (d / n).is_file()]
+        if missing:
+            raise FileNotFoundError(f"{d}: not a SUMO run folder (missing {', '.join(missing)})")
+        opt = lambda n: pd.read_csv(d / n) if (d / n).is_file() else None  # noqa: E731
+        return cls(pd.read_csv(d / "flow.csv"), pd.read_csv(d / "spacing.csv"),
+                   pd.read_csv(d / "conflicts.csv"), opt("supervisor.csv"), opt("leader.csv"),
+                   opt("collisions.csv"))
+
+
+def _network_file(road: dict) -> Path:
+    """The run's network: ``scenario.road.network`` as resolved when it ran, else the
+    file of that name among the bundled networks (a run folder moved elsewhere)."""
+    net = Path(road["network"])
+    if net.is_file():
+        return net
+    bundled = Path(__file__).resolve().parent.parent / "networks" / net.name
+    if bundled.is_file():
+        return bundled
+    raise FileNotFoundError(f"network {net} of the run not found")
+
+
+def road_frame(summary: dict):
+    """The run's :class:`~sumo_formation.road.RoadFrame` (SUMO x, y -> paper x, y), from
+    ``summary.json`` ``scenario.road``."""
+    from .road import RoadFrame
+
+    road = summary["scenario"]["road"]
+    return RoadFrame.from_net(_network_file(road), road["route"], road["reference_lane"],
+                              road["start_m"])
+
+
+def vtype_sizes(routes_file: str | Path) -> dict[str, tuple[float, float]]:
+    """Length and width of every vType of a SUMO route file [m] (SUMO's defaults, 5 m and
+    1.8 m, where an attribute is missing)."""
+    import xml.etree.ElementTree as ET
+
+    out = {}
+    p = Path(routes_file)
+    if p.is_file():
+        for el in ET.parse(p).getroot().iter("vType"):
+            out[el.get("id")] = (float(el.get("length", _DEFAULT_SIZE[0])),
+                                 float(el.get("width", _DEFAULT_SIZE[1])))
+    return out
+
+
+def fcd_road(run_dir: str | Path, summary: dict | None = None,
+             ids: Sequence[str] | None = None) -> pd.DataFrame:
+    """``sumo/fcd.xml`` of a SUMO run, every vehicle at every SUMO step, in the paper frame.
+
+    Columns: ``time_s`` (fcd time minus ``summary.json`` ``sumo.sumo_start_s``, rounded to
+    1 us: the paper's t, negative in the warm-up), ``sumo_time_s``, ``vehicle``, ``type``,
+    ``x_m``, ``y_m`` (the front-bumper centre in road coordinates: route position minus
+    ``road.start_m`` and lateral offset from the reference lane, through the run's
+    RoadFrame), ``speed_mps``, ``lane`` (SUMO index of the lane containing ``y_m``),
+    ``length_m``, ``width_m`` (of its vType in ``sumo/routes.rou.xml``; the formation's
+    ``metrics.footprint_m``) and ``formation`` (a vehicle of ``ids``; default: of SUMO
+    type ``formation``). Parsed once (about 0.3 s for the 12 MB of the default run).
+    """
+    from .sumo.detectors import read_fcd
+
+    d = Path(run_dir)
+    if summary is None:
+        summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
+    frame = road_frame(summary)
+    fcd = read_fcd(d / "sumo" / "fcd.xml")
+    x, y = frame.to_road(fcd.x_m.to_numpy(), fcd.y_m.to_numpy())
+    t0 = float(summary["sumo"]["sumo_start_s"])
+    formation = (fcd.id.isin(list(ids)) if ids is not None
+                 else fcd.type == "formation").to_numpy()
+    sizes = vtype_sizes(d / "sumo" / "routes.rou.xml")
+    length = np.array(fcd.type.map(lambda k: sizes.get(k, _DEFAULT_SIZE)[0]), dtype=float)
+    width = np.array(fcd.type.map(lambda k: sizes.get(k, _DEFAULT_SIZE)[1]), dtype=float)
+    fp = summary["scenario"]["metrics"]["footprint_m"]
+    length[formation], width[formation] = float(fp[0]), float(fp[1])
+    return pd.DataFrame({
+        "time_s": (fcd.time_s - t0).round(6).to_numpy(), "sumo_time_s": fcd.time_s.to_numpy(),
+        "vehicle": fcd.id.to_numpy(), "type": fcd.type.to_numpy(), "x_m": x, "y_m": y,
+        "speed_mps": fcd.speed_mps.to_numpy(), "lane": frame.lane_index_at(y),
+        "length_m": length, "width_m": width, "formation": formation})
+
+
+def station_aggregates(flow: pd.DataFrame, period_s: float | None = None) -> pd.DataFrame:
+    """``flow.csv`` summed up per station and aggregation interval.
+
+    One row per station and interval: ``station``, ``station_m``, ``begin_s``, ``end_s``,
+    ``mid_s`` (the interval's middle, paper clock), ``flow_vph`` (sum over the lanes),
+    ``speed_mps`` (mean over the lanes weighted by their flows, i.e. the mean speed of the
+    vehicles that passed the station; NaN when none did), ``occupancy_pct`` (mean over the
+    lanes). Intervals shorter than ``period_s`` (SUMO's last, partial one) are dropped.
+    """
+    f = flow.copy()
+    if period_s is not None:
+        f = f[(f.end_s - f.begin_s) >= period_s - 1e-6]
+    f["_fv"] = f.flow_vph * f.speed_mps.fillna(0.0)
+    f["_fw"] = f.flow_vph.where(f.speed_mps.notna(), 0.0)
+    g = f.groupby(["station", "begin_s"], sort=True)
+    out = g.agg(station_m=("station_m", "first"), end_s=("end_s", "first"),
+                flow_vph=("flow_vph", "sum"), _fv=("_fv", "sum"), _fw=("_fw", "sum"),
+                occupancy_pct=("occupancy_pct", "mean")).reset_index()
+    out["speed_mps"] = (out._fv / out._fw).where(out._fw > 0)
+    out["mid_s"] = (out.begin_s + out.end_s) / 2
+    return out[["station", "station_m", "begin_s", "end_s", "mid_s", "flow_vph", "speed_mps",
+                "occupancy_pct"]]
+
+
+def _passages(vehicles: pd.DataFrame, x_m: float) -> tuple[float, float] | None:
+    """When the formation passes route point ``x_m`` (paper frame): from the first vehicle's
+    crossing to the last's [s]; None if not every vehicle crosses it."""
+    times = []
+    for _, g in vehicles.groupby("vehicle", sort=False):
+        past = np.flatnonzero(g.x_m.to_numpy() >= x_m)
+        if past.size == 0 or past[0] == 0:
+            return None
+        times.append(float(g.time_s.to_numpy()[past[0]]))
+    return (min(times), max(times)) if times else None
+
+
+def flow_figure(flow: pd.DataFrame, summary: dict, vehicles: pd.DataFrame | None = None
+                ) -> "Figure":
+    """Flow and speed at the detector stations over time (SUMO's E1 loops on every lane,
+    :func:`station_aggregates`): one line per station, a point per aggregation interval
+    at its middle, the formation's entry (t = 0) marked and, from ``vehicles``, the
+    times the formation passes a station shaded.
+
+    Lines: ``"station <k> flow_vph"``, ``"station <k> speed_mps"`` against ``mid_s``.
+    """
+    from matplotlib import colormaps
+
+    sc = summary["scenario"]
+    period = float(sc["detectors"]["period_s"])
+    start = float(sc["road"]["start_m"])
+    agg = station_aggregates(flow, period)
+    stations = sorted(pd.unique(agg.station))
+    cmap = colormaps["tab10"]
+    fig = _figure(12, 6.4)
+    axs = fig.subplots(2, 1, sharex=True)
+    entries = []
+    for k, st in enumerate(stations):
+        g = agg[agg.station == st]
+        c = cmap(k % cmap.N)
+        sm = float(g.station_m.iloc[0])
+        for ax, col in zip(axs, ("flow_vph", "speed_mps")):
+            ax.plot(g.mid_s.to_numpy(), g[col].to_numpy(), color=c, lw=1.4, marker="o", ms=3.5,
+                    label=f"station {st} {col}")
+        span = _passages(vehicles, sm - start) if vehicles is not None else None
+        note = ""
+        if span is not None:
+            for ax in axs:
+                ax.axvspan(span[0] - 0.15, span[1] + 0.15, color=c, alpha=0.25, lw=0, zorder=0)
+            note = f"; formation passes {span[0]:.1f}-{span[1]:.1f} s (shaded)"
+        entries.append((f"station {st}: route {sm:g} m (x = {sm - start:g} m){note}",
+                        {"color": c, "lw": 1.4, "marker": "o", "ms": 3.5}))
+    n_lanes = int(flow.lane.nunique())
+    for ax, ylab, title in (
+            (axs[0], "flow [veh/h]", f"flow, summed over the {n_lanes} lanes"),
+            (axs[1], "speed [m/s]", "mean speed of the vehicles that passed (flow-weighted "
+                                    "over the lanes; no point: nobody passed)")):
+        ax.axvline(0.0, color="k", lw=1.0, ls="--", zorder=1)
+        ax.set_ylabel(ylab)
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.set_ylim(bottom=0.0)
+    axs[0].annotate("formation enters (t = 0)", (0.0, 1.0), xycoords=("data", "axes fraction"),
+                    xytext=(4, -4), textcoords="offset points", ha="left", va="top", fontsize=8)
+    axs[1].set_xlabel(f"time since the formation's start [s] (interval middles; "
+                      f"{period:g} s intervals; negative: SUMO warm-up)")
+    _legend_rows(fig, entries, ncols=2)
+    fig.suptitle("Traffic at the detector stations (SUMO E1 induction loops); the formation "
+                 "itself is counted when it passes", fontsize=11)
+    return fig
+
+
+def _legend_rows(fig: "Figure", entries, ncols: int) -> None:
+    from matplotlib.lines import Line2D
+
+    fig.legend([Line2D([], [], **style) for _, style in entries], [lab for lab, _ in entries],
+               loc="outside lower center", ncols=ncols, frameon=False, fontsize=8.5)
+
+
+def _segments(fcd: pd.DataFrame, step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Consecutive samples of the same vehicle as line segments in (time_s, x_m): the
+    segments (n, 2, 2), their speed (mean of the two ends) [m/s] and the lane of both
+    ends (-1 where they differ)."""
+    f = fcd.sort_values(["vehicle", "time_s"], kind="stable")
+    t, x = f.time_s.to_numpy(float), f.x_m.to_numpy(float)
+    v, lane = f.speed_mps.to_numpy(float), f.lane.to_numpy()
+    vid = f.vehicle.to_numpy()
+    ok = (vid[1:] == vid[:-1]) & (np.diff(t) <= 1.5 * step_s)
+    i = np.flatnonzero(ok)
+    seg = np.stack([np.stack([t[i], x[i]], axis=-1), np.stack([t[i + 1], x[i + 1]], axis=-1)],
+                   axis=1)
+    same = np.where(lane[i] == lane[i + 1], lane[i], -1)
+    return seg, (v[i] + v[i + 1]) / 2, same
+
+
+def collision_points(fcd: pd.DataFrame, collisions: pd.DataFrame | None) -> pd.DataFrame:
+    """Where SUMO's collisions happened in the space-time diagram: per ``collisions.csv``
+    row its ``time_s``, and ``x_m`` and ``lane`` of the formation vehicle involved (else
+    of the victim) from ``fcd`` at the SUMO step of the collision (dropped if not in it)."""
+    rows = []
+    if collisions is not None and len(collisions):
+        form = set(fcd.vehicle[fcd.formation])
+        at = fcd.set_index(["vehicle", "time_s"])
+        for c in collisions.itertuples(index=False):
+            who = c.collider if c.collider in form else c.victim
+            key = (who, round(float(c.time_s), 6))
+            if key in at.index:
+                r = at.loc[key]
+                rows.append((float(c.time_s), float(r.x_m), int(r.lane), c.collider, c.victim))
+    return pd.DataFrame(rows, columns=["time_s", "x_m", "lane", "collider", "victim"])
+
+
+def spacetime_figure(fcd: pd.DataFrame, summary: dict, ids: Sequence[str] | None = None,
+                     t_min_s: float = -10.0, zoom_margin_m: float = 150.0,
+                     stations_m: Sequence[float] | None = None,
+                     collisions: pd.DataFrame | None = None) -> "Figure":
+    """Space-time diagram of the traffic (every vehicle of ``fcd``, as :func:`fcd_road`
+    returns it) with the formation drawn over it.
+
+    Top: the whole road, all lanes, from ``t_min_s`` (paper clock; negative: before the
+    formation entered) to the end; the background vehicles as thin trajectories shaded by
+    their speed (dark: slow), the formation's vehicles in their figure colours, the
+    detector stations dotted. Below: one panel per lane (leftmost lane first, as seen in
+    the driving direction), zoomed on the formation (its x range plus ``zoom_margin_m``),
+    each vehicle drawn while its front-bumper centre is in that lane.
+
+    Lines: ``"<vehicle> x_m"`` (top: the formation vehicle's fcd position in the paper frame
+    against ``time_s``, which equals its ``vehicles.csv`` ``x_m`` at the SUMO steps) and
+    ``"<vehicle> x_m lane <k>"`` (the same, NaN while it is in another lane); with
+    ``collisions`` (``collisions.csv``), red crosses ``"collisions"`` at
+    :func:`collision_points` (top; ``"collisions lane <k>"`` in the lane panels).
+    """
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import LinearSegmentedColormap, Normalize
+    from matplotlib.patheffects import withStroke
+
+    sc = summary["scenario"]
+    step = float(sc["sumo"]["step_length_s"])
+    f = fcd[fcd.time_s >= t_min_s - 1e-9]
+    form = f[f.formation]
+    ids = _select(list(pd.unique(form.vehicle)), ids)
+    col = _colours(ids)
+    bg = f[~f.formation]
+    seg, speed, lane = _segments(bg, step)
+    vmax = max(5.0 * math.ceil(float(np.nanmax(speed)) / 5.0), 5.0) if speed.size else 40.0
+    greys = LinearSegmentedColormap.from_list("speed_grey", ["0.0", "0.72"])
+    norm = Normalize(0.0, vmax)
+    n_lanes = int(max(fcd.lane.max() + 1, 1))
+    t_end = float(f.time_s.max())
+
+    fig = _figure(12, 9.6)
+    gs = fig.add_gridspec(2, n_lanes, height_ratios=(1.15, 1.0))
+    top = fig.add_subplot(gs[0, :])
+    lanes_ax = [fig.add_subplot(gs[1, j]) for j in range(n_lanes)]
+    for ax in lanes_ax[1:]:
+        ax.sharey(lanes_ax[0])
+        ax.tick_params(labelleft=False)
+    lc = LineCollection(seg, array=speed, cmap=greys, norm=norm, linewidths=0.6, zorder=1)
+    top.add_collection(lc)
+    fx = form[form.vehicle.isin(ids)]
+    lo, hi = float(fx.x_m.min()) - zoom_margin_m, float(fx.x_m.max()) + zoom_margin_m
+    stroke = [withStroke(linewidth=3.4, foreground="k")]
+    by = {vid: g.sort_values("time_s") for vid, g in fx.groupby("vehicle", sort=False)}
+    for vid in ids:
+        g = by[vid]
+        top.plot(g.time_s.to_numpy(), g.x_m.to_numpy(), color=col[vid], lw=1.6, zorder=3,
+                 label=f"{vid} x_m")
+    top.axhspan(lo, hi, color="tab:blue", alpha=0.06, lw=0, zorder=0)
+    stations = list(stations_m) if stations_m is not None else [
+        float(s) - float(sc["road"]["start_m"]) for s in sc["detectors"]["stations_m"]]
+    for k, sx in enumerate(stations):
+        top.axhline(sx, color="tab:purple", lw=0.8, ls=":", zorder=2)
+        top.annotate(f"station {k}", (0.0, sx), xycoords=("axes fraction", "data"),
+                     xytext=(3, 2), textcoords="offset points", va="bottom", fontsize=7.5,
+                     color="tab:purple", bbox={"fc": "white", "ec": "none", "alpha": 0.7,
+                                               "pad": 0.5})
+    top.autoscale_view()
+    top.set_xlim(max(t_min_s, float(f.time_s.min())), t_end)
+    top.set_ylim(float(f.x_m.min()), float(f.x_m.max()))
+    top.set_ylabel("x along the road [m]")
+    top.set_title("all lanes, the whole road (the shaded band is the range of the lane "
+                  "panels below)", fontsize=10)
+    # lane panels, leftmost lane first
+    lane_order = list(range(n_lanes - 1, -1, -1))
+    frame_centres = None
+    try:
+        frame_centres = road_frame(summary).lane_centres_d
+    except Exception:  # pragma: no cover - only for the titles
+        pass
+    keep = ((seg[:, :, 1].max(axis=1) >= lo) & (seg[:, :, 1].min(axis=1) <= hi))
+    for ax, k in zip(lanes_ax, lane_order):
+        sel = keep & (lane == k)
+        ax.add_collection(LineCollection(seg[sel], array=speed[sel], cmap=greys, norm=norm,
+                                         linewidths=0.9, zorder=1))
+        for vid in ids:
+            g = by[vid]
+            y = np.where(g.lane.to_numpy() == k, g.x_m.to_numpy(), np.nan)
+            ax.plot(g.time_s.to_numpy(), y, color=col[vid], lw=2.2, zorder=3,
+                    path_effects=stroke, label=f"{vid} x_m lane {k}")
+        for sx in stations:
+            if lo <= sx <= hi:
+                ax.axhline(sx, color="tab:purple", lw=0.8, ls=":", zorder=2)
+        ax.axvline(0.0, color="k", lw=0.8, ls="--", zorder=2)
+        where = f", y = {frame_centres[k]:g} m" if frame_centres is not None else ""
+        ax.set_title(f"lane {k}{where}", fontsize=9.5)
+        ax.set_xlim(max(t_min_s, float(f.time_s.min())), t_end)
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.25)
+    hits = collision_points(fcd, collisions)
+    mark = {"ls": "none", "marker": "X", "ms": 10, "mfc": "tab:red", "mec": "white",
+            "mew": 1.0, "zorder": 5}
+    if len(hits):
+        top.plot(hits.time_s.to_numpy(), hits.x_m.to_numpy(), label="collisions", **mark)
+        for ax, k in zip(lanes_ax, lane_order):
+            h = hits[hits.lane == k]
+            if len(h):
+                ax.plot(h.time_s.to_numpy(), h.x_m.to_numpy(), label=f"collisions lane {k}",
+                        **mark)
+    lanes_ax[0].set_ylim(lo, hi)
+    lanes_ax[0].set_ylabel("x along the road [m]")
+    top.axvline(0.0, color="k", lw=0.8, ls="--", zorder=2)
+    top.set_xlabel("time since the formation's start, t [s] (SUMO time minus "
+                   f"{float(summary['sumo']['sumo_start_s']):g} s)")
+    top.grid(alpha=0.25)
+    cb = fig.colorbar(lc, ax=top, pad=0.01, fraction=0.025, aspect=25)
+    cb.set_label("background speed [m/s]", fontsize=8.5)
+    _legend(fig, [(vid, {"color": col[vid], "lw": 2.0,
+                         "path_effects": stroke}) for vid in ids]
+            + [("background vehicle (shade: speed)", {"color": "0.45", "lw": 0.8}),
+               ("detector station", {"color": "tab:purple", "lw": 0.8, "ls": ":"}),
+               ("formation enters (t = 0)", {"color": "k", "lw": 0.8, "ls": "--"})]
+            + ([(f"collision ({len(hits)}, SUMO)", {k: v for k, v in mark.items()
+                                                    if k != "zorder"})] if len(hits) else []))
+    fig.suptitle("Space-time diagram of the SUMO traffic (sumo/fcd.xml, every 0.1 s) with the "
+                 "formation drawn over it", fontsize=11)
+    return fig
+
+
+def ecdf(values) -> tuple[np.ndarray, np.ndarray]:
+    """Empirical distribution of the finite ``values``: sorted values and the fraction of
+    values at or below each, ``(1..n) / n``."""
+    v = np.sort(np.asarray(values, dtype=float))
+    v = v[np.isfinite(v)]
+    return v, np.arange(1, v.size + 1) / v.size if v.size else np.zeros(0)
+
+
+def ttc_samples(conflicts: pd.DataFrame, spacing: pd.DataFrame, ids: Sequence[str]
+                ) -> dict[str, np.ndarray]:
+    """The TTC values of a SUMO run by source and kind of other vehicle, as in the CSV
+    files (empty entries dropped):
+
+    - ``"SSM vs formation min_ttc_s"``, ``"SSM vs background min_ttc_s"``: ``conflicts.csv``
+      ``min_ttc_s``, one per conflict (SUMO's SSM device on each formation vehicle, so a
+      conflict between two formation vehicles appears twice, once per ego);
+    - ``"footprint vs formation ttc_s"``, ``"footprint vs background ttc_s"``:
+      ``spacing.csv`` ``ttc_s`` of the ``lead`` and ``follow`` rows, one per formation
+      vehicle and SUMO step (a pair of formation vehicles is also seen from both).
+    """
+    ids = set(ids)
+    out = {}
+    c = conflicts[conflicts.min_ttc_s.notna()] if len(conflicts) else conflicts
+    for kind, sel in (("formation", True), ("background", False)):
+        m = c.foe.isin(ids) == sel if len(c) else np.zeros(0, dtype=bool)
+        out[f"SSM vs {kind} min_ttc_s"] = c.min_ttc_s[m].to_numpy(float) if len(c) else np.zeros(0)
+    s = spacing[spacing.relation.isin(["lead", "follow"]) & spacing.ttc_s.notna()]
+    for kind, sel in (("formation", True), ("background", False)):
+        out[f"footprint vs {kind} ttc_s"] = s.ttc_s[s.other.isin(ids) == sel].to_numpy(float)
+    return out
+
+
+def ttc_figure(conflicts: pd.DataFrame, spacing: pd.DataFrame, summary: dict,
+               ids: Sequence[str], hist_max_s: float | None = None, bin_s: float = 0.25,
+               n_conflicts: int = 20) -> "Figure":
+    """The distribution of the time to collision around the formation.
+
+    Left: ECDFs of the four :func:`ttc_samples` series (lines labelled as their keys; the
+    arrays are :func:`ecdf` of the CSV values), x clipped at ``hist_max_s`` (default four
+    times the SSM threshold); a series that reaches 1 only beyond holds that share of
+    samples above it. Middle: histogram of the footprint TTC from 0 to ``hist_max_s`` in
+    ``bin_s`` bins (``ax.containers``, labelled as the series; counts as ``np.histogram``;
+    a TTC below 0, an overlap that still closes, is counted in the left panel's note).
+    Right: the ``n_conflicts`` lowest SSM conflicts, one bar each at its ``min_ttc_s``
+    (the container ``"conflicts min_ttc_s"``). The SSM threshold
+    (``scenario.sumo.ssm_ttc_s``) is the dashed line ``"ssm_ttc_s"`` of every panel.
+    """
+    thr = float(summary["scenario"]["sumo"]["ssm_ttc_s"])
+    hist_max = float(hist_max_s) if hist_max_s is not None else 4.0 * thr
+    series = ttc_samples(conflicts, spacing, ids)
+    style = {"SSM vs formation min_ttc_s": ("tab:blue", "-", 1.8),
+             "SSM vs background min_ttc_s": ("tab:orange", "-", 1.8),
+             "footprint vs formation ttc_s": ("tab:blue", "--", 1.2),
+             "footprint vs background ttc_s": ("tab:orange", "--", 1.2)}
+    fig = _figure(12, 4.9)
+    axs = fig.subplots(1, 3, width_ratios=(1.1, 1.1, 1.0))
+    ax = axs[0]
+    for key, v in series.items():
+        x, y = ecdf(v)
+        c, ls, lw = style[key]
+        ax.plot(x, y, color=c, ls=ls, lw=lw, drawstyle="steps-post", label=key)
+    ax.set_xlim(-0.1, hist_max)
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlabel("TTC [s]")
+    ax.set_ylabel("fraction at or below")
+    ax.set_title("ECDF (x clipped at both ends)", fontsize=10)
+    # a TTC below 0 is an overlap that still closes (gap < 0): counted, not in the range
+    neg = {k: int((v < 0).sum()) for k, v in series.items()}
+    if any(neg.values()):
+        ax.text(0.98, 0.03, "below 0 s (footprints overlap):\n" + "\n".join(
+            f"{k.split(' ttc_s')[0].split(' min_ttc_s')[0]}: {n}" for k, n in neg.items() if n),
+            transform=ax.transAxes, ha="right", va="bottom", fontsize=7.5, color="tab:red",
+            bbox={"fc": "white", "ec": "tab:red", "alpha": 0.85, "pad": 2})
+    # histogram of the footprint TTC
+    ax = axs[1]
+    keys = ["footprint vs formation ttc_s", "footprint vs background ttc_s"]
+    bins = np.arange(0.0, hist_max + bin_s / 2, bin_s)
+    data = [series[k][(series[k] >= 0) & (series[k] <= hist_max)] for k in keys]
+    w = bin_s / len(keys)
+    for j, (k, v) in enumerate(zip(keys, data)):
+        counts, _ = np.histogram(v, bins=bins)
+        # side by side within each bin; the BarContainer is labelled as the series
+        ax.bar(bins[:-1] + j * w, counts, width=w, align="edge", color=style[k][0],
+               alpha=0.85, label=k)
+    total = {k: series[k].size for k in keys}
+    ax.set_xlabel("footprint TTC [s]")
+    ax.set_ylabel("formation vehicle x SUMO steps")
+    ax.set_title(f"footprint TTC from 0 to {hist_max:g} s, {bin_s:g} s bins\n"
+                 f"(of {total[keys[0]]} vs formation, {total[keys[1]]} vs background "
+                 "closing samples)", fontsize=9.5)
+    # the lowest SSM conflicts
+    ax = axs[2]
+    c = conflicts[conflicts.min_ttc_s.notna()].sort_values("min_ttc_s", kind="stable") \
+        if len(conflicts) else conflicts
+    c = c.head(n_conflicts)
+    if len(c):
+        y = np.arange(len(c))[::-1]
+        colours = ["tab:blue" if f in set(ids) else "tab:orange" for f in c.foe]
+        w = c.min_ttc_s.to_numpy(float)
+        ax.barh(y, w, color=colours, height=0.7, label="conflicts min_ttc_s")
+        for yi, wi in zip(y, w):
+            ax.text(wi, yi, f" {wi:.2f} s", va="center", ha="left", fontsize=7)
+        ax.set_yticks(y, [f"{e}-{f} at {t:g} s" for e, f, t in
+                          zip(c.ego, c.foe, c.min_ttc_time_s)], fontsize=7.5)
+    else:
+        ax.text(0.5, 0.5, "no SSM conflict", transform=ax.transAxes, ha="center")
+        ax.set_yticks([])
+    n_all = int(conflicts.min_ttc_s.notna().sum()) if len(conflicts) else 0
+    ax.set_xlabel("min TTC of the conflict [s]")
+    ax.set_title(f"SSM conflicts: the lowest {len(c)} of {n_all}\n(ego-foe at the time of "
+                 "the min TTC)", fontsize=9.5)
+    ax.set_xlim(0.0, max(thr * 1.25, float(c.min_ttc_s.max()) * 1.2 if len(c) else 0.0))
+    for ax in axs:
+        ax.axvline(thr, color="tab:red", lw=1.0, ls="--", label="ssm_ttc_s")
+        ax.grid(alpha=0.3)
+    names = {"SSM vs formation min_ttc_s": "SSM min TTC per conflict, foe in the formation",
+             "SSM vs background min_ttc_s": "SSM min TTC per conflict, foe in the background",
+             "footprint vs formation ttc_s": "footprint TTC per SUMO step, other in the formation",
+             "footprint vs background ttc_s": "footprint TTC per SUMO step, other in the "
+                                              "background"}
+    _legend_rows(fig, [(names[k], {"color": style[k][0], "ls": style[k][1], "lw": style[k][2]})
+                       for k in series]
+                 + [(f"SSM threshold ssm_ttc_s = {thr:g} s",
+                     {"color": "tab:red", "lw": 1.0, "ls": "--"})], ncols=3)
+    fig.suptitle("Time to collision around the formation: SUMO's SSM device (conflicts.csv) "
+                 "and the footprint TTC to the vehicle ahead and behind (spacing.csv)",
+                 fontsize=11)
+    return fig
+
+
+def supervisor_figure(leader: pd.DataFrame, supervisor: pd.DataFrame, summary: dict
+                      ) -> "Figure":
+    """What the supervisor did: the nominal and the governed leader's speed
+    (``"leader nominal_vx_mps"``, ``"leader governed_vx_mps"``), the lag between them
+    (``"leader lag_m"``), all against ``leader.csv`` ``time_s``, and its interventions
+    from ``supervisor.csv`` as bars from ``time_s`` over ``duration_s``, one row per
+    vehicle and kind."""
+    fig = _figure(12, 6.6)
+    axs = fig.subplots(3, 1, sharex=True, height_ratios=(1.2, 0.9, 0.9))
+    t = leader.time_s.to_numpy()
+    axs[0].plot(t, leader.nominal_vx_mps.to_numpy(), color="0.2", lw=2.4,
+                label="leader nominal_vx_mps")
+    axs[0].plot(t, leader.governed_vx_mps.to_numpy(), color="tab:red", lw=1.1,
+                label="leader governed_vx_mps")
+    axs[0].set_ylabel("leader vx [m/s]")
+    axs[0].set_title("the leader's speed: nominal (the paper's) and governed (what the "
+                     "formation tracks)", fontsize=10)
+    axs[1].plot(t, leader.lag_m.to_numpy(), color="tab:red", lw=1.2, label="leader lag_m")
+    axs[1].set_ylabel("lag [m]")
+    axs[1].set_title("lag of the governed leader behind the nominal one", fontsize=10)
+    ax = axs[2]
+    colours = {"lane_wait": "tab:orange", "govern": "tab:red", "courtesy": "tab:green"}
+    rows = list(dict.fromkeys(zip(supervisor.vehicle, supervisor.kind)))
+    end = float(summary.get("simulated_time_s", t[-1] if t.size else 0.0))
+    for r, (who, kind) in enumerate(rows):
+        g = supervisor[(supervisor.vehicle == who) & (supervisor.kind == kind)]
+        # a bar at least one SUMO step wide, so that a short intervention stays visible
+        ax.broken_barh(list(zip(g.time_s.to_numpy(float),
+                                np.maximum(g.duration_s.to_numpy(float), 0.1))),
+                       (r - 0.35, 0.7), color=colours.get(kind, "0.5"))
+    ax.set_yticks(range(len(rows)), [f"{who} {kind}" for who, kind in rows], fontsize=8)
+    if not rows:
+        ax.text(0.5, 0.5, "no intervention", transform=ax.transAxes, ha="center",
+                va="center", color="0.4")
+    ax.set_ylim(-0.7, max(len(rows), 1) - 0.3)
+    ax.invert_yaxis()
+    ax.set_title(f"interventions (supervisor.csv, {len(supervisor)}): lane_wait = a lane "
+                 "change held, govern = leader slowed", fontsize=10)
+    ax.set_xlabel("t [s]")
+    for a in axs:
+        _mark_phases(a, summary)
+        a.grid(alpha=0.3)
+        a.set_xlim(0.0, end)
+    _legend(fig, [("nominal leader", {"color": "0.2", "lw": 2.4}),
+                  ("governed leader", {"color": "tab:red", "lw": 1.1})]
+            + [(k, {"color": c, "lw": 6}) for k, c in colours.items()])
+    fig.suptitle("The supervisor: governed leader and held lane changes "
+                 "(leader.csv, supervisor.csv)", fontsize=11)
+    return fig
+
+
+def sumo_figures(run: "str | Path | RunData", vehicles: Sequence[str] | None = None,
+                 fcd: pd.DataFrame | None = None) -> dict[str, "Figure"]:
+    """The figures of a SUMO run (:data:`SUMO_FIGURES`), by name, without writing them;
+    ``fcd``: :func:`fcd_road` of the run, if already read."""
+    d = _data(run)
+    if d.run_dir is None:
+        raise ValueError("the SUMO figures need the run folder (RunData.read)")
+    sd = SumoData.read(d.run_dir)
+    ids = _select(d.ids, vehicles)
+    fcd = fcd if fcd is not None else fcd_road(d.run_dir, d.summary, d.ids)
+    out = {
+        "flow": flow_figure(sd.flow, d.summary, d.vehicles),
+        "spacetime": spacetime_figure(fcd, d.summary, ids, collisions=sd.collisions),
+        "ttc": ttc_figure(sd.conflicts, sd.spacing, d.summary, d.ids),
+    }
+    if sd.supervisor is not None and sd.leader is not None:
+        out["supervisor"] = supervisor_figure(sd.leader, sd.supervisor, d.summary)
+    return out

@@ -52,8 +52,8 @@ def by_label(fig):
     """label -> (axes index, x, y); data labels are unique within a figure."""
     out = {}
     for i, label, x, y in plots.plotted_lines(fig):
-        if label in ("+q*", "-q*"):
-            continue  # one pair per panel
+        if label in ("+q*", "-q*", "ssm_ttc_s"):
+            continue  # guides: one (pair) per panel
         assert label not in out, label
         out[label] = (i, x, y)
     return out
@@ -302,3 +302,230 @@ def test_import_is_cheap_and_pyplot_never_loads(run_dir, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert int(proc.stdout) == len(plots.FIGURES) + 2
     assert len(list((tmp_path / "out").iterdir())) == len(plots.FIGURES) + 2
+
+
+# -- SUMO runs ------------------------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parent.parent
+SUMO_DURATION = 10.0
+
+
+@pytest.fixture(scope="module")
+def sumo_dir(tmp_path_factory) -> Path:
+    """A short SUMO run of the main job: 30 s warm-up, 10 s of formation."""
+    out = tmp_path_factory.mktemp("plots-sumo") / "run"
+    assert main(["run", str(ROOT / "scenarios" / "paper.toml"), "--out", str(out), "--quiet",
+                 "--set", "sumo.warmup_s=30.0",
+                 "--set", f"simulation.duration_s={SUMO_DURATION}"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def sumo_data(sumo_dir) -> plots.RunData:
+    return plots.RunData.read(sumo_dir)
+
+
+@pytest.fixture(scope="module")
+def sumo_fcd(sumo_dir, sumo_data) -> pd.DataFrame:
+    return plots.fcd_road(sumo_dir, sumo_data.summary, sumo_data.ids)
+
+
+@pytest.fixture(scope="module")
+def sumo_figs(sumo_data, sumo_fcd):
+    return plots.sumo_figures(sumo_data, fcd=sumo_fcd)
+
+
+@pytest.mark.sumo
+def test_plot_run_of_a_sumo_run_adds_the_sumo_figures(sumo_dir, tmp_path):
+    paths = plots.plot_run(sumo_dir, tmp_path)
+    names = sorted(p.name for p in paths)
+    assert (sumo_dir / "supervisor.csv").is_file()  # on by default in paper.toml
+    assert names == sorted([f"{n}.png" for n in plots.FIGURES + plots.SUMO_FIGURES]
+                           + ["trigger_table.md", "trigger_table.csv"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
+    for p in paths:
+        if p.suffix == ".png":
+            with Image.open(p) as im:
+                assert im.format == "PNG" and im.width >= 800
+            assert p.stat().st_size < 200_000, p.name
+
+
+@pytest.mark.sumo
+def test_flow_figure_plots_the_station_sums_of_flow_csv(sumo_dir, sumo_figs):
+    flow = pd.read_csv(sumo_dir / "flow.csv")
+    summary = json.loads((sumo_dir / "summary.json").read_text())
+    period = summary["scenario"]["detectors"]["period_s"]
+    full = flow[np.isclose(flow.end_s - flow.begin_s, period)]
+    assert len(full) < len(flow)  # SUMO's last, partial interval is left out
+    fig = sumo_figs["flow"]
+    lines = by_label(fig)
+    stations = sorted(flow.station.unique())
+    assert len(stations) == 4
+    for st in stations:
+        g = full[full.station == st]
+        begins = np.sort(g.begin_s.unique())
+        mid = [(b + g.end_s[g.begin_s == b].iloc[0]) / 2 for b in begins]
+        total = [g.flow_vph[g.begin_s == b].sum() for b in begins]
+        speed = []
+        for b in begins:
+            h = g[(g.begin_s == b) & g.speed_mps.notna()]
+            w = h.flow_vph.sum()
+            speed.append((h.flow_vph * h.speed_mps).sum() / w if w > 0 else np.nan)
+        i, x, y = lines.pop(f"station {st} flow_vph")
+        assert i == 0
+        np.testing.assert_allclose(x, mid, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(y, total, rtol=0, atol=1e-9)
+        i, x, y = lines.pop(f"station {st} speed_mps")
+        assert i == 1
+        np.testing.assert_allclose(x, mid, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(y, speed, rtol=0, atol=1e-9, equal_nan=True)
+    assert lines == {}
+    # the formation's start is marked
+    assert any(np.allclose(ln.get_xdata(), 0.0) for ln in fig.axes[0].lines
+               if ln.get_label().startswith("_"))
+
+
+@pytest.mark.sumo
+def test_spacetime_formation_is_where_vehicles_csv_has_it(sumo_dir, sumo_fcd, sumo_figs):
+    veh = pd.read_csv(sumo_dir / "vehicles.csv")
+    veh["time_s"] = veh.time_s.round(6)
+    lines = by_label(sumo_figs["spacetime"])
+    n_steps = round(SUMO_DURATION / 0.1) + 1
+    for vid in IDS:
+        i, t, s = lines.pop(f"{vid} x_m")
+        assert i == 0 and t.size == n_steps
+        g = veh[veh.vehicle == vid].set_index("time_s").loc[np.round(t, 6)]
+        assert np.abs(s - g.x_m.to_numpy()).max() < 0.01  # at every SUMO step
+        # the lane panels hold the same points, each in exactly one lane
+        per_lane = [lines.pop(f"{vid} x_m lane {k}") for k in range(4)]
+        assert [p[0] for p in per_lane] == [4, 3, 2, 1]  # panels: lanes 3, 2, 1, 0
+        ys = np.stack([p[2] for p in per_lane])
+        assert np.all(np.isfinite(ys).sum(axis=0) == 1)
+        np.testing.assert_array_equal(np.nanmax(ys, axis=0), s)
+        for p in per_lane:
+            np.testing.assert_array_equal(p[1], t)
+    assert lines == {}  # no collision in this run
+    # the background: a segment between consecutive fcd samples of each other vehicle
+    from matplotlib.collections import LineCollection
+
+    from sumo_formation.sumo.detectors import read_fcd
+
+    raw = read_fcd(sumo_dir / "sumo" / "fcd.xml")
+    t0 = json.loads((sumo_dir / "summary.json").read_text())["sumo"]["sumo_start_s"]
+    bg = raw[~raw.id.isin(IDS) & (raw.time_s - t0 >= -10.0 - 1e-9)]
+    expected = int(sum(len(g) - 1 for _, g in bg.groupby("id")))
+    top = sumo_figs["spacetime"].axes[0]
+    (lc,) = [c for c in top.collections if isinstance(c, LineCollection)]
+    assert len(lc.get_segments()) == expected > 0
+    assert sumo_fcd.formation.sum() == 4 * n_steps
+
+
+@pytest.mark.sumo
+def test_fcd_road_is_the_paper_frame(sumo_dir, sumo_fcd):
+    veh = pd.read_csv(sumo_dir / "vehicles.csv")
+    veh["time_s"] = veh.time_s.round(6)
+    form = sumo_fcd[sumo_fcd.formation].rename(columns={"x_m": "s", "y_m": "d"})
+    m = form.merge(veh, on=["time_s", "vehicle"], validate="one_to_one")
+    assert len(m) == 4 * (round(SUMO_DURATION / 0.1) + 1)
+    assert np.hypot(m.s - m.x_m, m.d - m.y_m).max() < 0.01
+    assert set(m.lane) <= {0, 1, 2, 3}
+    bg = sumo_fcd[~sumo_fcd.formation]
+    assert set(bg.type) <= {"bg_car", "bg_truck"}
+    assert set(zip(bg.type, bg.length_m, bg.width_m)) <= {("bg_car", 4.5, 1.8),
+                                                         ("bg_truck", 12.0, 2.55)}
+    assert bg.time_s.min() == pytest.approx(-30.0)
+
+
+@pytest.mark.sumo
+def test_ttc_figure_data_equal_the_csv(sumo_dir, sumo_figs):
+    conf = pd.read_csv(sumo_dir / "conflicts.csv")
+    sp = pd.read_csv(sumo_dir / "spacing.csv")
+    thr = json.loads((sumo_dir / "summary.json").read_text())["scenario"]["sumo"]["ssm_ttc_s"]
+    fig = sumo_figs["ttc"]
+    lines = by_label(fig)
+    ff = sp[sp.relation.isin(["lead", "follow"]) & sp.ttc_s.notna()]
+    expected = {
+        "SSM vs formation min_ttc_s": conf.min_ttc_s[conf.foe.isin(IDS)].dropna(),
+        "SSM vs background min_ttc_s": conf.min_ttc_s[~conf.foe.isin(IDS)].dropna(),
+        "footprint vs formation ttc_s": ff.ttc_s[ff.other.isin(IDS)],
+        "footprint vs background ttc_s": ff.ttc_s[~ff.other.isin(IDS)],
+    }
+    assert len(expected["SSM vs formation min_ttc_s"]) > 0
+    assert len(expected["footprint vs background ttc_s"]) > 0
+    for key, v in expected.items():
+        i, x, y = lines.pop(key)
+        assert i == 0
+        np.testing.assert_array_equal(x, np.sort(v.to_numpy()))
+        np.testing.assert_allclose(y, np.arange(1, len(v) + 1) / len(v), rtol=0, atol=1e-15)
+    assert lines == {}
+    for ax in fig.axes[:3]:
+        (t,) = [ln for ln in ax.lines if ln.get_label() == "ssm_ttc_s"]
+        assert np.all(np.asarray(t.get_xdata()) == thr)
+    # the histogram of the footprint TTC: counts per 0.25 s bin from 0 to 4 x threshold
+    hist = {c.get_label(): c for c in fig.axes[1].containers}
+    bins = np.arange(0.0, 4 * thr + 0.125, 0.25)
+    for key in ("footprint vs formation ttc_s", "footprint vs background ttc_s"):
+        counts, _ = np.histogram(expected[key], bins=bins)
+        heights = [p.get_height() for p in hist[key].patches]
+        np.testing.assert_array_equal(heights, counts)
+        assert sum(heights) == ((expected[key] >= 0) & (expected[key] <= 4 * thr)).sum()
+    # every SSM conflict is a bar at its min TTC, lowest on top
+    (bars,) = fig.axes[2].containers
+    widths = [p.get_width() for p in bars.patches]
+    np.testing.assert_array_equal(widths, np.sort(conf.min_ttc_s.dropna().to_numpy()))
+
+
+@pytest.mark.sumo
+def test_supervisor_figure_plots_leader_csv(sumo_dir, sumo_figs):
+    lead = pd.read_csv(sumo_dir / "leader.csv")
+    lines = by_label(sumo_figs["supervisor"])
+    for col, ax in (("nominal_vx_mps", 0), ("governed_vx_mps", 0), ("lag_m", 1)):
+        i, x, y = lines.pop(f"leader {col}")
+        assert i == ax
+        np.testing.assert_array_equal(x, lead.time_s.to_numpy())
+        np.testing.assert_array_equal(y, lead[col].to_numpy())
+    assert lines == {}
+
+
+@pytest.mark.sumo
+def test_sumo_snapshots_draw_the_traffic_at_the_front_bumpers(sumo_dir, sumo_data, sumo_fcd):
+    assert sumo_data.anchor == "front" and plots.RunData.read(sumo_dir).is_sumo
+    veh = pd.read_csv(sumo_dir / "vehicles.csv")
+    bg = sumo_fcd[~sumo_fcd.formation]
+    times = (0.0, 5.0, SUMO_DURATION)
+    fig = plots.snapshots_figure(sumo_data.vehicles, sumo_data.footprint, times=times,
+                                 anchor="front", background=bg)
+    for ax, t in zip([a for a in fig.axes if a.get_visible()], times):
+        pcs = {pc.get_gid(): pc for pc in ax.collections if pc.get_gid()}
+        now = veh[np.isclose(veh.time_s, t)].set_index("vehicle").loc[IDS]
+        verts = np.array([p.vertices[:4] for p in pcs["vehicles"].get_paths()])
+        # the position is the front-bumper centre: the box's front edge
+        np.testing.assert_allclose(verts[:, :, 0].max(axis=1), now.x_m, atol=1e-9)
+        np.testing.assert_allclose(verts[:, :, 1].mean(axis=1), now.y_m, atol=1e-9)
+        b = bg[np.isclose(bg.time_s, t)]
+        bverts = np.array([p.vertices[:4] for p in pcs["background"].get_paths()])
+        assert len(bverts) == len(b) > 0
+        np.testing.assert_allclose(bverts[:, :, 0].max(axis=1), b.x_m, atol=1e-9)
+        np.testing.assert_allclose(np.ptp(bverts[:, :, 0], axis=1), b.length_m, atol=1e-9)
+        np.testing.assert_allclose(np.ptp(bverts[:, :, 1], axis=1), b.width_m, atol=1e-9)
+
+
+@pytest.mark.sumo
+def test_sumo_animation_frame_count_and_grey_traffic(sumo_dir, tmp_path):
+    grey = {}
+    for flag in (True, False):
+        gif = tmp_path / f"{flag}.gif"
+        n = plots.animate(sumo_dir, gif, fps=5, every_s=0.5, sumo_background=flag)
+        assert n == math.floor(SUMO_DURATION / 0.5) + 1 == 21
+        counts = []
+        with Image.open(gif) as im:
+            assert im.n_frames == n
+            for k in range(n):
+                im.seek(k)
+                rgb = np.asarray(im.convert("RGB")).reshape(-1, 3).astype(int)
+                counts.append(int((np.abs(rgb - 191).max(axis=1) <= 8).sum()))
+        grey[flag] = np.array(counts)
+    # SUMO's traffic shows up in grey in some frames (not every frame has a car in view)
+    assert (grey[True] - grey[False]).max() > 200
+    assert plots.animate(sumo_dir, tmp_path / "part.gif", every_s=0.5, start_s=2.0,
+                         end_s=6.0) == 9
