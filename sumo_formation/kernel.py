@@ -1,29 +1,38 @@
 """The per-step update of :func:`sumo_formation.simulation.control_step`, compiled.
 
-One numba function, :func:`advance_block`, advances every vehicle by ``K`` control steps
-at once: the virtual leader and the formation schedule come in as arrays (piecewise
-polynomials, offset table), the constants of the law, the trigger and the plant as a
-float vector and a few integers, and the state arrays of :class:`Simulation` (plant
-``x``, ``v`` relative to ``origin``; the controller's ``psi1 ... u``; the delay ring
-buffer and its head) are updated in place. The per-step outputs the run's
+One numba function (``advance_block``, ``@njit(cache=True)``) advances every vehicle by
+``K`` control steps at once: the virtual leader and the formation schedule come in as
+arrays (piecewise polynomials, offset table), the constants of the law, the trigger and
+the plant as a float vector and a few integers, and the state arrays of
+:class:`~sumo_formation.simulation.Simulation` (plant ``x``, ``v`` relative to
+``origin``; the controller's ``psi1 ... u``; the delay ring buffer and its head) are
+updated in place. The per-step outputs the run's
 :class:`~sumo_formation.results.RunResult` needs (trigger and barrier-onset flags with
-the triggered values, the recorded samples every ``record_every`` steps, the largest
-|applied input| and |law|, barrier and trigger counts) go into preallocated arrays.
+the law's values, the recorded samples every ``record_every`` steps, the largest
+|applied input| and |law|, barrier and trigger counts) go into preallocated arrays, and
+:class:`Kernel` feeds them to the RunResult as ``Simulation.step`` does: the same
+vehicles.csv, triggers.csv, events.csv.
 
 Equations and order are those of ``control_step`` (``controller.evaluate``,
 ``trigger_mask``, ``DelayLine.push``, ``controller.integrate``, ``plant.advance``), operand
-by operand, so the compiled path differs from the NumPy one only where NumPy's
-vectorised ``exp``/``tanh``/``sin`` and its ``einsum`` summation order differ from the C
-library's scalar functions and a left-to-right sum: in the last bit of a step, about
-1e-7 m of position after the paper's 50 s closed loop (``tests/test_kernel.py``). The
-NumPy path (``Simulation(..., backend="numpy")``) stays the reference.
+by operand. The only functions that are not plain IEEE arithmetic are NumPy's: its
+vectorised ``exp`` and ``tanh`` (which differ from the C library's in the last bit of
+about one value in four; in this event-triggered loop such a bit moves a trigger by a
+step after 40 s and the positions by 0.02 m) and the summation order of ``np.einsum``.
+So the kernel calls NumPy's own exp and tanh inner loops (found through the public
+ufunc struct, checked at import; :data:`NP_LOOPS`) and sums in einsum's order (checked
+at import; :data:`EINSUM_PAIRS`): it then reproduces the NumPy path to the last bit
+(``tests/test_kernel.py``). Without them (``SUMO_FORMATION_KERNEL_LIBM=1``, or an
+unexpected NumPy build) it uses the C library and stays within the contract over 10 s.
+The NumPy path (``Simulation(..., backend="numpy")``) stays the reference.
 
-Every vehicle is independent of every other one (the reference is the shared leader),
-so the vehicle loop is the outer one (``prange``: one thread per core for large
-fleets) and each vehicle's state stays in registers over the K steps. The numbers a
-vehicle gets do not depend on K, on the number of vehicles beside it or on the thread
-that computes it: running 50 s in one block, in 1 ms blocks or in SUMO's 0.1 s steps
-gives the same bits.
+Vehicles are independent of each other (the reference is the shared leader): the outer
+loop runs over blocks of :data:`VEHICLE_BLOCK` vehicles (``prange`` in the parallel
+build), each block over the K steps, and within a step over the block's (vehicle, axis)
+entries in contiguous memory (SIMD). The numbers a vehicle gets do not depend on K, on
+the vehicles beside it or on the thread: 50 s in one block, in 1 ms blocks or in SUMO's
+0.1 s steps give the same bits. :meth:`Kernel.prefetch` computes the next block in a
+thread (the kernel runs without the GIL) while the caller steps SUMO.
 
 Backends: ``"numpy"`` (the reference loop), ``"numba"`` (this kernel; an ImportError
 if numba is missing), ``"auto"`` (numba if it imports, else numpy).
@@ -59,9 +68,13 @@ except ImportError:  # pragma: no cover - exercised only where numba is not inst
 
 BACKENDS = ("numpy", "numba", "auto")
 RULE_CODES = {"dynamic": 0, "static": 1, "continuous": 2}
-#: Fleets at least this large run the kernel on every core (numba ``parallel=True``);
-#: below it the thread start costs more than it saves.
+#: Fleets at least this large run the kernel on every core (numba ``parallel=True``)
+#: when numba has at least PARALLEL_MIN_THREADS threads; below that the threads' start
+#: costs more than it saves, and with two (often one core's hyperthreads) one of them is
+#: better left to SUMO, which runs beside the prefetched kernel (measured: no gain
+#: from two threads on a 2-vCPU machine).
 PARALLEL_MIN_VEHICLES = 256
+PARALLEL_MIN_THREADS = 4
 #: Smallest block (control steps x vehicles) computed ahead in a thread by
 #: Kernel.prefetch: below it the thread's start and the hand-over of the GIL cost more
 #: than the kernel (a 4-vehicle SUMO step of 100 control steps takes 50 us).
@@ -638,12 +651,19 @@ class Kernel:
                      np.ascontiguousarray(plant.dist_axis, dtype=np.int64))
         self.origin = f64(sim.origin).reshape(-1)
         if parallel is None:
-            parallel = sim.n >= PARALLEL_MIN_VEHICLES
+            parallel = (sim.n >= PARALLEL_MIN_VEHICLES
+                        and numba.config.NUMBA_NUM_THREADS >= PARALLEL_MIN_THREADS)
         self.parallel = bool(parallel)
         self.fn = advance_block_parallel if self.parallel else advance_block
         self.block = max(MAX_BLOCK_ENTRIES // (2 * sim.n), 1)
         self._no_ref = np.zeros((1, 2))
         self._pending: _Job | None = None
+        self._flat_key = self._flat_cache = self._flat_objs = None
+        # the kernel's constant arguments, in its order
+        self._consts_a = (self.cf, self.literal, self.rule, self.delay_steps)
+        self._consts_b = (*self.lead, self.sched[0], self.sched[1])
+        self._consts_c = (NP_LOOPS, EINSUM_PAIRS, self.centres, self.drag_k, self.mass,
+                          *self.dist, self.origin)
 
     def advance(self, sim: "Simulation", n_steps: int) -> None:
         """Take ``n_steps`` control steps of ``sim`` (in blocks), recording as ``step``.
@@ -703,11 +723,10 @@ class Kernel:
         n_rec = max(last - first + 1, 0)
         n = sim.n
         ps, st = sim.ps, sim.ctrl
-        for name in ("x", "v"):
-            _check(getattr(ps, name), name)
-        for name in ("psi1", "psi2", "xs", "vs", "eta1", "eta2", "h_hat", "w_hat", "u"):
-            _check(getattr(st, name), name)
-        _check(sim.delay.buffer, "delay buffer")
+        state = (ps.x, ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1, st.eta2, st.h_hat,
+                 st.w_hat, st.u, sim.delay.buffer)
+        accum = (rec_obj.trigger_counts, rec_obj.update_counts, rec_obj.max_abs_a,
+                 rec_obj.max_abs_w, rec_obj.barrier_counts, rec_obj._prev_violated)
         sup = getattr(sim, "supervisor", None)
         if sup is not None and getattr(sup, "intervening", True):
             # a governed reference (supervisor.py): Simulation.reference, step by step
@@ -718,28 +737,28 @@ class Kernel:
             ref = (False, self._no_ref, self._no_ref)
         job = _Job(k0, n_steps, first, n_rec, st)
         if private:
+            _check_all(state)
             job.views = (np.empty(n_rec),) + tuple(np.empty((n_rec, n, 2)) for _ in range(7))
-            cp = lambda a: a.copy()  # noqa: E731
+            job.state = [a.copy() for a in state]
+            job.accum = [a.copy() for a in accum]
+            flat_args = _flat_args(job.state, job.accum, n)
         else:
             job.views = record_views(rec_obj, first, n_rec)
-            cp = lambda a: a  # noqa: E731
-        job.state = [cp(a) for a in (ps.x, ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
-                                      st.eta2, st.h_hat, st.w_hat, st.u, sim.delay.buffer)]
-        job.accum = [cp(a) for a in (rec_obj.trigger_counts, rec_obj.update_counts,
-                                      rec_obj.max_abs_a, rec_obj.max_abs_w,
-                                      rec_obj.barrier_counts, rec_obj._prev_violated)]
+            job.state, job.accum = state, accum
+            # the same arrays block after block: their checked, flattened views are kept
+            key = tuple(map(id, state + accum))
+            if key != self._flat_key:
+                _check_all(state)
+                self._flat_cache = _flat_args(state, accum, n)
+                self._flat_key, self._flat_objs = key, state + accum  # (ids stay valid)
+            flat_args = self._flat_cache
         job.flags = np.empty((n_steps, 2 * n), dtype=np.uint8)
         job.values = np.empty((n_steps, 2 * n))
-        flat = lambda a: a.reshape(-1)  # noqa: E731 - views: the arrays are C-contiguous
         rec_t, *rec = job.views
-        buf = job.state[-1]
-        tc, uc, ma, mw, bc, pv = job.accum
+        state_flat, buf2d, accum_flat = flat_args
         job.args = (
-            k0, n_steps, self.cf, self.literal, self.rule, self.delay_steps, every, first,
-            *self.lead, self.sched[0], self.sched[1], *ref, NP_LOOPS, EINSUM_PAIRS,
-            self.centres, self.drag_k, self.mass, *self.dist, self.origin,
-            *(flat(a) for a in job.state[:-1]), buf.reshape(buf.shape[0], 2 * n),
-            sim.delay.head, flat(tc), uc, flat(ma), flat(mw), flat(bc), flat(pv),
+            k0, n_steps, *self._consts_a, every, first, *self._consts_b, *ref,
+            *self._consts_c, *state_flat, buf2d, sim.delay.head, *accum_flat,
             job.flags, job.values, rec_t, *(a.reshape(n_rec, 2 * n) for a in rec))
         return job
 
@@ -766,15 +785,20 @@ class Kernel:
         if job.n_rec:
             commit_records(rec_obj, job.first, job.n_rec, job.views)
         flags, values, k0 = job.flags, job.values, job.k0
-        trig = flags & FLAG_TRIGGER
-        if trig.any():
-            kk, gg = np.nonzero(trig)
+        kk, gg = np.nonzero(flags)  # in (step, vehicle, axis) order
+        if not kk.size:
+            return
+        bits = flags[kk, gg]
+        trig = (bits & FLAG_TRIGGER) != 0
+        if trig.all():
             add_events(rec_obj, kk + k0, gg >> 1, gg & 1, values[kk, gg])
-        onset = flags & FLAG_ONSET
+        elif trig.any():
+            kt, gt = kk[trig], gg[trig]
+            add_events(rec_obj, kt + k0, gt >> 1, gt & 1, values[kt, gt])
+        onset = (bits & FLAG_ONSET) != 0
         if onset.any():
-            kk, gg = np.nonzero(onset)
             rec_obj._onsets.extend((int(k) * rec_obj.dt, int(g) >> 1, int(g) & 1)
-                                   for k, g in zip(kk + k0, gg))
+                                   for k, g in zip(kk[onset] + k0, gg[onset]))
 
 
 class _Job:
@@ -827,6 +851,20 @@ def _polyval_rows(ts: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
     for i in range(2, coeffs.shape[-1] + 1):
         c0 = coeffs[:, :, -i] + c0 * t
     return c0
+
+
+def _check_all(state) -> None:
+    names = ("x", "v", "psi1", "psi2", "xs", "vs", "eta1", "eta2", "h_hat", "w_hat", "u",
+             "delay buffer")
+    for arr, name in zip(state, names):
+        _check(arr, name)
+
+
+def _flat_args(state, accum, n: int):
+    """The kernel's flattened views of the state and accumulator arrays."""
+    buf = state[-1]
+    return (tuple(a.reshape(-1) for a in state[:-1]), buf.reshape(buf.shape[0], 2 * n),
+            tuple(a.reshape(-1) for a in accum))
 
 
 def _check(arr: np.ndarray, name: str) -> None:

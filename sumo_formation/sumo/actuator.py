@@ -167,14 +167,29 @@ class FormationActuator:
 
     def _send(self, x, y, ang, v) -> None:
         veh = self.conn.vehicle
-        for i, vid in enumerate(self.ids):
-            self._call(veh.moveToXY, vid, "", -1, float(x[i]), float(y[i]), float(ang[i]),
-                       keepRoute=KEEP_ROUTE_EXACT)
-            self._call(veh.setSpeed, vid, float(v[i]))
+        move, speed = veh.moveToXY, veh.setSpeed
+        # one loop over plain floats (the per-call wrapper _call costs as much as
+        # setSpeed itself with 1000 vehicles); a failure is reported as _call reports it
+        rows = zip(self.ids, *(np.asarray(a, dtype=float).tolist() for a in (x, y, ang, v)))
+        fn, vid, done = move, "", 0
+        try:
+            for vid, xi, yi, ai, vi in rows:
+                fn = move
+                move(vid, "", -1, xi, yi, ai, keepRoute=KEEP_ROUTE_EXACT)
+                fn = speed
+                speed(vid, vi)
+                done += 2
+        except Exception as exc:
+            self.calls += done + 1
+            name = getattr(fn, "__name__", "call")
+            raise SumoStepError(f"SUMO {name}{(vid,)} failed: {' '.join(str(exc).split())}") from exc
+        self.calls += done
         self._send_signals(v)
         self._last_speed = v.copy()
 
     def _send_signals(self, v: np.ndarray) -> None:
+        if not self._signal_mask.any() and not self._signals_active.any():
+            return  # no blinker on and none to hand back: nothing to send
         veh = self.conn.vehicle
         braking = (np.zeros(self.n, dtype=bool) if self._last_speed is None
                    else v < self._last_speed - 1e-6)

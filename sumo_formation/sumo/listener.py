@@ -34,6 +34,15 @@ from ..road import RoadFrame
 from ..scenario import Scenario, load
 from .. import controller as ctl
 from ..simulation import Simulation
+
+try:  # compiled road maps for the per-step pose and observation (numba)
+    from .. import roadjit
+except ImportError:  # pragma: no cover - without numba
+    roadjit = None
+
+
+def _to_road(road, X, Y):
+    return roadjit.to_road(road, X, Y) if roadjit is not None else road.to_road(X, Y)
 from ..supervisor import Supervisor, Traffic
 from . import SumoStepError
 from .actuator import FormationActuator
@@ -145,6 +154,8 @@ class FormationListener(StepListener):
         ``HEADING_MIN_SPEED_MPS``), the speed the magnitude of the velocity.
         """
         x, v = self.sim.ps.x + self.sim.origin, self.sim.ps.v
+        if roadjit is not None:  # the same maps compiled (roadjit.py): 40 NumPy calls less
+            return roadjit.pose(self.road, x, v, HEADING_MIN_SPEED_MPS)
         s, d = x[:, 0], x[:, 1]
         X, Y, _ = self.road.to_xy(s, d)
         vx, vy = self.road.velocity_to_xy(s, d, v[:, 0], v[:, 1])
@@ -304,7 +315,7 @@ class FormationListener(StepListener):
             others.pop(vid, None)
         rows = [own[v] for v in self.ids] + list(others.values())
         xy = np.array([r[tc.VAR_POSITION] for r in rows], dtype=float)
-        s, d = (np.asarray(a) for a in self.road.to_road(xy[:, 0], xy[:, 1]))
+        s, d = (np.asarray(a) for a in _to_road(self.road, xy[:, 0], xy[:, 1]))
         return {
             "ids": list(self.ids) + list(others), "s": s, "d": d,
             "v": np.array([r[tc.VAR_SPEED] for r in rows], dtype=float),

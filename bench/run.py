@@ -1,0 +1,264 @@
+#!/usr/bin/env python
+"""The benchmark: one entry point, every number from runs made in this invocation.
+
+    python bench/run.py                 # all three parts (about 5 minutes)
+    python bench/run.py --part 1 2      # some parts
+    python bench/run.py --quick         # shorter scaling runs
+    python bench/run.py --markdown bench/RESULTS.md   # also write the report
+
+1. Standalone: scenarios/paper-standalone.toml (50 s at 1 ms) through the compiled
+   kernel (``Simulation(backend="numba")``, recording and RunResult included) against the
+   plain NumPy step loop of the same equations (bench/numpy_loop.py); the kernel's
+   compile time reported apart (a fresh compile, and the first call of this process,
+   which loads numba's cache).
+2. Co-simulation overhead: scenarios/paper.toml (background traffic) through
+   ``cosim.run_cosim`` against the same SUMO run with the four formation vehicles as
+   ordinary SUMO vehicles (bench/plain_sumo.py): same network, demand, seed, step length,
+   devices and outputs, the same post-processing. Runs alternate; the best of each is
+   compared.
+3. Scaling: 1, 10, 100 and 250 formations of 4 vehicles on a long road with background
+   traffic (bench/scaling.py, one child process per run so that each peak memory is its
+   own): wall time per simulated second, per controlled vehicle, peak memory; and the
+   1000-vehicle run at two durations, with the resident memory sampled over the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE))
+
+import numpy as np  # noqa: E402
+
+from numpy_loop import run_numpy_loop  # noqa: E402
+from plain_sumo import run_plain_sumo  # noqa: E402
+
+from sumo_formation import kernel, load  # noqa: E402
+from sumo_formation.cosim import run_cosim  # noqa: E402
+from sumo_formation.simulation import Simulation  # noqa: E402
+
+STANDALONE = ROOT / "scenarios" / "paper-standalone.toml"
+COSIM = ROOT / "scenarios" / "paper.toml"
+LINES: list[str] = []
+
+
+def say(text: str = "") -> None:
+    print(text, flush=True)
+    LINES.append(text)
+
+
+def table(header: list[str], rows: list[list]) -> None:
+    cells = [header] + [[str(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    fmt = lambda r: "| " + " | ".join(c.rjust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    say(fmt(cells[0]))
+    say("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for r in cells[1:]:
+        say(fmt(r))
+
+
+# -- 1 ------------------------------------------------------------------------------------
+
+def part_standalone(repeats: int = 5) -> dict:
+    say("## 1. Standalone: the paper's scenario, compiled kernel vs NumPy step loop")
+    say()
+    sc = load(STANDALONE)
+    t = time.perf_counter()
+    first = Simulation(sc, backend="numba").run()
+    first_call = time.perf_counter() - t
+    compile_s = kernel.compile_seconds()
+    kernel_runs = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        res = Simulation(sc, backend="numba").run()
+        kernel_runs.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    base = run_numpy_loop(sc)
+    numpy_loop = time.perf_counter() - t
+    t = time.perf_counter()
+    ref = Simulation(sc, backend="numpy").run()
+    numpy_sim = time.perf_counter() - t
+    best = min(kernel_runs)
+    same_triggers = bool((res.trigger_counts == base["trigger_counts"]).all()
+                         and (res.trigger_counts == ref.trigger_counts).all())
+    dx = float(np.nanmax(np.abs(res.x[:-1] - base["x"][:-1])))
+    dx_ref = float(np.nanmax(np.abs(res.x - ref.x)))
+    table(["run (50 s simulated, 1 ms steps, 4 vehicles)", "wall [s]", "vs kernel"], [
+        ["NumPy step loop (bench/numpy_loop.py), the baseline", f"{numpy_loop:.3f}",
+         f"{numpy_loop / best:.0f}x"],
+        ["Simulation(backend='numpy'), the package's reference path", f"{numpy_sim:.3f}",
+         f"{numpy_sim / best:.0f}x"],
+        [f"Simulation(backend='numba'), best of {repeats}", f"{best:.4f}", "1x"],
+        ["  first call in this process (loads numba's cache)", f"{first_call:.3f}", ""],
+        ["  compile from scratch (apart, cache untouched)", f"{compile_s:.2f}", ""],
+    ])
+    say()
+    say(f"Speed-up over the NumPy step loop: **{numpy_loop / best:.0f}x** "
+        f"(required: at least 50x). Same trigger counts in all three: {same_triggers} "
+        f"({int(res.trigger_counts.sum())} triggers); largest position difference kernel vs "
+        f"reference path {dx_ref:.1e} m, vs the baseline loop {dx:.1e} m "
+        f"(NumPy's exp/tanh loops in the kernel: {kernel.NP_LOOPS}, einsum order: "
+        f"{kernel.EINSUM_PAIRS}).")
+    say()
+    return {"numpy_loop_s": numpy_loop, "numpy_sim_s": numpy_sim, "kernel_s": best,
+            "kernel_runs_s": kernel_runs, "first_call_s": first_call, "compile_s": compile_s,
+            "speedup": numpy_loop / best, "same_triggers": same_triggers,
+            "max_dx_m": dx_ref}
+
+
+# -- 2 ------------------------------------------------------------------------------------
+
+def part_cosim(repeats: int = 3, overrides=()) -> dict:
+    sc = load(COSIM, list(overrides))
+    label = "scenarios/paper.toml" + (" " + " ".join(overrides) if overrides else "")
+    say(f"## 2. Co-simulation overhead: {label} vs the same SUMO run without the controller")
+    say()
+    with tempfile.TemporaryDirectory() as tmp:
+        run_cosim(sc, Path(tmp) / "warm")  # imports, caches
+        plain, cosim = [], []
+        for r in range(repeats):
+            plain.append(run_plain_sumo(sc, Path(tmp) / f"plain{r}")["wall_s"])
+            t = time.perf_counter()
+            run_cosim(sc, Path(tmp) / f"cosim{r}")
+            cosim.append(time.perf_counter() - t)
+    ratio = min(cosim) / min(plain)
+    sup = sc.supervisor is not None and sc.supervisor.enabled
+    table(["run (120 s warm-up + 50 s, 0.1 s SUMO steps, 1600 veh/h)", "best [s]",
+           "all runs [s]"], [
+        ["plain SUMO: the 4 vehicles as SUMO vehicles (Krauss)", f"{min(plain):.3f}",
+         " ".join(f"{x:.2f}" for x in plain)],
+        [f"co-simulation: run_cosim (controller at 1 ms, spacing measured, supervisor "
+         f"{'on' if sup else 'off'})", f"{min(cosim):.3f}", " ".join(f"{x:.2f}" for x in cosim)],
+    ])
+    say()
+    say(f"Co-simulation / plain SUMO: **{ratio:.2f}x** (required: at most 1.3x; medians "
+        f"{statistics.median(cosim) / statistics.median(plain):.2f}x).")
+    say()
+    return {"plain_s": plain, "cosim_s": cosim, "ratio": ratio, "overrides": list(overrides)}
+
+
+# -- 3 ------------------------------------------------------------------------------------
+
+def scaling_run(copies: int, duration: float, record: float, extra: list[str]) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, str(HERE / "scaling.py"), "--copies", str(copies),
+               "--duration", str(duration), "--work", tmp, "--record", str(record), *extra]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3000,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+        if proc.returncode != 0:
+            raise RuntimeError(f"scaling run failed: {' '.join(cmd)}\n{proc.stderr[-3000:]}")
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def part_scaling(duration: float, long_duration: float, record: float) -> dict:
+    sumo_set = ["--no-ssm", "--set", "sumo.lateral_resolution_m=0"]
+    say("## 3. Scaling: formations of 4 vehicles on a long road with background traffic")
+    say()
+    say(f"scenarios/paper.toml with fleet.copies formations 50 m apart on a straight "
+        f"four-lane road built for the run, 1600 veh/h background traffic warmed up until "
+        f"it reaches the first formation, the leader at 10 m/s, control at 1 ms, the "
+        f"record streamed to disk every {record:g} s. SUMO's share is kept to what the "
+        f"coupling needs: no sublane model (lateral_resolution_m = 0), no SSM device on "
+        f"the formation vehicles, spacing measurement and supervisor off; fcd.xml, "
+        f"tripinfo, E1 detectors, edge data and collision detection stay on. Wall time "
+        f"counts the formation's part of the run (SUMO steps with the listener).")
+    say()
+    rows, runs = [], []
+    for copies in (1, 10, 100, 250):
+        r = scaling_run(copies, duration, record, sumo_set)
+        runs.append(r)
+        rows.append([copies, r["vehicles"], r["background_at_start"], f"{r['duration_s']:g}",
+                     f"{r['run_wall_s']:.2f}", f"{r['wall_per_sim_s'] * 1e3:.1f}",
+                     f"{r['ms_per_vehicle_sim_s'] * 1e3:.0f}",
+                     f"{r['real_time_factor']:.1f}x", f"{r['peak_rss_mb']:.0f}"])
+    twin = scaling_run(250, duration, record, sumo_set + ["--plain"])
+    rows.append(["250, plain SUMO twin", twin["vehicles"], twin["background_at_start"],
+                 f"{twin['duration_s']:g}", f"{twin['run_wall_s']:.2f}",
+                 f"{twin['wall_per_sim_s'] * 1e3:.1f}",
+                 f"{twin['ms_per_vehicle_sim_s'] * 1e3:.0f}",
+                 f"{twin['real_time_factor']:.1f}x", f"{twin['peak_rss_mb']:.0f}"])
+    table(["formations", "controlled vehicles", "background at start", "simulated [s]",
+           "wall [s]", "wall per simulated s [ms]", "per vehicle and simulated s [us]",
+           "faster than real time", "peak RSS [MB]"], rows)
+    say()
+    say("The plain SUMO twin: the same 1000 vehicles inserted as ordinary SUMO vehicles "
+        "(Krauss), no controller, no moveToXY: SUMO's own cost of the same traffic.")
+    say()
+    big = scaling_run(250, long_duration, record, sumo_set)
+    say(f"Memory as the simulated time grows (1000 vehicles, resident set size sampled "
+        f"every simulated second):")
+    say()
+    mrows = []
+    for r in (runs[-1], big):
+        s = r["rss_samples"]
+        q = s[len(s) // 4]
+        mrows.append([f"{r['duration_s']:g}", f"{s[0][1]:.0f}", f"{q[1]:.0f}",
+                      f"{s[-1][1]:.0f}", f"{max(x[1] for x in s):.0f}",
+                      f"{(s[-1][1] - q[1]) / (r['duration_s'] * 0.75) * 60:.2f}",
+                      f"{q[3]} -> {s[-1][3]}", f"{r['real_time_factor']:.1f}x", r["rows"]])
+    table(["simulated [s]", "RSS at start [MB]", "at 1/4 [MB]", "at end [MB]", "max [MB]",
+           "growth after 1/4 [MB per simulated min]", "vehicles in SUMO, 1/4 -> end",
+           "faster than real time", "vehicles.csv rows"], mrows)
+    say()
+    say("The controller's record is streamed (memory bounded by one chunk); what RSS still "
+        "gains follows the vehicles SUMO holds (the background traffic queueing behind the "
+        "formations grows over the run).")
+    say()
+    say(f"1000 controlled vehicles at 1 ms: **{big['real_time_factor']:.1f}x** faster than "
+        f"real time over {big['duration_s']:g} s (required: at least 5x), memory "
+        f"{mrows[1][5]} MB per simulated minute after the first quarter.")
+    say()
+    return {"runs": runs, "long": big, "plain_twin": twin}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--part", type=int, nargs="*", default=[1, 2, 3])
+    ap.add_argument("--quick", action="store_true", help="shorter scaling runs")
+    ap.add_argument("--record", type=float, default=1.0,
+                    help="record interval of the scaling runs [s] (default 1)")
+    ap.add_argument("--markdown", type=Path, help="also write the output to this file")
+    args = ap.parse_args(argv)
+    say("# sumo_formation benchmark")
+    say()
+    say(f"`{' '.join(['python', 'bench/run.py', *(argv if argv is not None else sys.argv[1:])])}`"
+        f" on {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
+        f"{platform.python_version()}, numpy {np.__version__}, numba "
+        f"{getattr(kernel.numba, '__version__', None)}; {time.strftime('%Y-%m-%d %H:%M')}")
+    say()
+    say(f"Load average at the start: {os.getloadavg()[0]:.2f} (other work on the machine "
+        f"slows every run; the ratios compare runs made one after the other).")
+    say()
+    out = {}
+    t0 = time.perf_counter()
+    if 1 in args.part:
+        out["standalone"] = part_standalone()
+    if 2 in args.part:
+        out["cosim"] = part_cosim()
+        if load(COSIM).supervisor is not None:  # the paper's law alone, as well
+            out["cosim_no_supervisor"] = part_cosim(overrides=["supervisor.enabled=false"])
+    if 3 in args.part:
+        out["scaling"] = part_scaling(20.0 if args.quick else 60.0,
+                                      60.0 if args.quick else 240.0, args.record)
+    say(f"(bench wall time {time.perf_counter() - t0:.0f} s; load average at the end "
+        f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs)")
+    if args.markdown:
+        args.markdown.write_text("\n".join(LINES) + "\n")
+        (args.markdown.with_suffix(".json")).write_text(json.dumps(out, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
