@@ -544,6 +544,7 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
         detectors = _detectors(file, top.raw("detectors", {}))
         insertion = _insertion(file, top.raw("insertion", {}))
         supervisor = _supervisor(file, top.raw("supervisor", {}))
+        _check_on_network(file, road, traffic, detectors)
     else:
         for sec in sumo_sections[1:]:
             if sec in raw:
@@ -821,3 +822,31 @@ def _supervisor(file: str, table: Any) -> SupervisorConfig:
         vals[key] = r.number(key, getattr(d, key), check=_positive)
     r.done()
     return SupervisorConfig(**vals)
+
+
+def _check_on_network(file: str, road: RoadConfig, traffic: TrafficConfig,
+                      detectors: DetectorConfig) -> None:
+    """What can only be checked against the network: the route's edges, the reference
+    lane, the start and the stations on the route, one demand per lane."""
+    from .road import RoadFrame
+
+    try:
+        frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, 0.0)
+    except ValueError as exc:
+        text = " ".join(str(exc).split())
+        key = "road.reference_lane" if "lane" in text and "edge" not in text else "road.route"
+        raise ScenarioError(file, key, text) from None
+    except Exception as exc:  # an unreadable network
+        raise ScenarioError(file, "road.network", f"cannot be read as a SUMO network: "
+                            f"{' '.join(str(exc).split())}") from None
+    length = frame.length_m
+    if road.start_m >= length:
+        raise ScenarioError(file, "road.start_m", f"must lie on the route (0 .. {length:.0f} m), "
+                            f"got {road.start_m}")
+    for x in detectors.stations_m:
+        if x > length:
+            raise ScenarioError(file, "detectors.stations_m", f"every station must lie on the "
+                                f"route (0 .. {length:.0f} m), got {x}")
+    if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
+        raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
+                            f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")
