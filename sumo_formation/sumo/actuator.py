@@ -69,28 +69,6 @@ SIGNAL_BLINKER_LEFT = 2
 SIGNAL_BRAKELIGHT = 8
 
 
-def heading_to_sumo_angle(heading_rad: np.ndarray | float) -> np.ndarray:
-    """Mathematical heading to SUMO's navigational angle.
-
-    Parameters
-    ----------
-    heading_rad : array_like
-        Heading [rad], counter-clockwise from the network's +x axis.
-
-    Returns
-    -------
-    numpy.ndarray
-        Navigational angle [deg] in [0, 360): 0 = +y (north), 90 = +x (east), clockwise.
-    """
-    return np.mod(90.0 - np.degrees(np.asarray(heading_rad, dtype=float)), 360.0)
-
-
-def sumo_angle_to_heading(angle_deg: np.ndarray | float) -> np.ndarray:
-    """Inverse of :func:`heading_to_sumo_angle`: navigational [deg] to heading [rad] in (-pi, pi]."""
-    h = np.radians(90.0 - np.asarray(angle_deg, dtype=float))
-    return np.arctan2(np.sin(h), np.cos(h))
-
-
 class FormationActuator:
     """Insert and move the formation vehicles in SUMO, vectorised over vehicles.
 
@@ -219,7 +197,7 @@ class FormationActuator:
         x, y : array_like, shape (n,)
             Network position [m] of each vehicle (front bumper unless ``front_offset_m``).
         angle_deg : array_like, shape (n,)
-            Navigational heading [deg] (90 = +x), see :func:`heading_to_sumo_angle`.
+            Navigational heading [deg] (90 = +x), see :func:`sumo_formation.road.heading_to_sumo_angle_deg`.
         speed_mps : array_like, shape (n,)
             Speed [m/s], >= 0.
         lane : array_like of int, shape (n,), optional
