@@ -1,4 +1,4 @@
-"""Command line: ``sumo-formation run | validate``.
+"""Command line: ``sumo-formation run | validate | plot | sweep``.
 
 Bad input is reported as one line naming the file, the key and the problem, with exit
 code 2 and no traceback.
@@ -26,6 +26,7 @@ Examples:
   sumo-formation run scenarios/paper-standalone.toml --out runs/cont --set trigger.rule=continuous
   sumo-formation validate scenarios/paper-standalone.toml
   sumo-formation plot runs/paper --animate
+  sumo-formation sweep scenarios/study-switch-impact.toml --out runs/switch-impact --workers 2
 """
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -98,6 +99,15 @@ def _parser() -> argparse.ArgumentParser:
                       help="run folder for the trigger table's Rate* column (e.g. a static-rule run)")
     plot.add_argument("--animate", action="store_true",
                       help="also write formation.gif (about 12 s for 50 s)")
+
+    from .study import sweep_arguments
+
+    sweep = sub.add_parser(
+        "sweep", help="run a traffic-impact study (paired cases, effects, plots)",
+        description="Run every case of a study file, each in its own SUMO process, on local "
+        "processes or a Dask cluster; rerunning into the same --out resumes. See "
+        "docs/studies.md.")
+    sweep_arguments(sweep)
 
     val = sub.add_parser("validate", help="check a scenario file and print what it resolves to")
     val.add_argument("scenario")
@@ -244,6 +254,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_validate(args)
         if args.command == "plot":
             return _cmd_plot(args)
+        if args.command == "sweep":
+            from .study import cmd_sweep
+
+            return cmd_sweep(args)
         return _cmd_run(args)
     except FormationError as exc:
         print(f"sumo-formation: error: {exc}", file=sys.stderr)

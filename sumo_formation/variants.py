@@ -1,0 +1,582 @@
+"""The variants of a traffic-impact case, and the metrics every variant is measured by.
+
+A case is one SUMO run of a co-simulation scenario. Its variant says what happens at the
+formation's start (SUMO time ``T0 = sumo.warmup_s``):
+
+``background``
+    nothing: the background traffic drives on alone (no formation);
+``native``
+    the formation's vehicles (same ids, initial positions, lanes and speeds) enter as
+    ordinary SUMO vehicles of a vType with SUMO's own car-following model (``CACC`` by
+    default) and lane-change model, placed with one ``moveToXY`` as the formation's
+    vehicles are; from then on SUMO drives them. They are given the formation's
+    references the way a SUMO user would: every step each vehicle's ``maxSpeed``
+    follows its slot (the paper leader's speed, plus ``slot_gain_per_s`` times the
+    distance to its slot, between 0 and the leader's speed plus ``catch_up_mps``, lowered
+    at most at the vType's ``decel``), and at the start of every formation phase (the
+    merge at 0 s, the switch at 30 s) ``vehicle.changeLane`` asks for the lane of the
+    vehicle's slot for the phase; SUMO's lane-change model decides when a gap is good
+    enough;
+``formation``
+    our controller, :func:`sumo_formation.cosim.run_cosim` (with the scenario's
+    supervisor settings).
+
+Every variant runs with the same inputs (:func:`~sumo_formation.cosim.write_inputs`:
+routes, vTypes, detectors), the same SUMO options and seed
+(:func:`~sumo_formation.cosim.sumo_options`), the same warm-up and the same number of
+steps; at ``T0`` the insertion policy removes the same background vehicles in every
+variant (the ones the formation's footprints would overlap), so that all three have the
+same background population and SUMO draws the same departures. The background traffic
+is therefore identical across the variants up to ``T0``: :func:`measure` hashes the
+fcd.xml timesteps before ``T0`` (``warmup_sha``) so that a study can check it.
+
+:func:`measure` turns SUMO's outputs of any variant into the same metrics (units in the
+names, window ``[T0, T0 + duration]``):
+
+``throughput_vph``
+    vehicles that passed the E1 loops of the throughput station (all lanes) in the
+    window, per hour [veh/h];
+``bg_mean_speed_mps``
+    space-mean speed of the background vehicles in the window: the sum of their speeds
+    over every SUMO step in the window over the number of vehicle-steps (fcd.xml) [m/s];
+``bg_time_loss_s``, ``bg_time_loss_per_veh_s``
+    tripinfo ``timeLoss`` plus ``departDelay`` summed over (and averaged per vehicle of)
+    the background vehicles still on the road or waiting to enter at ``T0`` or
+    departing before the end (``bg_vehicles``; the removed ones excluded), accumulated
+    up to their arrival or the end of the run [s]. The part accrued before ``T0`` is the
+    same in every variant, so paired differences measure the loss after ``T0``;
+``conflicts_ttc_lt_<x>s``
+    SSM conflicts (every vehicle carries an SSM device) with a minimum TTC below x s
+    reached in the window; the two records of a pair that SSM writes from each side are
+    merged into one conflict;
+``collisions``
+    SUMO's collisions in the window;
+``tracking_rms_m``
+    formation only: RMS over samples and vehicles of the position error norm of
+    ``vehicles.csv`` (the position minus the reference the controller tracks) [m];
+``trigger_savings_pct``
+    formation only: mean over vehicles of ``triggers.csv`` ``rate_pct`` (axis ``both``) [%].
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .scenario import Scenario
+
+KINDS = ("background", "native", "formation")
+#: SUMO options every case runs with: an SSM device on every vehicle (so that conflicts
+#: are counted for the background traffic in every variant) and tripinfo of vehicles
+#: still waiting to enter at the end (so that an insertion backlog counts as time lost).
+#: Both only add outputs; the equipment draws come from SUMO's separate device RNG.
+STUDY_SUMO_ARGS = ("--device.ssm.probability", "1",
+                   "--tripinfo-output.write-undeparted", "true")
+NATIVE_TYPE = "native"
+NATIVE_FILE = "native.rou.xml"
+DEFAULT_TTC_THRESHOLDS_S = (1.5, 3.0)
+
+
+# --------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class NativeConfig:
+    """How the ``native`` variant drives the formation's vehicles with SUMO's models.
+
+    Attributes
+    ----------
+    car_following : str
+        SUMO car-following model of their vType (``CACC``, ``ACC``, ``IDM``, ...).
+    tau_s : float
+        Desired time headway (vType ``tau``) [s].
+    min_gap_m : float
+        Standstill gap (vType ``minGap``) [m].
+    accel_mps2, decel_mps2, emergency_decel_mps2 : float
+        vType acceleration limits [m/s^2].
+    slot_gain_per_s : float
+        maxSpeed = leader speed + this gain times (slot position - position) [1/s];
+        0: the leader's speed profile alone.
+    catch_up_mps : float
+        How far above the leader's speed maxSpeed may go to reach the slot [m/s].
+    lane_changes : bool
+        Ask for the slot's lane (``vehicle.changeLane``) at the start of every phase.
+    forced_insertion : bool
+        Place the vehicles at their exact initial positions with one ``moveToXY`` as the
+        formation's insertion does; false: SUMO's own insertion (it may hold a vehicle
+        back until the gap behind it is safe for its model).
+    """
+
+    car_following: str = "CACC"
+    tau_s: float = 1.0
+    min_gap_m: float = 2.5
+    accel_mps2: float = 2.6
+    decel_mps2: float = 4.5
+    emergency_decel_mps2: float = 9.0
+    slot_gain_per_s: float = 0.5
+    catch_up_mps: float = 3.0
+    lane_changes: bool = True
+    forced_insertion: bool = True
+
+    @classmethod
+    def from_dict(cls, data: dict, fail) -> "NativeConfig":
+        """From a study's variant table; ``fail(key, problem)`` raises."""
+        from .sumo.traffic import CAR_FOLLOW_MODELS
+
+        known = {f for f in cls.__dataclass_fields__}
+        vals: dict[str, Any] = {}
+        for key, val in data.items():
+            if key not in known:
+                raise fail(key, f"unknown key (expected one of: {', '.join(sorted(known))})")
+            default = getattr(cls, key)
+            if isinstance(default, bool):
+                if not isinstance(val, bool):
+                    raise fail(key, f"must be true or false, got {val!r}")
+            elif isinstance(default, str):
+                if val not in CAR_FOLLOW_MODELS:
+                    raise fail(key, f"must be one of {', '.join(CAR_FOLLOW_MODELS)}; got {val!r}")
+            else:
+                if isinstance(val, bool) or not isinstance(val, (int, float)) \
+                        or not math.isfinite(val) or val < 0:
+                    raise fail(key, f"must be a number >= 0, got {val!r}")
+                if key in ("tau_s", "accel_mps2", "decel_mps2", "emergency_decel_mps2") \
+                        and not val > 0:
+                    raise fail(key, f"must be > 0, got {val!r}")
+                val = float(val)
+            vals[key] = val
+        return cls(**vals)
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """What :func:`measure` counts.
+
+    Attributes
+    ----------
+    throughput_station_m : float or None
+        Route position of the E1 station whose flow is the throughput [m]; one of
+        ``detectors.stations_m``; None: the last station.
+    ttc_thresholds_s : tuple of float
+        A conflict count per threshold: SSM conflicts with min TTC below it [s]; at most
+        ``sumo.ssm_ttc_s`` (SSM records nothing above it).
+    """
+
+    throughput_station_m: float | None = None
+    ttc_thresholds_s: tuple[float, ...] = DEFAULT_TTC_THRESHOLDS_S
+
+    def conflict_names(self) -> list[str]:
+        return [f"conflicts_ttc_lt_{t:g}s" for t in self.ttc_thresholds_s]
+
+    def headline(self) -> list[str]:
+        """Names of the headline metrics, in table order."""
+        return (["throughput_vph", "bg_mean_speed_mps", "bg_time_loss_s",
+                 "bg_time_loss_per_veh_s"] + self.conflict_names()
+                + ["collisions", "tracking_rms_m", "trigger_savings_pct"])
+
+
+#: Units of the headline metrics, for tables and plot axes.
+UNITS = {"throughput_vph": "veh/h", "bg_mean_speed_mps": "m/s", "bg_time_loss_s": "s",
+         "bg_time_loss_per_veh_s": "s", "collisions": "", "tracking_rms_m": "m",
+         "trigger_savings_pct": "%"}
+
+
+def with_study_options(sc: Scenario) -> Scenario:
+    """The scenario with :data:`STUDY_SUMO_ARGS` appended to ``sumo.extra_args`` (options
+    the scenario already sets are left as they are)."""
+    extra = list(sc.sumo.extra_args)
+    for opt, val in zip(STUDY_SUMO_ARGS[::2], STUDY_SUMO_ARGS[1::2]):
+        if opt not in extra:
+            extra += [opt, val]
+    return replace(sc, sumo=replace(sc.sumo, extra_args=tuple(extra)))
+
+
+# --------------------------------------------------------------------------- running
+@dataclass
+class VariantRun:
+    """What a variant's SUMO run left behind, for :func:`measure`."""
+
+    kind: str
+    scenario: Scenario
+    out_dir: Path
+    sumo_dir: Path
+    sumo_start_s: float
+    own_ids: tuple[str, ...]  # the formation's (or the native platoon's) vehicles
+    cleared: tuple[str, ...]  # background vehicles removed at T0
+    status: str = "finished"
+    message: str = ""
+    run: Any = None  # RunResult, formation only
+    notes: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+def run_variant(kind: str, sc: Scenario, out_dir: str | Path,
+                native: NativeConfig | None = None) -> VariantRun:
+    """Run one variant of a co-simulation scenario into ``out_dir``.
+
+    Writes the run folder: ``sumo/`` (SUMO's inputs and raw outputs) and, for every
+    variant, ``flow.csv``, ``conflicts.csv``, ``collisions.csv``, ``traffic.csv`` (as
+    ``sumo-formation run`` does; the formation variant writes all of a run's files).
+    """
+    if kind not in KINDS:
+        raise ValueError(f"variant kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    if not sc.cosim:
+        raise ValueError("a study case needs a co-simulation scenario (with [road])")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if kind == "formation":
+        return _run_formation(sc, out)
+    if kind == "native":
+        return _run_plain(sc, out, native if native is not None else NativeConfig())
+    return _run_plain(sc, out, None)
+
+
+def _run_formation(sc: Scenario, out: Path) -> VariantRun:
+    from .cosim import run_cosim
+
+    res = run_cosim(sc, out)
+    res.write(out)
+    return VariantRun("formation", sc, out, res.sumo_dir, res.sumo_start_s, tuple(res.run.ids),
+                      tuple(res.insertion.get("cleared_ids", ())),
+                      status=res.run.status, message=res.run.message, run=res.run,
+                      wall_time_s=res.wall_time_s)
+
+
+def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantRun:
+    """background / native: the formation's SUMO run with SUMO's own vehicles (or none)."""
+    from . import cosim
+    from .sumo.listener import FormationListener
+    from .sumo.session import SumoSession, _stderr_to_file
+
+    start = time.perf_counter()
+    sumo_dir = out / "sumo"
+    sumo_dir.mkdir(parents=True, exist_ok=True)
+    routes, adds, layout = cosim.write_inputs(sc, sumo_dir)
+    route_files = [routes]
+    if native is not None:
+        route_files.append(_write_native_type(sumo_dir / NATIVE_FILE, sc, native))
+    options = cosim.sumo_options(sc)
+    step = sc.sumo.step_length_s
+    n_warm = int(round(sc.sumo.warmup_s / step))
+    n_run = int(round(sc.duration_s / step)) + 1
+    notes: dict[str, Any] = {}
+    with _stderr_to_file(sumo_dir / "console.log"), SumoSession(
+            sc.road.network, route_files, [adds], options, sumo_dir) as sess:
+        for _ in range(n_warm):
+            sess.step()
+        conn = sess.conn
+        t0 = float(conn.simulation.getTime())
+        # the formation's entry geometry only (never attached): which background vehicles
+        # the insertion policy removes, where the formation's vehicles start
+        twin = FormationListener(sc, conn, measure=False)
+        cleared = twin._to_clear() if twin.insertion.policy == "clear" else []
+        twin.actuator.clear(cleared)
+        platoon = _NativePlatoon(sc, conn, twin, native) if native is not None else None
+        if platoon is not None:
+            platoon.insert()
+        for k in range(n_run):
+            if platoon is not None:
+                platoon.command(round(k * step, 9))
+            sess.step()
+        if platoon is not None:
+            notes = platoon.report()
+    _write_sumo_tables(out, sumo_dir, layout, t0)
+    return VariantRun("native" if native is not None else "background", sc, out, sumo_dir, t0,
+                      tuple(twin.ids) if native is not None else (), tuple(cleared),
+                      notes=notes, wall_time_s=time.perf_counter() - start)
+
+
+def _write_native_type(path: Path, sc: Scenario, cfg: NativeConfig) -> Path:
+    from .sumo.traffic import VehicleTypeSpec
+
+    length, width = sc.metrics.footprint_m
+    vt = VehicleTypeSpec(id=NATIVE_TYPE, vclass="passenger", length_m=length, width_m=width,
+                         min_gap_m=cfg.min_gap_m, max_speed_mps=70.0,
+                         accel_mps2=cfg.accel_mps2, decel_mps2=cfg.decel_mps2,
+                         emergency_decel_mps2=cfg.emergency_decel_mps2, tau_s=cfg.tau_s,
+                         sigma=0.0, speed_factor=1.0, speed_dev=0.0,
+                         car_follow_model=cfg.car_following,
+                         lane_change_model=sc.traffic.lane_change or None, color="0,0.6,1",
+                         params={"has.ssm.device": "true", "has.fcd.device": "true"})
+    path.write_text("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
+                    "<!-- written by sumo_formation.variants: the native variant's vType -->\n"
+                    "<routes>\n" + vt.to_xml() + "\n</routes>\n")
+    return path
+
+
+class _NativePlatoon:
+    """The formation's vehicles as SUMO vehicles, given the formation's references."""
+
+    def __init__(self, sc: Scenario, conn: Any, twin: Any, cfg: NativeConfig):
+        self.conn, self.cfg, self.road, self.twin = conn, cfg, twin.road, twin
+        self.force = cfg.forced_insertion
+        self.sim = twin.sim  # the scenario's leader, schedule and initial state
+        self.ids = tuple(twin.ids)
+        self.step_s = sc.sumo.step_length_s
+        self.duration = sc.duration_s
+        self.phases = [f.t_s for f in self.sim.scenario.formation]
+        self.requested: dict[str, int] = {}
+        self.lane_requests: list[dict] = []
+        self.reached: dict[tuple[str, int], float] = {}
+        self.present: set[str] = set()
+        self.departed_s: dict[str, float] = {}
+        self.min_speed_cap = 0.1
+
+    def slots(self, t: float) -> np.ndarray:
+        """Nominal slot positions (s, d) of every vehicle at paper time t, (n, 2)."""
+        pos, _ = self.sim.leader.at(t)
+        offsets = self.sim.schedule.at(t)
+        return pos + offsets + self.sim.origin
+
+    def insert(self) -> None:
+        conn, road = self.conn, self.road
+        x = self.sim.ps.x + self.sim.origin
+        v = self.sim.ps.v
+        lanes = np.asarray(road.lane_index_at(x[:, 1]))
+        edges = self.sim.scenario.road.route
+        X, Y, ang, _ = self.twin.pose()
+        for i, vid in enumerate(self.ids):
+            k = int(road.edge_index_at(x[i, 0]))
+            edge = edges[k]
+            route_id = f"native_from_{edge}"
+            if route_id not in conn.route.getIDList():
+                conn.route.add(route_id, list(edges[k:]))
+            pos = float(x[i, 0] - road.edge_start_s(edge))
+            conn.vehicle.add(vid, route_id, typeID=NATIVE_TYPE, depart="now",
+                             departLane=str(int(lanes[i])), departPos=repr(pos),
+                             departSpeed=repr(float(np.hypot(*v[i]))))
+            if self.force:
+                # where the formation enters: SUMO's insertion check would hold a vehicle
+                # back while a background vehicle behind is too close for its model, and
+                # vehicle.add takes no lateral position; one moveToXY (as the formation's
+                # insertion) places it exactly, from the next step on SUMO drives it
+                conn.vehicle.moveToXY(vid, "", -1, float(X[i]), float(Y[i]), float(ang[i]),
+                                      keepRoute=2)
+
+    def command(self, t: float) -> None:
+        """Before the SUMO step that shows paper time t: maxSpeed and lane requests."""
+        conn = self.conn
+        veh = conn.vehicle
+        ids_now = set(veh.getIDList())
+        for vid in self.ids:
+            if vid in ids_now and vid not in self.present:
+                self.present.add(vid)
+                self.departed_s[vid] = round(t - self.step_s, 9)
+        if not self.present:
+            return
+        _, vel = self.sim.leader.at(t)
+        v_lead = float(vel[0])
+        slots = self.slots(t)
+        phase = int(np.searchsorted(self.phases, t + 1e-9, side="right")) - 1
+        end = self.phases[phase + 1] if phase + 1 < len(self.phases) else self.duration
+        cfg = self.cfg
+        for i, vid in enumerate(self.ids):
+            if vid not in self.present:
+                continue
+            if vid not in ids_now:  # arrived or removed: nothing more to command
+                continue
+            X, Y = veh.getPosition(vid)
+            s, _d = (float(a) for a in self.road.to_road(X, Y))
+            cap = v_lead + cfg.slot_gain_per_s * (slots[i, 0] - s)
+            cap = min(max(cap, self.min_speed_cap), v_lead + cfg.catch_up_mps)
+            # a lower maxSpeed is obeyed at once: lower it at most at the comfortable
+            # deceleration
+            cap = max(cap, float(veh.getSpeed(vid)) - cfg.decel_mps2 * self.step_s)
+            veh.setMaxSpeed(vid, max(cap, self.min_speed_cap))
+            if not cfg.lane_changes:
+                continue
+            lane = int(self.road.lane_index_at(slots[i, 1]))
+            if self.requested.get(vid) != phase:
+                self.requested[vid] = phase
+                veh.changeLane(vid, lane, max(end - t, self.step_s) + self.step_s)
+                self.lane_requests.append({"time_s": t, "vehicle": vid, "phase": phase,
+                                           "lane": lane, "from_lane": int(veh.getLaneIndex(vid))})
+            if (vid, phase) not in self.reached and int(veh.getLaneIndex(vid)) == lane:
+                self.reached[(vid, phase)] = t
+
+    def report(self) -> dict:
+        late = {v: t for v, t in self.departed_s.items() if t > 1e-9}
+        by_phase = []
+        for p, t_s in enumerate(self.phases):
+            if t_s > self.duration:
+                continue
+            times = [self.reached.get((v, p)) for v in self.ids]
+            done = None if any(x is None for x in times) else round(max(times) - t_s, 9)
+            by_phase.append({"phase_start_s": t_s, "lanes_reached_after_s": done})
+        return {"native": {"departed_late": late, "not_departed":
+                           [v for v in self.ids if v not in self.present],
+                           "lane_requests": self.lane_requests, "phases": by_phase}}
+
+
+def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: float) -> None:
+    """flow.csv, conflicts.csv, collisions.csv and traffic.csv, as run_cosim writes them."""
+    from . import cosim
+    from .results import atomic_write
+    from .sumo import detectors as det
+    from .sumo.session import OUTPUT_FILES
+
+    frames = {
+        "flow": cosim._flow(sumo_dir, layout, t0),
+        "conflicts": cosim._shift(det.read_ssm(sumo_dir / OUTPUT_FILES["ssm"], missing_ok=True),
+                                  t0, ("begin_s", "end_s", "min_ttc_time_s", "max_drac_time_s",
+                                       "pet_time_s")),
+        "collisions": cosim._shift(det.read_collisions(sumo_dir / OUTPUT_FILES["collisions"]),
+                                   t0, ("time_s",)),
+        "traffic": cosim._traffic(sumo_dir, t0),
+    }
+    for name, frame in frames.items():
+        atomic_write(out / f"{name}.csv", lambda f, fr=frame: fr.to_csv(f, index=False))
+
+
+# --------------------------------------------------------------------------- metrics
+_TIMESTEP_RE = re.compile(rb'<timestep time="([^"]+)"')
+_VEHICLE_RE = re.compile(rb'<vehicle id="([^"]+)"[^>]*? speed="([^"]+)"')
+
+
+def fcd_window(path: Path, t0: float, t_end: float, exclude: set[str]
+               ) -> tuple[str, float, int]:
+    """From fcd.xml: the SHA-256 of every timestep before ``t0`` (the warm-up, byte for
+    byte), and the mean speed [m/s] and number of vehicle-steps of the vehicles not in
+    ``exclude`` over the timesteps in ``[t0, t_end]``."""
+    data = Path(path).read_bytes()
+    split = end = None
+    first = None
+    for m in _TIMESTEP_RE.finditer(data):
+        t = float(m.group(1))
+        if first is None:
+            first = m.start()
+        if split is None and t >= t0 - 1e-6:
+            split = m.start()
+        if t > t_end + 1e-6:
+            end = m.start()
+            break
+    if first is None:
+        return hashlib.sha256(b"").hexdigest(), math.nan, 0
+    split = len(data) if split is None else split
+    digest = hashlib.sha256(data[first:split]).hexdigest()
+    total, n = 0.0, 0
+    skip = {e.encode() for e in exclude}
+    for m in _VEHICLE_RE.finditer(data, split, len(data) if end is None else end):
+        if m.group(1) in skip:
+            continue
+        total += float(m.group(2))
+        n += 1
+    return digest, (total / n if n else math.nan), n
+
+
+def merged_conflicts(ssm: pd.DataFrame) -> pd.DataFrame:
+    """SSM conflicts with the two one-sided records of a pair merged: one row per pair of
+    vehicles and overlapping time interval, with the smallest TTC and its time."""
+    cols = ["a", "b", "begin_s", "end_s", "min_ttc_s", "min_ttc_time_s"]
+    if not len(ssm):
+        return pd.DataFrame(columns=cols)
+    f = ssm[["ego", "foe", "begin_s", "end_s", "min_ttc_s", "min_ttc_time_s"]].copy()
+    f["a"] = np.where(f.ego < f.foe, f.ego, f.foe)
+    f["b"] = np.where(f.ego < f.foe, f.foe, f.ego)
+    rows = []
+    for (a, b), g in f.sort_values(["a", "b", "begin_s", "end_s"]).groupby(["a", "b"], sort=True):
+        cur = None
+        for r in g.itertuples(index=False):
+            if cur is not None and r.begin_s <= cur[3] + 1e-9:
+                cur[3] = max(cur[3], r.end_s)
+                if np.isfinite(r.min_ttc_s) and not (r.min_ttc_s >= cur[4]):
+                    cur[4], cur[5] = r.min_ttc_s, r.min_ttc_time_s
+                continue
+            if cur is not None:
+                rows.append(tuple(cur))
+            cur = [a, b, r.begin_s, r.end_s, r.min_ttc_s, r.min_ttc_time_s]
+        rows.append(tuple(cur))
+    return pd.DataFrame(rows, columns=cols)
+
+
+def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
+    """The metrics of a variant's run (see the module notes), JSON-able; NaN where a
+    metric does not apply."""
+    from .sumo import detectors as det
+    from .sumo.session import OUTPUT_FILES
+
+    sc, sumo_dir = vr.scenario, vr.sumo_dir
+    t0 = vr.sumo_start_s
+    t_end = round(t0 + sc.duration_s, 9)
+    eps = 1e-6
+    own, cleared = set(vr.own_ids), set(vr.cleared)
+    out: dict[str, Any] = {}
+
+    # throughput at the station [veh/h]
+    stations = list(sc.detectors.stations_m)
+    target = stations[-1] if cfg.throughput_station_m is None else cfg.throughput_station_m
+    k = int(np.argmin([abs(s - target) for s in stations]))
+    e1 = det.read_e1(sumo_dir / det.E1_FILE)
+    sel = e1[(e1.station == k) & (e1.begin_s >= t0 - eps) & (e1.end_s <= t_end + eps)]
+    span = float((sel.drop_duplicates("begin_s").end_s
+                  - sel.drop_duplicates("begin_s").begin_s).sum()) if len(sel) else 0.0
+    out["throughput_vph"] = float(sel.n_veh.sum()) / span * 3600.0 if span > 0 else math.nan
+
+    # background speed in the window, the warm-up's digest
+    digest, speed, samples = fcd_window(sumo_dir / OUTPUT_FILES["fcd"], t0, t_end,
+                                        own | cleared)
+    out["bg_mean_speed_mps"] = speed
+
+    # background time loss (tripinfo)
+    trip = det.read_tripinfo(sumo_dir / OUTPUT_FILES["tripinfo"])
+    bg = trip[~trip.id.isin(own | cleared)]
+    bg = bg[~(bg.arrival_s < t0 - eps) & (bg.depart_s <= t_end + eps)]
+    loss = (bg.time_loss_s.fillna(0.0) + bg.depart_delay_s.fillna(0.0).clip(lower=0.0))
+    out["bg_time_loss_s"] = float(loss.sum())
+    out["bg_time_loss_per_veh_s"] = float(loss.mean()) if len(bg) else math.nan
+
+    # conflicts under TTC thresholds, collisions
+    ssm = det.read_ssm(sumo_dir / OUTPUT_FILES["ssm"], missing_ok=True)
+    merged = merged_conflicts(ssm)
+    inwin = merged[(merged.min_ttc_time_s >= t0 - eps) & (merged.min_ttc_time_s <= t_end + eps)]
+    for thr, name in zip(cfg.ttc_thresholds_s, cfg.conflict_names()):
+        out[name] = int((inwin.min_ttc_s < thr).sum())
+    col = det.read_collisions(sumo_dir / OUTPUT_FILES["collisions"])
+    col = col[(col.time_s >= t0 - eps) & (col.time_s <= t_end + eps)]
+    out["collisions"] = int(len(col))
+
+    # the formation's own figures
+    out["tracking_rms_m"] = math.nan
+    out["trigger_savings_pct"] = math.nan
+    if vr.run is not None and vr.run.n_recorded:
+        err = vr.run.err[:vr.run.n_recorded]
+        out["tracking_rms_m"] = float(np.sqrt(np.mean(np.sum(err ** 2, axis=-1))))
+        tt = vr.run.trigger_table()
+        out["trigger_savings_pct"] = float(tt[tt.axis == "both"].rate_pct.mean())
+
+    # context (not headline metrics)
+    out["bg_vehicles"] = int(len(bg))
+    out["bg_vehicle_steps"] = int(samples)
+    out["collisions_own"] = int((col.collider.isin(own) | col.victim.isin(own)).sum()) \
+        if len(col) and own else 0
+    out["cleared"] = len(cleared)
+    out["warmup_sha"] = digest
+    return out
+
+
+def jsonable(obj: Any) -> Any:
+    """Plain JSON data: NaN and infinities as None, numpy scalars as Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def native_to_dict(cfg: NativeConfig | None) -> dict | None:
+    return None if cfg is None else asdict(cfg)
+
+
+__all__ = ["KINDS", "MetricsConfig", "NativeConfig", "VariantRun", "fcd_window", "jsonable",
+           "measure", "merged_conflicts", "run_variant", "with_study_options"]
