@@ -80,7 +80,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", nargs="?", default=None,
                      help=f"scenario TOML file (default: the bundled {DEFAULT_SCENARIO})")
     run.add_argument("--out", default=None, metavar="DIR",
-                     help="output folder (default: runs/<scenario name>)")
+                     help="output folder, new or empty (default: runs/<scenario name>, or "
+                     "runs/<scenario name>-<k> when that holds a run)")
     run.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="KEY=VALUE", help="override a scenario key (repeatable), "
                      "e.g. --set trigger.rule=static")
@@ -161,7 +162,14 @@ def _cmd_run(args) -> int:
 
     path = Path(args.scenario) if args.scenario else bundled_scenario(DEFAULT_SCENARIO)
     sc = load(path, args.overrides)
-    out = Path(args.out) if args.out else Path("runs") / sc.name
+    if args.out:
+        out = Path(args.out)
+    else:  # the default folder: runs/<name>, or the first free runs/<name>-<k>
+        out = Path("runs") / sc.name
+        k = 1
+        while out.is_dir() and any(out.iterdir()) and not args.overwrite:
+            out = Path("runs") / f"{sc.name}-{k}"
+            k += 1
     if out.exists() and not out.is_dir():
         print(f"sumo-formation: error: --out {out}: exists and is not a folder", file=sys.stderr)
         return EXIT_USAGE
