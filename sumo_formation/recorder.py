@@ -139,24 +139,6 @@ class StreamedResult(RunResult):
 
     # -- filled by the simulation (NumPy path) ---------------------------------------
 
-    def observe_step(self, k: int, out) -> None:
-        mask = out.mask
-        if mask.any():
-            ii, jj = np.nonzero(mask)
-            self.add_events(np.full(ii.size, k, dtype=np.int64), ii, jj, out.law.w[ii, jj])
-            self.trigger_counts += mask
-            self.update_counts += mask.any(axis=1)
-        np.maximum(self.max_abs_a, np.abs(out.applied), out=self.max_abs_a)
-        np.maximum(self.max_abs_w, np.abs(out.law.w), out=self.max_abs_w)
-        viol = out.law.violated
-        if viol.any() or self._prev_violated.any():
-            self.barrier_counts += viol
-            onset = viol & ~self._prev_violated
-            if onset.any():
-                ii, jj = np.nonzero(onset)
-                self.add_onsets([(k * self.dt, int(i), int(j)) for i, j in zip(ii, jj)])
-            self._prev_violated = viol.copy()
-
     def record(self, idx: int, t: float, x, v, ref, err, w, u, a) -> None:
         if idx - self.base >= self.times.shape[0]:
             self.flush()

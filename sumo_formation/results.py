@@ -103,7 +103,7 @@ class RunResult:
         mask = out.mask
         if mask.any():
             ii, jj = np.nonzero(mask)
-            self._events.append((np.full(ii.size, k, dtype=np.int64), ii, jj, out.law.w[ii, jj]))
+            self.add_events(np.full(ii.size, k, dtype=np.int64), ii, jj, out.law.w[ii, jj])
             self.trigger_counts += mask
             self.update_counts += mask.any(axis=1)
         np.maximum(self.max_abs_a, np.abs(out.applied), out=self.max_abs_a)
@@ -114,8 +114,16 @@ class RunResult:
             onset = viol & ~self._prev_violated
             if onset.any():
                 ii, jj = np.nonzero(onset)
-                self._onsets.extend((k * self.dt, int(i), int(j)) for i, j in zip(ii, jj))
+                self.add_onsets([(k * self.dt, int(i), int(j)) for i, j in zip(ii, jj)])
             self._prev_violated = viol.copy()
+
+    def add_events(self, k, i, j, values) -> None:
+        """Keep triggers: step indices, vehicle and axis indices, new held values."""
+        self._events.append((k, i, j, values))
+
+    def add_onsets(self, onsets) -> None:
+        """Keep barrier-violation onsets: (time [s], vehicle index, axis index)."""
+        self._onsets.extend(onsets)
 
     def record(self, idx: int, t: float, x, v, ref, err, w, u, a) -> None:
         self.times[idx] = t
