@@ -120,12 +120,15 @@ class FormationActuator:
 
     # ------------------------------------------------------------------ helpers
     def _arrays(self, x, y, angle_deg, speed_mps):
-        arrs = [np.broadcast_to(np.asarray(a, dtype=float), (self.n,)) for a in
-                (x, y, angle_deg, speed_mps)]
-        for name, a in zip(("x", "y", "angle_deg", "speed_mps"), arrs):
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"{name} must be finite, got {a}")
-        if np.any(arrs[3] < 0):
+        # one (4, n) array: this runs every SUMO step for every formation vehicle
+        arrs = np.empty((4, self.n))
+        for row, a in zip(arrs, (x, y, angle_deg, speed_mps)):
+            row[:] = a
+        if not np.isfinite(arrs).all():
+            for name, a in zip(("x", "y", "angle_deg", "speed_mps"), arrs):
+                if not np.isfinite(a).all():
+                    raise ValueError(f"{name} must be finite, got {a}")
+        if (arrs[3] < 0).any():
             raise ValueError(f"speed_mps must be >= 0 (SUMO vehicles do not reverse), "
                              f"got {arrs[3]}")
         x_, y_, ang, v = arrs
