@@ -75,7 +75,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 import pandas as pd
 
-from .results import _UMASK, atomic_write
+from .results import _UMASK, atomic_write, footprint_gap
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -433,15 +433,6 @@ def trigger_intervals_figure(events: pd.DataFrame, ids: Sequence[str] | None = N
     fig.suptitle("Update intervals of the control laws (paper Fig. 7): time since the "
                  "previous trigger of the same vehicle and axis", fontsize=11)
     return fig
-
-
-def footprint_gap(dx: np.ndarray, dy: np.ndarray, footprint: tuple[float, float]) -> np.ndarray:
-    """Gap between two road-aligned footprints [m] (< 0: overlap, minus the penetration),
-    as :func:`sumo_formation.results.min_footprint_gap` defines it, for centre offsets
-    ``dx``, ``dy`` [m]."""
-    gx = np.abs(dx) - footprint[0]
-    gy = np.abs(dy) - footprint[1]
-    return np.where((gx > 0) & (gy > 0), np.hypot(gx, gy), np.maximum(gx, gy))
 
 
 def _pair_distances(ga: pd.DataFrame, gb: pd.DataFrame, footprint: tuple[float, float]

@@ -340,13 +340,7 @@ class StreamedResult(RunResult):
                        for t, i, j in self._onsets[:MAX_ONSETS]],
             "onsets_total": self.onsets_total,
         }
-        tt = self.trigger_table()
-        both = tt[tt.axis == "both"]
-        out["triggers"] = {
-            r.vehicle: {"x": int(self.trigger_counts[i, 0]), "y": int(self.trigger_counts[i, 1]),
-                        "rate_pct": float(r.rate_pct), "rate_10ms_pct": float(r.rate_10ms_pct)}
-            for i, r in enumerate(both.itertuples())
-        }
+        out["triggers"] = self._trigger_metrics()
         return out
 
     def _settling(self) -> list[dict[str, Any]]:

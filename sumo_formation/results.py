@@ -232,14 +232,17 @@ class RunResult:
                        for t, i, j in self._onsets[:1000]],
             "onsets_total": len(self._onsets),
         }
-        tt = self.trigger_table()
-        both = tt[tt.axis == "both"]
-        out["triggers"] = {
+        out["triggers"] = self._trigger_metrics()
+        return out
+
+    def _trigger_metrics(self) -> dict[str, dict[str, Any]]:
+        """Per vehicle: triggers per axis and the savings of axis 'both'."""
+        both = self.trigger_table().query("axis == 'both'")
+        return {
             r.vehicle: {"x": int(self.trigger_counts[i, 0]), "y": int(self.trigger_counts[i, 1]),
                         "rate_pct": float(r.rate_pct), "rate_10ms_pct": float(r.rate_10ms_pct)}
             for i, r in enumerate(both.itertuples())
         }
-        return out
 
     def _settling(self, times: np.ndarray, err: np.ndarray) -> list[dict[str, Any]]:
         """Per formation phase, vehicle and axis: time from the phase start until |error|
@@ -306,6 +309,15 @@ def _per_vehicle_axis(ids, arr) -> dict[str, dict[str, float]]:
     return {vid: {"x": float(arr[i, 0]), "y": float(arr[i, 1])} for i, vid in enumerate(ids)}
 
 
+def footprint_gap(dx, dy, footprint: tuple[float, float]):
+    """Gap between two road-aligned footprints of (length, width) [m] whose reference
+    points are ``dx``, ``dy`` apart [m]: the distance between the rectangles when they are
+    apart, minus the penetration depth when they overlap (< 0 means overlap)."""
+    gx = np.abs(dx) - footprint[0]
+    gy = np.abs(dy) - footprint[1]
+    return np.where((gx > 0) & (gy > 0), np.hypot(gx, gy), np.maximum(gx, gy))
+
+
 def min_footprint_gap(x: np.ndarray, footprint: tuple[float, float], chunk: int = 2_000_000
                       ) -> tuple[float | None, tuple[int, int] | None, int | None]:
     """Smallest gap between two vehicles' footprints over all samples.
@@ -333,9 +345,8 @@ def min_footprint_gap(x: np.ndarray, footprint: tuple[float, float], chunk: int 
     best, best_pair, best_t = math.inf, None, None
     for t0 in range(0, x.shape[0], per_chunk):
         xs = x[t0:t0 + per_chunk]
-        d = np.abs(xs[:, ii, :] - xs[:, jj, :]) - np.asarray(footprint)
-        gx, gy = d[..., 0], d[..., 1]
-        gap = np.where((gx > 0) & (gy > 0), np.hypot(gx, gy), np.maximum(gx, gy))
+        d = xs[:, ii, :] - xs[:, jj, :]
+        gap = footprint_gap(d[..., 0], d[..., 1], footprint)
         flat = int(np.nanargmin(gap))
         t, p = divmod(flat, ii.size)
         if gap[t, p] < best:

@@ -30,6 +30,7 @@ import pandas as pd
 from traci import constants as tc
 from traci.step import StepListener
 
+from ..results import footprint_gap
 from ..road import RoadFrame
 from ..scenario import Scenario, load
 from .. import controller as ctl
@@ -346,24 +347,18 @@ class FormationListener(StepListener):
         lead = np.where(ahead, ds, big).argmin(axis=1)
         follow = np.where(behind, -ds, big).argmin(axis=1)
         for i, vid in enumerate(fids):
-            if ahead[i].any():
-                j = lead[i]
-                gap = s[j] - length[j] - s[i]
-                hw = gap / speed[i] if speed[i] > 0.1 else np.nan
-                self._spacing.append((t, sumo_t, vid, "lead", all_ids[j], gap, hw,
-                                      _ttc(gap, speed[i] - speed[j]),
-                                      float(np.hypot(ds[i, j], d[j] - d[i]))))
-            if behind[i].any():
-                j = follow[i]
-                gap = s[i] - length[i] - s[j]
-                hw = gap / speed[j] if speed[j] > 0.1 else np.nan
-                self._spacing.append((t, sumo_t, vid, "follow", all_ids[j], gap, hw,
-                                      _ttc(gap, speed[j] - speed[i]),
+            for kind, present, j in (("lead", ahead[i].any(), lead[i]),
+                                     ("follow", behind[i].any(), follow[i])):
+                if not present:
+                    continue
+                front, rear = (j, i) if kind == "lead" else (i, j)  # rear follows front
+                gap = s[front] - length[front] - s[rear]
+                hw = gap / speed[rear] if speed[rear] > 0.1 else np.nan
+                self._spacing.append((t, sumo_t, vid, kind, all_ids[j], gap, hw,
+                                      _ttc(gap, speed[rear] - speed[front]),
                                       float(np.hypot(ds[i, j], d[j] - d[i]))))
             for j in range(i + 1, n):
-                gx = abs(ds[i, j]) - self.length_m
-                gy = abs(d[j] - d[i]) - self.width_m
-                gap = float(np.hypot(gx, gy)) if gx > 0 and gy > 0 else max(gx, gy)
+                gap = float(footprint_gap(ds[i, j], d[j] - d[i], (self.length_m, self.width_m)))
                 self._spacing.append((t, sumo_t, vid, "formation", fids[j], gap, np.nan, np.nan,
                                       float(np.hypot(ds[i, j], d[j] - d[i]))))
 
