@@ -137,3 +137,4 @@ def _to_road(X, Y, s_origin, path_pos, seg_len, points, normal, tangent, a_t, b_
         found[p] = b_ok
         s_out[p] = path_pos[b_seg] + b_u * seg_len[b_seg] - s_origin
         d_out[p] = b_d
+

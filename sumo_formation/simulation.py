@@ -8,6 +8,8 @@ Everything in the step is vectorized over ``(n_vehicles, 2)``; the per-step upda
 
 from __future__ import annotations
 
+import bisect
+
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +24,14 @@ from .errors import RunFailed
 from .results import RunResult
 from .scenario import Scenario
 from .trigger import TriggerThresholds, trigger_mask
+
+
+def _horner(c: list[float], t: float) -> float:
+    """polyval's Horner scheme for one axis: ascending coefficients ``c``."""
+    c0 = c[-1] + t * 0.0
+    for i in range(2, len(c) + 1):
+        c0 = c[-i] + c0 * t
+    return c0
 
 
 class Leader:
@@ -41,6 +51,10 @@ class Leader:
         deg = self.coeffs.shape[-1] - 1
         powers = np.arange(1, deg + 1, dtype=float)
         self.dcoeffs = self.coeffs[..., 1:] * powers if deg else np.zeros_like(self.coeffs)
+        self._starts = self.starts.tolist()
+        self._c = self.coeffs.tolist()
+        self._dc = (self.dcoeffs.tolist() if self.dcoeffs.shape[-1]
+                    else [None] * len(self._starts))
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> "Leader":
@@ -52,12 +66,16 @@ class Leader:
         return cls(np.array([s.t_start_s for s in sc.leader]), coeffs)
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Position [m] and velocity [m/s] of the leader at time t [s], shape (2,) each."""
-        k = max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0)
-        c, dc = self.coeffs[k], self.dcoeffs[k]
-        pos = np.polynomial.polynomial.polyval(t, c.T)
-        vel = np.polynomial.polynomial.polyval(t, dc.T) if dc.shape[-1] else np.zeros(2)
-        return pos, vel
+        """Position [m] and velocity [m/s] of the leader at time t [s], shape (2,) each.
+
+        ``numpy.polynomial.polynomial.polyval`` (Horner from the highest coefficient,
+        ``c[-1] + t * 0`` first) on plain floats: the same operations, so the same bits,
+        without NumPy's per-call cost (the SUMO listener calls it every step)."""
+        k = max(bisect.bisect_right(self._starts, t) - 1, 0)
+        t = float(t)
+        return (np.array([_horner(c, t) for c in self._c[k]]),
+                np.array([_horner(c, t) for c in self._dc[k]]) if self._dc[k] is not None
+                else np.zeros(2))
 
 
 class Schedule:
@@ -255,11 +273,16 @@ class Simulation:
         sc = self.scenario
         if sc.on_nonfinite == "stop":
             st = self.ctrl
-            bad = np.zeros(self.n, dtype=bool)
-            for arr in (self.ps.x, self.ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
-                        st.eta2, st.h_hat, st.u, st.w_hat):
-                bad |= ~np.isfinite(arr.reshape(self.n, -1)).all(axis=1)
-            if bad.any():
+            arrays = (self.ps.x, self.ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
+                      st.eta2, st.h_hat, st.u, st.w_hat)
+            # one test over all of them (every SUMO step), the vehicles only when it fails
+            if np.isfinite(np.concatenate([a.ravel() for a in arrays])).all():
+                bad = None
+            else:
+                bad = np.zeros(self.n, dtype=bool)
+                for arr in arrays:
+                    bad |= ~np.isfinite(arr.reshape(self.n, -1)).all(axis=1)
+            if bad is not None and bad.any():
                 names = [self.ids[i] for i in np.flatnonzero(bad)[:5]]
                 raise RunFailed(f"non-finite state of {', '.join(names)} at t = "
                                 f"{self.k * self.dt:.3f} s")

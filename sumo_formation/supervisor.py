@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .kernel import njit
+
 
 @dataclass(frozen=True)
 class SupervisorConfig:
@@ -163,18 +165,37 @@ def allowed_speed(s: np.ndarray, d: np.ndarray, width: np.ndarray, traffic: Traf
     v_allow [m/s], index of the vehicle ahead in ``traffic`` (-1: none), gap [m]; (n,).
     """
     n = s.shape[0]
-    if traffic.s.size == 0:
-        return np.full(n, np.inf), np.full(n, -1), np.full(n, np.inf)
-    half = width[:, None] / 2 + cfg.corridor_margin_m
-    lat = np.abs(traffic.d[None, :] - d[:, None]) < half + traffic.width[None, :] / 2
-    gap = traffic.s[None, :] - traffic.length[None, :] - s[:, None]
-    ahead = lat & (traffic.s[None, :] > s[:, None])
-    gap_m = np.where(ahead, gap, np.inf)
-    j = gap_m.argmin(axis=1)
-    g = gap_m[np.arange(n), j]
-    v_allow = np.where(np.isfinite(g), np.maximum(g - cfg.standstill_m, 0.0) / cfg.headway_s,
-                       np.inf)
-    return v_allow, np.where(np.isfinite(g), j, -1), g
+    v_allow, lead, gap = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+    _allowed_speed(np.asarray(s, dtype=float), np.asarray(d, dtype=float),
+                   np.asarray(width, dtype=float), np.asarray(traffic.s, dtype=float),
+                   np.asarray(traffic.d, dtype=float), np.asarray(traffic.length, dtype=float),
+                   np.asarray(traffic.width, dtype=float), float(cfg.corridor_margin_m),
+                   float(cfg.standstill_m), float(cfg.headway_s), v_allow, lead, gap)
+    return v_allow, lead, gap
+
+
+@njit(cache=True, nogil=True)
+def _allowed_speed(s, d, width, ts, td, tl, tw, margin, standstill, headway, v_allow, lead,
+                   gap):
+    """allowed_speed's loop, compiled (called every SUMO step): per formation vehicle i
+    the traffic vehicle j ahead (``ts > s``) whose lateral extent meets the corridor
+    ``|td - d| < width / 2 + margin + tw / 2``, with the smallest bumper gap
+    ``ts - tl - s`` (the first of equals)."""
+    for i in range(s.shape[0]):
+        half = width[i] / 2 + margin
+        best, jb = np.inf, -1
+        for j in range(ts.shape[0]):
+            if abs(td[j] - d[i]) < half + tw[j] / 2 and ts[j] > s[i]:
+                g = ts[j] - tl[j] - s[i]
+                if g < best or (g != g and best == best):
+                    best, jb = g, j
+        gap[i] = best
+        if jb >= 0 and abs(best) < np.inf:
+            v_allow[i] = max(best - standstill, 0.0) / headway
+            lead[i] = jb
+        else:  # nothing ahead (or a non-finite gap, as np.isfinite had it)
+            v_allow[i] = np.inf
+            lead[i] = -1
 
 
 @dataclass
@@ -268,9 +289,10 @@ class Supervisor:
         # rear one entering first keeps the target lane's traffic from queueing up where
         # the others must go (it is slower than that traffic)
         pending = []
-        for i in range(len(self.ids)):
-            if not first and not self.held[i] and np.array_equal(self.slot_rel[i], nominal_rel[i]):
-                continue
+        # only vehicles held or whose nominal slot changed (none on most steps)
+        todo = (np.arange(len(self.ids)) if first else
+                np.flatnonzero(self.held | (self.slot_rel != nominal_rel).any(axis=1)))
+        for i in todo.tolist():
             target_lane = int(self.lane_of(leader_gov[1] + nominal_abs[i, 1]))
             if target_lane == int(lane_now[i]):
                 self._take(i, nominal_rel, t)

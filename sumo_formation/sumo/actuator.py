@@ -251,8 +251,13 @@ class FormationActuator:
         mask_left, mask_right : array_like of bool, shape (n,)
             Left / right blinker on. Both on gives both bits (not hazard lights).
         """
-        left = np.broadcast_to(np.asarray(mask_left, dtype=bool), (self.n,))
-        right = np.broadcast_to(np.asarray(mask_right, dtype=bool), (self.n,))
+        left, right = np.asarray(mask_left, dtype=bool), np.asarray(mask_right, dtype=bool)
+        if left.shape != (self.n,) or right.shape != (self.n,):  # scalars, (1,): broadcast
+            left = np.broadcast_to(left, (self.n,))
+            right = np.broadcast_to(right, (self.n,))
+        if not (left.any() or right.any()):  # the usual case, every SUMO step
+            self._signal_mask = np.zeros(self.n, dtype=int)
+            return
         self._signal_mask = (np.where(left, SIGNAL_BLINKER_LEFT, 0)
                              | np.where(right, SIGNAL_BLINKER_RIGHT, 0)).astype(int)
 

@@ -30,7 +30,6 @@ import pandas as pd
 from traci import constants as tc
 from traci.step import StepListener
 
-from ..results import footprint_gap
 from ..road import RoadFrame
 from ..scenario import Scenario, load
 from .. import controller as ctl
@@ -47,6 +46,7 @@ def _to_road(road, X, Y):
 from ..supervisor import Supervisor, Traffic
 from . import SumoStepError
 from .actuator import FormationActuator
+from .spacing import SPACING_COLUMNS, SpacingRecorder  # noqa: F401 - SPACING_COLUMNS re-exported
 
 #: Range of the context subscription around each formation vehicle [m].
 CONTEXT_RANGE_M = 200.0
@@ -55,8 +55,6 @@ CONTEXT_RANGE_M = 200.0
 CLEAR_DECEL_MPS2 = 3.0
 #: Below this speed the heading follows the road rather than the velocity [m/s].
 HEADING_MIN_SPEED_MPS = 0.5
-SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
-                   "headway_s", "ttc_s", "distance_m")
 _VARS = (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_LENGTH, tc.VAR_WIDTH)
 
 
@@ -139,7 +137,7 @@ class FormationListener(StepListener):
         self.sumo_start_s = float("nan")
         self.insertion = InsertionReport(sc.insertion.policy if sc.insertion else "none")
         self.sumo_steps = 0
-        self._spacing: list[tuple] = []
+        self._spacing = SpacingRecorder(self.ids, (self.length_m, self.width_m))
         self.supervisor: Supervisor | None = None
         self._ID = None  # set by addStepListener
         self.registered = False
@@ -331,36 +329,11 @@ class FormationListener(StepListener):
                        snap["length"][n:], snap["width"][n:])
 
     def _measure(self, snap: dict) -> None:
-        """Spacing of every formation vehicle in the state SUMO just computed."""
-        all_ids, s, d = snap["ids"], snap["s"], snap["d"]
-        speed, length, width = snap["v"], snap["length"], snap["width"]
-        fids = list(self.ids)
-        n = len(fids)
+        """Spacing of every formation vehicle in the state SUMO just computed
+        (spacing.py: one compiled call per step)."""
         sumo_t = snap["sumo_time_s"]
-        t = round(sumo_t - self.sumo_start_s, 9)
-        ds = s[None, :] - s[:n, None]  # (n, m): other ahead > 0
-        same_path = np.abs(d[None, :] - d[:n, None]) < (width[None, :] + width[:n, None]) / 2
-        np.fill_diagonal(same_path[:, :n], False)
-        ahead = same_path & (ds >= 0)
-        behind = same_path & (ds < 0)
-        big = np.inf
-        lead = np.where(ahead, ds, big).argmin(axis=1)
-        follow = np.where(behind, -ds, big).argmin(axis=1)
-        for i, vid in enumerate(fids):
-            for kind, present, j in (("lead", ahead[i].any(), lead[i]),
-                                     ("follow", behind[i].any(), follow[i])):
-                if not present:
-                    continue
-                front, rear = (j, i) if kind == "lead" else (i, j)  # rear follows front
-                gap = s[front] - length[front] - s[rear]
-                hw = gap / speed[rear] if speed[rear] > 0.1 else np.nan
-                self._spacing.append((t, sumo_t, vid, kind, all_ids[j], gap, hw,
-                                      _ttc(gap, speed[rear] - speed[front]),
-                                      float(np.hypot(ds[i, j], d[j] - d[i]))))
-            for j in range(i + 1, n):
-                gap = float(footprint_gap(ds[i, j], d[j] - d[i], (self.length_m, self.width_m)))
-                self._spacing.append((t, sumo_t, vid, "formation", fids[j], gap, np.nan, np.nan,
-                                      float(np.hypot(ds[i, j], d[j] - d[i]))))
+        self._spacing.add(sumo_t, round(sumo_t - self.sumo_start_s, 9), snap["ids"],
+                          snap["s"], snap["d"], snap["v"], snap["length"], snap["width"])
 
     def spacing(self) -> pd.DataFrame:
         """Per formation vehicle and SUMO step: the nearest vehicle ahead ('lead') and
@@ -368,7 +341,7 @@ class FormationListener(StepListener):
         gap [m], time headway [s] (gap / speed of the follower) and time to collision [s]
         (gap / closing speed, NaN when not closing), and every other
         formation vehicle ('formation': footprint gap, negative when overlapping)."""
-        return pd.DataFrame(self._spacing, columns=SPACING_COLUMNS)
+        return self._spacing.frame()
 
 
 def check_on_road(sc: Scenario, x: np.ndarray, road: RoadFrame, length_m: float) -> None:
@@ -389,10 +362,6 @@ def check_on_road(sc: Scenario, x: np.ndarray, road: RoadFrame, length_m: float)
                         f"route's {road.s_min + sc.road.start_m:.0f}..{road.s_max + sc.road.start_m:.0f} m "
                         "(see road.start_m and fleet.shift_m)")
 
-
-def _ttc(gap: float, closing: float) -> float:
-    """Time to collision at constant speeds [s]; NaN when not closing."""
-    return gap / closing if closing > 1e-6 else float("nan")
 
 
 def attach(scenario: Scenario | str, conn: Any, *, start_s: float | None = None,

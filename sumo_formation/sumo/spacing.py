@@ -1,0 +1,169 @@
+"""spacing.csv: the listener's per-step spacing measurement, compiled, in bounded memory.
+
+Every SUMO step :meth:`SpacingRecorder.add` turns the state SUMO just computed (road
+coordinates, speeds, sizes of the formation vehicles first, then everything within the
+context range) into the step's rows: per formation vehicle its nearest vehicle ahead
+('lead') and behind ('follow') whose lateral extent overlaps its own, with the bumper
+gap, time headway and time to collision, and its footprint gap to every other formation
+vehicle ('formation'). The rows go into a preallocated buffer (one compiled call,
+:func:`spacing_rows`, instead of a few dozen NumPy calls on arrays of ten entries);
+full buffers become DataFrame chunks, or, with ``stream_to``, are appended to
+``.spacing.csv.part`` so that memory stays flat however long the run.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..kernel import njit
+
+SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
+                   "headway_s", "ttc_s", "distance_m")
+KINDS = np.array(["lead", "follow", "formation"], dtype=object)
+#: Rows buffered before they become a chunk (or go to disk) [rows].
+BUFFER_ROWS = 20_000
+
+
+@njit(cache=True, nogil=True)
+def spacing_rows(s, d, speed, length, width, n, fp_length, fp_width, ints, floats, row):
+    """One SUMO step's spacing rows (``FormationListener._measure``), written from ``row``
+    on into ``ints`` (vehicle, kind 0 lead / 1 follow / 2 formation, other) and
+    ``floats`` (gap, headway, ttc, distance); returns the next free row.
+
+    Per formation vehicle i (the first ``n`` entries): the nearest vehicle ahead and the
+    nearest behind whose lateral extent overlaps its own (the first of equals, as
+    ``argmin``), then its footprint gap to every formation vehicle j > i; the formulas
+    of the NumPy version operand by operand."""
+    m = s.shape[0]
+    for i in range(n):
+        best_l, jl, best_f, jf = np.inf, -1, np.inf, -1
+        for j in range(m):
+            if j == i:
+                continue
+            if abs(d[j] - d[i]) < (width[j] + width[i]) / 2:
+                ds = s[j] - s[i]
+                if ds >= 0:
+                    if ds < best_l:
+                        best_l, jl = ds, j
+                elif -ds < best_f:
+                    best_f, jf = -ds, j
+        for kind in range(2):
+            j = jl if kind == 0 else jf
+            if j < 0:
+                continue
+            front, rear = (j, i) if kind == 0 else (i, j)
+            gap = s[front] - length[front] - s[rear]
+            v_rear = speed[rear]
+            closing = v_rear - speed[front]
+            ints[row, 0], ints[row, 1], ints[row, 2] = i, kind, j
+            floats[row, 0] = gap
+            floats[row, 1] = gap / v_rear if v_rear > 0.1 else np.nan
+            floats[row, 2] = gap / closing if closing > 1e-6 else np.nan
+            floats[row, 3] = np.hypot(s[j] - s[i], d[j] - d[i])
+            row += 1
+        for j in range(i + 1, n):
+            dx, dy = s[j] - s[i], d[j] - d[i]
+            gx, gy = abs(dx) - fp_length, abs(dy) - fp_width
+            if gx > 0 and gy > 0:
+                gap = np.hypot(gx, gy)
+            elif gx != gx or gy != gy:
+                gap = np.nan
+            else:
+                gap = gx if gx >= gy else gy
+            ints[row, 0], ints[row, 1], ints[row, 2] = i, 2, j
+            floats[row, 0] = gap
+            floats[row, 1] = np.nan
+            floats[row, 2] = np.nan
+            floats[row, 3] = np.hypot(dx, dy)
+            row += 1
+    return row
+
+
+class SpacingRecorder:
+    """The spacing rows of one formation's run (see the module notes).
+
+    Parameters
+    ----------
+    ids : sequence of str
+        Formation vehicle ids, in the order of the observation's first entries.
+    footprint : (float, float)
+        Formation vehicles' length and width [m].
+    stream_to : path, optional
+        Append full buffers to ``stream_to/.spacing.csv.part`` (``frame`` then reads it).
+    """
+
+    def __init__(self, ids, footprint: tuple[float, float], stream_to: str | Path | None = None,
+                 buffer_rows: int = BUFFER_ROWS):
+        self.ids = np.asarray(list(ids), dtype=object)
+        n = len(self.ids)
+        self.n = n
+        self.footprint = (float(footprint[0]), float(footprint[1]))
+        self.per_step = 2 * n + n * (n - 1) // 2  # most rows one step can have
+        cap = max(int(buffer_rows), self.per_step)
+        self._ints = np.empty((cap, 3), dtype=np.int64)
+        self._floats = np.empty((cap, 4))
+        self._row = 0
+        self._steps: list[tuple[float, float, int]] = []  # (sumo_time_s, time_s, rows)
+        self._others: list[str] = []
+        self._chunks: list[pd.DataFrame] = []
+        self.rows = 0
+        self.part = None if stream_to is None else Path(stream_to) / ".spacing.csv.part"
+        if self.part is not None:
+            self.part.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.part, "w", newline="") as f:
+                f.write(",".join(SPACING_COLUMNS) + "\n")
+
+    def add(self, sumo_time_s: float, time_s: float, ids, s, d, speed, length, width) -> None:
+        """The rows of one step; ``ids`` and the arrays hold the formation vehicles first."""
+        if self._row + self.per_step > self._ints.shape[0]:
+            self.flush()
+        row = self._row
+        new = spacing_rows(s, d, speed, length, width, self.n, self.footprint[0],
+                           self.footprint[1], self._ints, self._floats, row)
+        self._others.extend([ids[j] for j in self._ints[row:new, 2].tolist()])
+        self._steps.append((sumo_time_s, time_s, new - row))
+        self._row = new
+
+    def flush(self) -> None:
+        """Turn the buffered rows into a chunk (or append them to the .part file)."""
+        if not self._steps:
+            return
+        r = self._row
+        sizes = np.array([k for _, _, k in self._steps])
+        ints, floats = self._ints[:r], self._floats[:r]
+        fr = pd.DataFrame({
+            "time_s": np.repeat(np.array([t for _, t, _ in self._steps], dtype=float), sizes),
+            "sumo_time_s": np.repeat(np.array([t for t, _, _ in self._steps], dtype=float),
+                                     sizes),
+            "vehicle": self.ids[ints[:, 0]], "relation": KINDS[ints[:, 1]],
+            "other": self._others, "gap_m": floats[:, 0].copy(),
+            "headway_s": floats[:, 1].copy(), "ttc_s": floats[:, 2].copy(),
+            "distance_m": floats[:, 3].copy()}, columns=list(SPACING_COLUMNS))
+        self.rows += len(fr)
+        if self.part is not None:
+            with open(self.part, "a", newline="") as f:
+                fr.to_csv(f, index=False, header=False)
+        else:
+            self._chunks.append(fr)
+        self._steps, self._others, self._row = [], [], 0
+
+    def frame(self) -> pd.DataFrame:
+        """All rows so far, as spacing.csv holds them."""
+        self.flush()
+        if self.part is not None:
+            return pd.read_csv(self.part)
+        if not self._chunks:
+            return pd.DataFrame(columns=list(SPACING_COLUMNS))
+        if len(self._chunks) > 1:
+            self._chunks = [pd.concat(self._chunks, ignore_index=True)]
+        return self._chunks[0]
+
+    def finish(self, path: str | Path) -> None:
+        """Move the streamed rows into place as ``path`` (streaming only)."""
+        self.flush()
+        if self.part is not None and self.part.exists():
+            os.replace(self.part, path)
