@@ -819,17 +819,26 @@ def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
     the leader and the schedule evaluated for the whole block with NumPy (the same
     element-wise operations as ``Leader.at`` / ``Schedule.at``, so the same bits), then
     the supervisor's ``adjust`` (its ``adjust_block`` when it has one) per step."""
-    ts = (k0 + np.arange(n_steps)) * sim.dt
     lead = sim.leader
+    n = sim.n
+    ref_x = np.empty((n_steps, n, 2))
+    ref_v = np.empty((n_steps, n, 2))
+    params = getattr(sup, "block_params", None)
+    if params is not None and HAVE_NUMBA:  # the same operations compiled, one call
+        lag, rate, accel, t_update, held, held_rel = params()
+        _governed_block(k0, n_steps, float(sim.dt), lead.starts, lead.coeffs, lead.dcoeffs,
+                        sim.schedule.times, sim.schedule.offsets, float(lag), float(rate),
+                        float(accel), float(t_update), bool(rate or accel or lag),
+                        np.ascontiguousarray(held, dtype=np.bool_),
+                        np.ascontiguousarray(held_rel, dtype=np.float64), ref_x, ref_v)
+        return ref_x, ref_v
+    ts = (k0 + np.arange(n_steps)) * sim.dt
     seg = np.maximum(np.searchsorted(lead.starts, ts, side="right") - 1, 0)
     pos = _polyval_rows(ts, lead.coeffs[seg])
     vel = (_polyval_rows(ts, lead.dcoeffs[seg]) if lead.dcoeffs.shape[-1]
            else np.zeros((n_steps, 2)))
     rows = np.maximum(np.searchsorted(sim.schedule.times, ts, side="right") - 1, 0)
     offsets = sim.schedule.offsets[rows]  # (K, n, 2)
-    n = sim.n
-    ref_x = np.empty((n_steps, n, 2))
-    ref_v = np.empty((n_steps, n, 2))
     block = getattr(sup, "adjust_block", None)
     if block is not None:
         p, v, o = block(ts, pos, vel, offsets)
@@ -841,6 +850,59 @@ def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
         ref_x[s] = p + o
         ref_v[s] = v
     return ref_x, ref_v
+
+
+@njit(cache=True, nogil=True)
+def _bisect_right(a, x):
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < a[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def _governed_block(k0, n_steps, dt, starts, coeffs, dcoeffs, sched_times, sched_offsets,
+                    lag, rate, accel, t_update, governed, held, held_rel, ref_x, ref_v):
+    """governed_reference for :class:`~sumo_formation.supervisor.Supervisor`, compiled:
+    per step the leader's segment and Horner polynomial (as ``_polyval_rows``), the
+    offsets in force, the governed leader's lag and rate (as ``adjust_block``) and the
+    held slots; the same operations in the same order, so the same bits."""
+    n = ref_x.shape[1]
+    n_c = coeffs.shape[2]
+    n_dc = dcoeffs.shape[2]
+    for k in range(n_steps):
+        t = (k0 + k) * dt
+        seg = max(_bisect_right(starts, t) - 1, 0)
+        row = max(_bisect_right(sched_times, t) - 1, 0)
+        p = np.empty(2)
+        v = np.empty(2)
+        for a in range(2):
+            c0 = coeffs[seg, a, n_c - 1] + t * 0
+            for i in range(2, n_c + 1):
+                c0 = coeffs[seg, a, n_c - i] + c0 * t
+            p[a] = c0
+            if n_dc:
+                c0 = dcoeffs[seg, a, n_dc - 1] + t * 0
+                for i in range(2, n_dc + 1):
+                    c0 = dcoeffs[seg, a, n_dc - i] + c0 * t
+                v[a] = c0
+            else:
+                v[a] = 0.0
+        if governed:
+            h = t - t_update
+            p[0] = p[0] - (lag + rate * h + 0.5 * accel * h * h)
+            p[1] = p[1] - 0.0
+            v[0] = v[0] - (rate + accel * h)
+            v[1] = v[1] - 0.0
+        for i in range(n):
+            for a in range(2):
+                o = held_rel[i, a] if held[i] else sched_offsets[row, i, a]
+                ref_x[k, i, a] = p[a] + o
+                ref_v[k, i, a] = v[a]
 
 
 def _polyval_rows(ts: np.ndarray, coeffs: np.ndarray) -> np.ndarray:

@@ -48,9 +48,9 @@ def to_road(road: RoadFrame, X, Y) -> tuple[np.ndarray, np.ndarray]:
     s = np.empty(X.shape[0])
     d = np.empty(X.shape[0])
     found = np.empty(X.shape[0], dtype=np.bool_)
-    _to_road(X, Y, road.s_origin_m, road.path_pos_m, road._seg_len, road.points,
-             road._normal, road._tangent, road._a_t, road._b_t, s, d, found)
-    if not found.all():  # far from the path: the frame's own search over every segment
+    missed = _to_road(X, Y, road.s_origin_m, road.path_pos_m, road._seg_len, road.points,
+                      road._normal, road._tangent, road._a_t, road._b_t, s, d, found)
+    if missed:  # far from the path: the frame's own search over every segment
         miss = np.flatnonzero(~found)
         s[miss], d[miss] = road.to_road(X[miss], Y[miss])
     return s, d
@@ -104,6 +104,7 @@ def _to_road(X, Y, s_origin, path_pos, seg_len, points, normal, tangent, a_t, b_
              d_out, found):
     n_vert = points.shape[0]
     last = n_vert - 2
+    missed = 0
     for p in range(X.shape[0]):
         qx, qy = X[p], Y[p]
         nearest, best2 = 0, np.inf
@@ -135,6 +136,8 @@ def _to_road(X, Y, s_origin, path_pos, seg_len, points, normal, tangent, a_t, b_
                 b_seg, b_u, b_d, b_score, b_ok = seg, u, d, score, ok
                 first = False
         found[p] = b_ok
+        missed += 0 if b_ok else 1
         s_out[p] = path_pos[b_seg] + b_u * seg_len[b_seg] - s_origin
         d_out[p] = b_d
+    return missed
 

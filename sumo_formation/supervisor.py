@@ -281,7 +281,6 @@ class Supervisor:
         first = self.slot_rel is None
         if first:
             self.slot_rel = nominal_rel.copy()
-        lane_now = np.asarray(self.lane_of(x[:, 1]))
         self.want_dir[:] = 0
         # every vehicle whose nominal slot is not in force is pending; those whose slot
         # lies in their own lane take it at once; those that must change lanes go from the
@@ -290,8 +289,13 @@ class Supervisor:
         # the others must go (it is slower than that traffic)
         pending = []
         # only vehicles held or whose nominal slot changed (none on most steps)
-        todo = (np.arange(len(self.ids)) if first else
-                np.flatnonzero(self.held | (self.slot_rel != nominal_rel).any(axis=1)))
+        if first:
+            todo = np.arange(len(self.ids))
+        elif not self.held.any() and (self.slot_rel == nominal_rel).all():
+            todo = np.arange(0)
+        else:
+            todo = np.flatnonzero(self.held | (self.slot_rel != nominal_rel).any(axis=1))
+        lane_now = np.asarray(self.lane_of(x[:, 1])) if todo.size else None
         for i in todo.tolist():
             target_lane = int(self.lane_of(leader_gov[1] + nominal_abs[i, 1]))
             if target_lane == int(lane_now[i]):
@@ -451,6 +455,11 @@ class Supervisor:
         if self.held.any():
             offsets_rel = np.where(self.held[None, :, None], self.held_rel[None], offsets_rel)
         return pos, vel, offsets_rel
+
+    def block_params(self):
+        """What :meth:`adjust_block` uses, for the compiled twin of it
+        (``kernel._governed_block``): lag, rate, accel, t_update, held, held_rel."""
+        return self.lag, self.rate, self.accel, self.t_update, self.held, self.held_rel
 
     # -- records ------------------------------------------------------------------------------
     def _open_episode(self, vehicle: str, kind: str, reason: str, t: float) -> None:

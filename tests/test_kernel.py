@@ -287,3 +287,27 @@ def test_streamed_memory_stays_flat(tmp_path, monkeypatch):
         peaks[duration] = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
     assert peaks[12.0] < 1.25 * peaks[3.0], peaks
+
+
+@pytest.mark.parametrize("governed", [True, False])
+def test_compiled_governed_reference_equals_the_supervisors_adjust(governed):
+    """kernel._governed_block (the supervisor's references for a block, compiled) gives
+    the bits of Simulation.reference through Supervisor.adjust, step by step, across the
+    leader's segments and the formation switch."""
+    from sumo_formation.supervisor import Supervisor, SupervisorConfig
+
+    sc = scn.load(PAPER)
+    sim = Simulation(sc, backend="numpy")
+    sup = Supervisor(SupervisorConfig(), sim.ids, sim.origin, lambda d: np.zeros(len(d)),
+                     lambda lane: 0.0)
+    if governed:
+        sup.lag, sup.rate, sup.accel, sup.t_update = 1.5, 0.7, -0.3, 19.95
+        sup.held[2] = True
+        sup.held_rel[2] = (-3.25, 4.5)
+    sim.supervisor = sup
+    assert sup.intervening == governed
+    for k0, n_steps in ((19_950, 100), (21_990, 20), (29_990, 30), (0, 5)):
+        ref_x, ref_v = kernel.governed_reference(sim, sup, k0, n_steps)
+        for k in range(n_steps):
+            x_r, v_r = sim.reference((k0 + k) * sim.dt)
+            assert np.array_equal(ref_x[k], x_r) and np.array_equal(ref_v[k], v_r), k0 + k

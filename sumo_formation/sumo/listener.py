@@ -313,13 +313,12 @@ class FormationListener(StepListener):
         for vid in self.ids:
             others.pop(vid, None)
         rows = [own[v] for v in self.ids] + list(others.values())
-        xy = np.array([r[tc.VAR_POSITION] for r in rows], dtype=float)
-        s, d = (np.asarray(a) for a in _to_road(self.road, xy[:, 0], xy[:, 1]))
+        pos, speed, length, width = tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_LENGTH, tc.VAR_WIDTH
+        a = np.array([(*r[pos], r[speed], r[length], r[width]) for r in rows], dtype=float).T
+        s, d = (np.asarray(c) for c in _to_road(self.road, a[0], a[1]))
         return {
             "ids": list(self.ids) + list(others), "s": s, "d": d,
-            "v": np.array([r[tc.VAR_SPEED] for r in rows], dtype=float),
-            "length": np.array([r[tc.VAR_LENGTH] for r in rows], dtype=float),
-            "width": np.array([r[tc.VAR_WIDTH] for r in rows], dtype=float),
+            "v": a[2], "length": a[3], "width": a[4],
             "sumo_time_s": round(float(self.conn.simulation.getTime()) - self.step_length_s, 9),
         }
 
