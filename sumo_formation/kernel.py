@@ -658,6 +658,7 @@ class Kernel:
         self.block = max(MAX_BLOCK_ENTRIES // (2 * sim.n), 1)
         self._no_ref = np.zeros((1, 2))
         self._pending: _Job | None = None
+        self._deferred: _Job | None = None
         self._flat_key = self._flat_cache = self._flat_objs = None
         # the kernel's constant arguments, in its order
         self._consts_a = (self.cf, self.literal, self.rule, self.delay_steps)
@@ -665,11 +666,15 @@ class Kernel:
         self._consts_c = (NP_LOOPS, EINSUM_PAIRS, self.centres, self.drag_k, self.mass,
                           *self.dist, self.origin)
 
-    def advance(self, sim: "Simulation", n_steps: int) -> None:
+    def advance(self, sim: "Simulation", n_steps: int, defer: bool = False) -> None:
         """Take ``n_steps`` control steps of ``sim`` (in blocks), recording as ``step``.
 
         A block :meth:`prefetch` computed ahead is taken when it starts at ``sim.k`` and
-        nothing it depends on changed (else it is dropped and computed again)."""
+        nothing it depends on changed (else it is dropped and computed again). With
+        ``defer`` the taken block's records and events (CSV formatting with a streamed
+        record) wait for :meth:`drain`, so that the caller can start the next prefetch
+        first: the state and the counters are in place on return either way."""
+        self.drain(sim)
         job, self._pending = self._pending, None
         if job is not None:
             job.thread.join()
@@ -679,12 +684,22 @@ class Kernel:
                     and getattr(sim, "supervisor", None) is None):
                 self._commit(sim, job)
                 n_steps -= job.n_steps
+                if defer and n_steps <= 0:
+                    self._deferred = job
+                else:
+                    self._outputs(sim, job)
         while n_steps > 0:
             todo = min(n_steps, self.block)
             job = self._prepare(sim, todo, private=False)
             job.head = self.fn(*job.args)
             self._finish(sim, job)
             n_steps -= todo
+
+    def drain(self, sim: "Simulation") -> None:
+        """Record the block :meth:`advance` deferred (see there); no-op without one."""
+        job, self._deferred = self._deferred, None
+        if job is not None:
+            self._outputs(sim, job)
 
     def prefetch(self, sim: "Simulation", n_steps: int) -> bool:
         """Start computing the next ``n_steps`` (one block at most) in a thread, on a
@@ -736,6 +751,7 @@ class Kernel:
         else:
             ref = (False, self._no_ref, self._no_ref)
         job = _Job(k0, n_steps, first, n_rec, st)
+        job.private = private
         if private:
             _check_all(state)
             job.views = (np.empty(n_rec),) + tuple(np.empty((n_rec, n, 2)) for _ in range(7))
@@ -772,16 +788,23 @@ class Kernel:
                              rec_obj.max_abs_w, rec_obj.barrier_counts, rec_obj._prev_violated),
                             job.accum):
             np.copyto(dst, src)
-        own = job.views
-        job.views = record_views(rec_obj, job.first, job.n_rec)
-        for dst, src in zip(job.views, own):
-            np.copyto(dst, src)
-        self._finish(sim, job)
-
-    def _finish(self, sim: "Simulation", job: "_Job") -> None:
-        rec_obj = sim.result
         sim.delay.head = int(job.head)
         sim.k = job.k0 + job.n_steps
+
+    def _finish(self, sim: "Simulation", job: "_Job") -> None:
+        sim.delay.head = int(job.head)
+        sim.k = job.k0 + job.n_steps
+        self._outputs(sim, job)
+
+    def _outputs(self, sim: "Simulation", job: "_Job") -> None:
+        """A computed block's records, trigger events and barrier onsets to the result
+        (the records first copied from a prefetched block's own buffers)."""
+        rec_obj = sim.result
+        if job.private and job.n_rec:
+            own = job.views
+            job.views = record_views(rec_obj, job.first, job.n_rec)
+            for dst, src in zip(job.views, own):
+                np.copyto(dst, src)
         if job.n_rec:
             commit_records(rec_obj, job.first, job.n_rec, job.views)
         flags, values, k0 = job.flags, job.values, job.k0
@@ -811,6 +834,7 @@ class _Job:
         self.thread = None
         self.views = self.state = self.accum = self.args = None
         self.flags = self.values = None
+        self.private = False
 
 
 def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int

@@ -256,10 +256,15 @@ class Simulation:
         controller runs while the caller steps SUMO (``Kernel.prefetch``)."""
         n_steps = max(min(int(n_steps), self.n_steps - self.k), 0)
         if self._kernel is not None:
-            self._kernel.advance(self, n_steps)
-            self.check()
-            if prefetch:
-                self._kernel.prefetch(self, min(n_steps, self.n_steps - self.k))
+            # with prefetch the block's records and events are written while the next
+            # block computes (Kernel.advance defer / drain)
+            self._kernel.advance(self, n_steps, defer=prefetch)
+            try:
+                self.check()
+                if prefetch:
+                    self._kernel.prefetch(self, min(n_steps, self.n_steps - self.k))
+            finally:
+                self._kernel.drain(self)
         else:
             for _ in range(n_steps):
                 self.step()
