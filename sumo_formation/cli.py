@@ -119,7 +119,9 @@ def _parser() -> argparse.ArgumentParser:
 #: What a run writes into its output folder; ``--overwrite`` removes these, nothing else.
 OUTPUT_NAMES = ("vehicles.csv", "triggers.csv", "events.csv", "summary.json", "flow.csv",
                 "spacing.csv", "conflicts.csv", "collisions.csv", "traffic.csv",
-                "supervisor.csv", "leader.csv", "sumo", "figures")
+                "supervisor.csv", "leader.csv", "sumo", "figures",
+                # a streamed run's files while it runs (simulation.stream)
+                ".vehicles.csv.part", ".events.csv.part", ".spacing.csv.part")
 
 
 def clear_outputs(out: Path) -> None:
@@ -199,7 +201,7 @@ def _cmd_run(args) -> int:
                       "standalone, without SUMO", file=sys.stderr)
                 return EXIT_USAGE
             cosim = None
-            result = Simulation(sc).run(progress=bar)
+            result = Simulation(sc, stream_to=out if sc.streams else None).run(progress=bar)
     except FormationError:
         if created:  # SUMO refused to start: leave nothing behind
             shutil.rmtree(out, ignore_errors=True)

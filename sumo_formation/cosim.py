@@ -27,6 +27,7 @@ from .sumo import detectors as det
 from .sumo import traffic as trf
 from .sumo import SumoError
 from .sumo.session import SumoOptions, SumoSession, _stderr_to_file
+from .sumo.spacing import SpacingRecorder
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
 FLOW_COLUMNS = ("time_s", "sumo_time_s", "station", "station_m", "lane", "begin_s", "end_s",
@@ -42,7 +43,7 @@ class CoSimResult:
 
     run: RunResult
     sumo_start_s: float
-    spacing: pd.DataFrame
+    spacing: "pd.DataFrame | SpacingRecorder"  # a streamed run's recorder (spacing.py)
     flow: pd.DataFrame
     conflicts: pd.DataFrame
     collisions: pd.DataFrame
@@ -80,7 +81,9 @@ class CoSimResult:
             },
             "conflicts": {"total": int(len(self.conflicts)),
                           "min_ttc_s": float(ttc.min()) if ttc.notna().any() else None,
-                          "min_footprint_ttc_s": _min_or_none(self.spacing.ttc_s)},
+                          "min_footprint_ttc_s": (self.spacing.min_ttc_s
+                                                  if isinstance(self.spacing, SpacingRecorder)
+                                                  else _min_or_none(self.spacing.ttc_s))},
             "background": {
                 "vehicles": int(len(bg)),
                 "finished": int(bg.finished.sum()) if len(bg) else 0,
@@ -91,44 +94,65 @@ class CoSimResult:
             },
         }
 
-    def switch_completion(self, band_m: float | None = None) -> list[dict]:
+    def switch_completion(self, band_m: float | None = None, chunk_rows: int = 200_000
+                          ) -> list[dict]:
         """Per formation phase: the time after its start from which every vehicle stays
-        within ``band_m`` of its nominal slot behind the governed leader (None: never)."""
+        within ``band_m`` of its nominal slot behind the governed leader (None: never).
+
+        Over the recorded samples in order, in chunks (a streamed record is read back
+        from vehicles.csv a chunk at a time)."""
         run, sc = self.run, self.run.scenario
         band = sc.metrics.settle_band_m if band_m is None else band_m
-        m = run.n_recorded
-        times = np.round(run.times[:m], 9)
         lead = self.leader
         if lead is None or not len(lead):
             return []
         from .simulation import Leader
 
         leader = Leader.from_scenario(sc)
-        lag = np.interp(times, lead.time_s.to_numpy(), lead.lag_m.to_numpy())
+        lead_t, lead_lag = lead.time_s.to_numpy(), lead.lag_m.to_numpy()
         starts = [f.t_s for f in sc.formation]
-        out = []
-        for p, t0 in enumerate(starts):
-            t1 = starts[p + 1] if p + 1 < len(starts) else np.inf
-            sel = np.flatnonzero((times >= t0) & (times < t1))
-            entry = {"phase_start_s": t0, "band_m": band, "completed_after_s": None}
-            out.append(entry)
-            if sel.size == 0:  # the run ended before this phase
-                continue
-            pos = np.array([leader.at(t)[0] for t in times[sel]])  # (k, 2)
-            pos[:, 0] -= lag[sel]
-            slot = pos[:, None, :] + np.array(sc.formation[p].offsets_m)[None]
-            err = np.abs(run.x[sel] - slot).max(axis=(1, 2))
-            bad = np.flatnonzero(err > band)
-            if bad.size == 0:
-                entry["completed_after_s"] = 0.0
-            elif bad[-1] < sel.size - 1:
-                entry["completed_after_s"] = round(float(times[sel][bad[-1] + 1] - t0), 9)
+        out = [{"phase_start_s": t0, "band_m": band, "completed_after_s": None}
+               for t0 in starts]
+        seen = [False] * len(starts)
+        pending = [False] * len(starts)  # the last sample seen was outside the band
+        never = [True] * len(starts)  # no sample outside the band yet
+        for times, x in _sample_chunks(run, chunk_rows):
+            lag = np.interp(times, lead_t, lead_lag)
+            for p, t0 in enumerate(starts):
+                t1 = starts[p + 1] if p + 1 < len(starts) else np.inf
+                sel = np.flatnonzero((times >= t0) & (times < t1))
+                if sel.size == 0:
+                    continue
+                seen[p] = True
+                pos = np.array([leader.at(t)[0] for t in times[sel]])  # (k, 2)
+                pos[:, 0] -= lag[sel]
+                slot = pos[:, None, :] + np.array(sc.formation[p].offsets_m)[None]
+                err = np.abs(x[sel] - slot).max(axis=(1, 2))
+                bad = np.flatnonzero(err > band)
+                if bad.size:
+                    never[p] = False
+                    if bad[-1] < sel.size - 1:  # back inside within this chunk
+                        out[p]["completed_after_s"] = round(float(times[sel][bad[-1] + 1] - t0), 9)
+                        pending[p] = False
+                    else:
+                        out[p]["completed_after_s"] = None
+                        pending[p] = True
+                elif pending[p]:  # the first sample of this chunk is back inside
+                    out[p]["completed_after_s"] = round(float(times[sel][0] - t0), 9)
+                    pending[p] = False
+        for p in range(len(starts)):
+            if seen[p] and never[p]:
+                out[p]["completed_after_s"] = 0.0
         return out
 
     def write(self, out_dir: str | Path) -> Path:
         out = self.run.write(out_dir)
-        frames = [("spacing", self.spacing), ("flow", self.flow), ("conflicts", self.conflicts),
+        frames = [("flow", self.flow), ("conflicts", self.conflicts),
                   ("collisions", self.collisions), ("traffic", self.traffic)]
+        if isinstance(self.spacing, SpacingRecorder):  # streamed: moved into place
+            self.spacing.finish(out / "spacing.csv")
+        else:
+            frames.insert(0, ("spacing", self.spacing))
         if self.supervisor is not None:
             frames += [("supervisor", self.supervisor), ("leader", self.leader)]
         for name, frame in frames:
@@ -140,6 +164,23 @@ class CoSimResult:
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False,
                                                   default=_json_default) + "\n"))
         return out
+
+
+def _sample_chunks(run: RunResult, rows: int = 200_000):
+    """The recorded (times [s], x [m] (k, n, 2)) in order: the in-memory arrays, or a
+    streamed record's vehicles.csv read back ``rows`` lines at a time."""
+    n = len(run.ids)
+    if not hasattr(run, "record_buffers"):  # in memory
+        m = run.n_recorded
+        yield np.round(run.times[:m], 9), run.x[:m]
+        return
+    if not run._closed:
+        run.flush()
+    step = max(rows // n, 1) * n
+    for chunk in pd.read_csv(run._veh_part, usecols=["time_s", "x_m", "y_m"], chunksize=step):
+        k = len(chunk) // n
+        times = chunk.time_s.to_numpy()[::n][:k]
+        yield np.round(times, 9), chunk[["x_m", "y_m"]].to_numpy()[:k * n].reshape(k, n, 2)
 
 
 def _min_or_none(series: pd.Series) -> float | None:
@@ -233,7 +274,9 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
                 sess.step()
                 if progress is not None and k % 50 == 0:
                     progress(k / total)
-            listener = FormationListener(sc, sess.conn, road)
+            # a long run streams its record into out_dir as it goes (simulation.stream)
+            listener = FormationListener(sc, sess.conn, road,
+                                         stream_to=Path(out_dir) if sc.streams else None)
             listener.attach()
             sess.conn.addStepListener(listener)
             for k in range(n_run):
@@ -263,7 +306,8 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         listener.sim.result.finalize(status, listener.sim.k, time.perf_counter() - start)
     t0 = listener.sumo_start_s
     return CoSimResult(
-        run=listener.sim.result, sumo_start_s=t0, spacing=listener.spacing(),
+        run=listener.sim.result, sumo_start_s=t0,
+        spacing=listener._spacing if sc.streams else listener.spacing(),
         flow=_flow(sumo_dir, layout, t0), conflicts=_shift(det.read_ssm(
             sess.outputs["ssm"], missing_ok=True), t0, ("begin_s", "end_s", "min_ttc_time_s",
                                                         "max_drac_time_s", "pet_time_s")),

@@ -3,7 +3,7 @@
 A scenario file has these sections (units in the key names or in the comments)::
 
     name, description         free text
-    [simulation]              dt_s, duration_s, record_interval_s, seed
+    [simulation]              dt_s, duration_s, record_interval_s, seed, stream
     [[vehicles]]              id, mass_kg, position_m = [x, y], velocity_mps = [vx, vy]
     [[leader.segments]]       t_start_s, x_m, y_m: polynomial coefficients in absolute
                               time t, ascending powers (x = c0 + c1 t + c2 t^2 ...)
@@ -174,6 +174,12 @@ class InsertionConfig:
     clear_lateral_m: float  # lateral clearance beyond the two half widths [m]
 
 
+#: Above this many vehicle samples (vehicles x recorded samples; 112 bytes each in
+#: memory, about twice that while vehicles.csv is formatted) ``simulation.stream =
+#: "auto"`` streams the record to disk: 2e6 samples are 1000 vehicles for 200 s at 0.1 s.
+STREAM_AUTO_SAMPLES = 2_000_000
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -199,6 +205,17 @@ class Scenario:
     supervisor: "SupervisorConfig | None" = None
     on_nonfinite: str = "stop"  # a non-finite plant state: 'stop' (failed) or 'continue'
     on_barrier: str = "record"  # |z2| >= sigma2: 'record' and go on, or 'stop' (failed)
+    stream: bool | str = "auto"  # the record to disk as it comes: True, False, 'auto'
+
+    @property
+    def streams(self) -> bool:
+        """Whether a run streams its record to its output folder (memory flat however
+        long the run): ``simulation.stream = true``, or ``"auto"`` and more than
+        STREAM_AUTO_SAMPLES vehicle samples (vehicles x recorded samples) to record."""
+        if self.stream == "auto":
+            n = len(self.vehicles) * self.fleet.copies
+            return n * (self.n_steps // self.record_every + 1) > STREAM_AUTO_SAMPLES
+        return bool(self.stream)
 
     @property
     def cosim(self) -> bool:
@@ -521,6 +538,9 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     seed = sim.integer("seed", 0, minimum=0)
     on_nonfinite = sim.text("on_nonfinite", "stop", choices=("stop", "continue"))
     on_barrier = sim.text("on_barrier", "record", choices=("record", "stop"))
+    stream = sim.raw("stream", "auto")
+    if not (isinstance(stream, bool) or stream == "auto"):
+        raise sim.fail("stream", f'must be true, false or "auto", got {_show(stream)}')
     sim.done()
     if not _multiple(duration, dt):
         raise sim.fail("duration_s", f"must be a multiple of simulation.dt_s = {dt}, got {duration}")
@@ -553,7 +573,7 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     top.done()
     return Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
                     formation, controller, trigger, plant, metrics, fleet, road, sumo,
-                    traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier)
+                    traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier, stream)
 
 
 def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:

@@ -16,6 +16,7 @@ import pytest
 from conftest import PAPER, ROOT
 from sumo_formation import load
 from sumo_formation.cosim import run_cosim, sumo_options, write_inputs
+from sumo_formation.recorder import FLUSH_ROWS
 from sumo_formation.road import RoadFrame
 from sumo_formation.simulation import Simulation
 from sumo_formation.sumo import detectors as det
@@ -239,3 +240,34 @@ def test_sumo_option_sumo_rejects_is_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr
     assert "bogus-option" in lines[0]
+
+
+def test_streamed_cosim_writes_the_same_files(tmp_path):
+    """simulation.stream = true: vehicles.csv, events.csv and spacing.csv go to disk as
+    the run goes (bounded memory) and end up byte-identical to the in-memory run's, with
+    the same summary (the switch's completion read back from vehicles.csv in chunks)."""
+    over = ["simulation.duration_s=32.0", "traffic.demand_vph=2400"]
+    outs = {}
+    for stream in ("false", "true"):
+        sc = load(COSIM, over + [f"simulation.stream={stream}"])
+        assert sc.streams == (stream == "true")
+        out = tmp_path / stream
+        res = run_cosim(sc, out)
+        if stream == "true":  # while it is open: partial files only, nothing in memory
+            assert (out / ".vehicles.csv.part").exists() and (out / ".spacing.csv.part").exists()
+            assert not (out / "vehicles.csv").exists()
+            assert res.run.x.shape[0] * res.run.x.shape[1] <= FLUSH_ROWS  # one chunk
+            # read back in small chunks (phases spanning chunk borders): the same answer
+            assert res.switch_completion(chunk_rows=404) == res.switch_completion()
+        else:
+            switch = res.switch_completion()
+        res.write(out)
+        outs[stream] = out
+    assert switch == res.switch_completion() and any(p["completed_after_s"] for p in switch)
+    names = sorted(p.name for p in outs["false"].iterdir() if p.suffix == ".csv")
+    assert {"vehicles.csv", "events.csv", "spacing.csv"} <= set(names)
+    for name in names:
+        assert (outs["true"] / name).read_bytes() == (outs["false"] / name).read_bytes(), name
+    assert not list(outs["true"].glob(".*.part"))
+    a, b = (json.loads((outs[k] / "summary.json").read_text()) for k in ("false", "true"))
+    assert a["sumo"] == b["sumo"] and a["metrics"] == b["metrics"]

@@ -118,3 +118,12 @@ def test_resolved_scenario_is_complete():
     assert set(d["controller"]) >= {"preset", "o1", "sigma2", "vm", "rate_limit", "c", "delta"}
     assert d["trigger"]["rho_bar"] == 8.0 and d["trigger"]["threshold"] == 3.0
     assert len(d["plant"]["disturbance"]) == 3
+
+
+def test_stream_auto_follows_the_size_of_the_record():
+    base = scn.load(PAPER)
+    assert base.stream == "auto" and not base.streams  # 4 x 5001 samples: in memory
+    assert scn.load(PAPER, ["simulation.stream=true"]).streams
+    big = scn.load(PAPER, ["fleet.copies=120", "simulation.duration_s=50.0"])
+    assert 480 * 5001 > scn.STREAM_AUTO_SAMPLES and big.streams
+    assert not scn.load(PAPER, ["fleet.copies=120", "simulation.stream=false"]).streams

@@ -137,7 +137,9 @@ class FormationListener(StepListener):
         self.sumo_start_s = float("nan")
         self.insertion = InsertionReport(sc.insertion.policy if sc.insertion else "none")
         self.sumo_steps = 0
-        self._spacing = SpacingRecorder(self.ids, (self.length_m, self.width_m))
+        self._spacing = SpacingRecorder(self.ids, (self.length_m, self.width_m),
+                                        stream_to=stream_to, group=len(scenario.vehicles)
+                                        if scenario.fleet.copies > 1 else None)
         self.supervisor: Supervisor | None = None
         self._ID = None  # set by addStepListener
         self.registered = False

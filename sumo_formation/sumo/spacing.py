@@ -14,12 +14,14 @@ full buffers become DataFrame chunks, or, with ``stream_to``, are appended to
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..kernel import njit
+from ..results import atomic_write
 
 SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
                    "headway_s", "ttc_s", "distance_m")
@@ -29,15 +31,16 @@ BUFFER_ROWS = 20_000
 
 
 @njit(cache=True, nogil=True)
-def spacing_rows(s, d, speed, length, width, n, fp_length, fp_width, ints, floats, row):
+def spacing_rows(s, d, speed, length, width, n, group_end, fp_length, fp_width, ints, floats,
+                 row):
     """One SUMO step's spacing rows (``FormationListener._measure``), written from ``row``
     on into ``ints`` (vehicle, kind 0 lead / 1 follow / 2 formation, other) and
     ``floats`` (gap, headway, ttc, distance); returns the next free row.
 
     Per formation vehicle i (the first ``n`` entries): the nearest vehicle ahead and the
     nearest behind whose lateral extent overlaps its own (the first of equals, as
-    ``argmin``), then its footprint gap to every formation vehicle j > i; the formulas
-    of the NumPy version operand by operand."""
+    ``argmin``), then its footprint gap to every vehicle j of its own formation after it
+    (``i < j < group_end[i]``: a fleet's copies are formations of their own)."""
     m = s.shape[0]
     for i in range(n):
         best_l, jl, best_f, jf = np.inf, -1, np.inf, -1
@@ -65,7 +68,7 @@ def spacing_rows(s, d, speed, length, width, n, fp_length, fp_width, ints, float
             floats[row, 2] = gap / closing if closing > 1e-6 else np.nan
             floats[row, 3] = np.hypot(s[j] - s[i], d[j] - d[i])
             row += 1
-        for j in range(i + 1, n):
+        for j in range(i + 1, group_end[i]):
             dx, dy = s[j] - s[i], d[j] - d[i]
             gx, gy = abs(dx) - fp_length, abs(dy) - fp_width
             if gx > 0 and gy > 0:
@@ -94,15 +97,22 @@ class SpacingRecorder:
         Formation vehicles' length and width [m].
     stream_to : path, optional
         Append full buffers to ``stream_to/.spacing.csv.part`` (``frame`` then reads it).
+    group : int, optional
+        Vehicles per formation: a fleet of copies (``fleet.copies``) lists each copy's
+        vehicles one after the other, and 'formation' rows pair vehicles of one copy.
     """
 
     def __init__(self, ids, footprint: tuple[float, float], stream_to: str | Path | None = None,
-                 buffer_rows: int = BUFFER_ROWS):
+                 buffer_rows: int = BUFFER_ROWS, group: int | None = None):
         self.ids = np.asarray(list(ids), dtype=object)
         n = len(self.ids)
         self.n = n
+        g = n if group is None else int(group)
+        if g < 1 or n % g:
+            raise ValueError(f"group must divide the {n} vehicles, got {group}")
+        self.group_end = (np.arange(n) // g + 1) * g
         self.footprint = (float(footprint[0]), float(footprint[1]))
-        self.per_step = 2 * n + n * (n - 1) // 2  # most rows one step can have
+        self.per_step = 2 * n + (n // g) * g * (g - 1) // 2  # most rows one step can have
         cap = max(int(buffer_rows), self.per_step)
         self._ints = np.empty((cap, 3), dtype=np.int64)
         self._floats = np.empty((cap, 4))
@@ -111,6 +121,7 @@ class SpacingRecorder:
         self._others: list[str] = []
         self._chunks: list[pd.DataFrame] = []
         self.rows = 0
+        self.min_ttc_s: float | None = None  # over the rows flushed so far [s]
         self.part = None if stream_to is None else Path(stream_to) / ".spacing.csv.part"
         if self.part is not None:
             self.part.parent.mkdir(parents=True, exist_ok=True)
@@ -122,8 +133,8 @@ class SpacingRecorder:
         if self._row + self.per_step > self._ints.shape[0]:
             self.flush()
         row = self._row
-        new = spacing_rows(s, d, speed, length, width, self.n, self.footprint[0],
-                           self.footprint[1], self._ints, self._floats, row)
+        new = spacing_rows(s, d, speed, length, width, self.n, self.group_end,
+                           self.footprint[0], self.footprint[1], self._ints, self._floats, row)
         self._others.extend([ids[j] for j in self._ints[row:new, 2].tolist()])
         self._steps.append((sumo_time_s, time_s, new - row))
         self._row = new
@@ -144,6 +155,9 @@ class SpacingRecorder:
             "headway_s": floats[:, 1].copy(), "ttc_s": floats[:, 2].copy(),
             "distance_m": floats[:, 3].copy()}, columns=list(SPACING_COLUMNS))
         self.rows += len(fr)
+        ttc = fr.ttc_s.min()  # NaN-skipping
+        if ttc == ttc and (self.min_ttc_s is None or ttc < self.min_ttc_s):
+            self.min_ttc_s = float(ttc)
         if self.part is not None:
             with open(self.part, "a", newline="") as f:
                 fr.to_csv(f, index=False, header=False)
@@ -163,7 +177,17 @@ class SpacingRecorder:
         return self._chunks[0]
 
     def finish(self, path: str | Path) -> None:
-        """Move the streamed rows into place as ``path`` (streaming only)."""
+        """Write spacing.csv to ``path``: a streamed recorder's file moved into place (or
+        copied from where it went), an in-memory one's rows written."""
         self.flush()
-        if self.part is not None and self.part.exists():
-            os.replace(self.part, path)
+        path = Path(path)
+        if self.part is None:
+            atomic_write(path, lambda f: self.frame().to_csv(f, index=False))
+        elif self.part != path:
+            if self.part.parent == path.parent:
+                os.replace(self.part, path)
+            else:  # another folder: copied, then renamed into place
+                tmp = path.with_name(f".{path.name}.tmp")
+                shutil.copyfile(self.part, tmp)
+                os.replace(tmp, path)
+            self.part = path

@@ -38,7 +38,7 @@ def reference_rows(ids, s, d, v, length, width, n):
     return rows
 
 
-def random_step(rng, n=4, m=12):
+def random_step(rng, n=4, m=12):  # noqa: D103
     s = rng.uniform(0, 200, m)
     s[n + 1] = s[n]  # two background vehicles side by side in the same lane: a tie
     d = rng.choice([-10.0, -5.0, 0.0, 5.0], m) + rng.uniform(-0.8, 0.8, m)
@@ -93,3 +93,16 @@ def test_nobody_around_gives_only_the_formation_pairs():
     fr = rec.frame()
     assert list(fr.relation) == ["formation"]
     assert fr.gap_m.iloc[0] == pytest.approx(np.hypot(15.0, 3.2))
+
+
+def test_a_fleet_pairs_vehicles_within_each_formation_only():
+    rng = np.random.default_rng(11)
+    ids, s, d, v, length, width = random_step(rng, n=6, m=14)
+    rec = SpacingRecorder(ids[:6], FOOT, group=3)
+    rec.add(0.0, 0.0, ids, s, d, v, length, width)
+    pairs = rec.frame().query("relation == 'formation'")
+    assert sorted(zip(pairs.vehicle, pairs.other)) == [
+        ("AV1", "AV2"), ("AV1", "AV3"), ("AV2", "AV3"), ("AV4", "AV5"), ("AV4", "AV6"),
+        ("AV5", "AV6")]
+    with pytest.raises(ValueError, match="group"):
+        SpacingRecorder(ids[:6], FOOT, group=4)
