@@ -807,21 +807,12 @@ class Kernel:
                 np.copyto(dst, src)
         if job.n_rec:
             commit_records(rec_obj, job.first, job.n_rec, job.views)
-        flags, values, k0 = job.flags, job.values, job.k0
-        kk, gg = np.nonzero(flags)  # in (step, vehicle, axis) order
-        if not kk.size:
-            return
-        bits = flags[kk, gg]
-        trig = (bits & FLAG_TRIGGER) != 0
-        if trig.all():
-            add_events(rec_obj, kk + k0, gg >> 1, gg & 1, values[kk, gg])
-        elif trig.any():
-            kt, gt = kk[trig], gg[trig]
-            add_events(rec_obj, kt + k0, gt >> 1, gt & 1, values[kt, gt])
-        onset = (bits & FLAG_ONSET) != 0
-        if onset.any():
+        ek, ei, ej, ev, ok, og = _compact(job.flags, job.values, job.k0)
+        if ek.size:
+            add_events(rec_obj, ek, ei, ej, ev)
+        if ok.size:
             rec_obj._onsets.extend((int(k) * rec_obj.dt, int(g) >> 1, int(g) & 1)
-                                   for k, g in zip(kk[onset] + k0, gg[onset]))
+                                   for k, g in zip(ok.tolist(), og.tolist()))
 
 
 class _Job:
@@ -874,6 +865,42 @@ def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
         ref_x[s] = p + o
         ref_v[s] = v
     return ref_x, ref_v
+
+
+@njit(cache=True, nogil=True)
+def _compact(flags, values, k0):
+    """A block's per-step flags as lists, in (step, vehicle, axis) order (np.nonzero's):
+    the triggers' global step, vehicle, axis and new held value, and the barrier
+    onsets' global step and flat (vehicle, axis) index."""
+    n_t = 0
+    n_o = 0
+    for s in range(flags.shape[0]):
+        for g in range(flags.shape[1]):
+            f = flags[s, g]
+            n_t += 1 if f & FLAG_TRIGGER else 0
+            n_o += 1 if f & FLAG_ONSET else 0
+    ek = np.empty(n_t, dtype=np.int64)
+    ei = np.empty(n_t, dtype=np.int64)
+    ej = np.empty(n_t, dtype=np.int64)
+    ev = np.empty(n_t)
+    ok = np.empty(n_o, dtype=np.int64)
+    og = np.empty(n_o, dtype=np.int64)
+    t = 0
+    o = 0
+    for s in range(flags.shape[0]):
+        for g in range(flags.shape[1]):
+            f = flags[s, g]
+            if f & FLAG_TRIGGER:
+                ek[t] = k0 + s
+                ei[t] = g >> 1
+                ej[t] = g & 1
+                ev[t] = values[s, g]
+                t += 1
+            if f & FLAG_ONSET:
+                ok[o] = k0 + s
+                og[o] = g
+                o += 1
+    return ek, ei, ej, ev, ok, og
 
 
 @njit(cache=True, nogil=True)

@@ -175,6 +175,33 @@ def allowed_speed(s: np.ndarray, d: np.ndarray, width: np.ndarray, traffic: Traf
 
 
 @njit(cache=True, nogil=True)
+def _plan(x, held, held_rel, origin, nominal_rel, lead_d, want_dir, width_m, ts, td, tl, tw,
+          margin, standstill, headway, v_allow, lead, gap):
+    """The per-step array part of :meth:`Supervisor.update`, compiled (the same operations
+    as NumPy on the (n,) arrays): each vehicle's reference lateral position ``ref_d``
+    (held slot or nominal slot, plus the governed leader's), its blinker when it moves
+    laterally by more than 0.5 m to it and has no lane-change intent yet (``want_dir``
+    in place), and :func:`allowed_speed` over its corridor: centred between where it is
+    and ``ref_d``, as wide as the distance plus its width (a vehicle changing lanes
+    follows the nearer of the two lanes' leaders)."""
+    n = x.shape[0]
+    centre = np.empty(n)
+    width = np.empty(n)
+    for i in range(n):
+        if held[i]:
+            ref_d = (held_rel[i, 1] + origin[i, 1]) + lead_d
+        else:
+            ref_d = (nominal_rel[i, 1] + origin[i, 1]) + lead_d
+        delta = ref_d - x[i, 1]
+        if want_dir[i] == 0 and abs(delta) > 0.5:
+            want_dir[i] = 1 if delta > 0 else (-1 if delta < 0 else 0)
+        centre[i] = (x[i, 1] + ref_d) / 2
+        width[i] = abs(delta) + width_m
+    _allowed_speed(x[:, 0].copy(), centre, width, ts, td, tl, tw, margin, standstill, headway,
+                   v_allow, lead, gap)
+
+
+@njit(cache=True, nogil=True)
 def _allowed_speed(s, d, width, ts, td, tl, tw, margin, standstill, headway, v_allow, lead,
                    gap):
     """allowed_speed's loop, compiled (called every SUMO step): per formation vehicle i
@@ -328,13 +355,17 @@ class Supervisor:
                     self.held_rel[i] = self.slot_rel[i]
                 self.held[i] = True
             self._open_episode(vid, "lane_wait", reason, t)
-        # vehicles moving laterally towards their slot also show it
-        ref_d = np.where(self.held, self.held_rel[:, 1] + self.origin[:, 1], nominal_abs[:, 1])
-        ref_d = ref_d + leader_gov[1]
-        moving = np.abs(ref_d - x[:, 1]) > 0.5
-        self.want_dir = np.where(self.want_dir != 0, self.want_dir,
-                                 np.where(moving, np.sign(ref_d - x[:, 1]).astype(int), 0))
-        self._govern(t, dt, x, v, ref_d, leader_vel, traffic)
+        # vehicles moving laterally towards their slot also show it; the speed each may
+        # drive behind its nearest vehicle ahead in the corridor from where it is to its
+        # slot (_govern): one compiled call (_plan)
+        n = len(self.ids)
+        v_allow, lead, gap = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+        _plan(x, self.held, self.held_rel, self.origin, nominal_rel, float(leader_gov[1]),
+              self.want_dir, float(self.width_m), np.asarray(traffic.s, dtype=float),
+              np.asarray(traffic.d, dtype=float), np.asarray(traffic.length, dtype=float),
+              np.asarray(traffic.width, dtype=float), float(cfg.corridor_margin_m),
+              float(cfg.standstill_m), float(cfg.headway_s), v_allow, lead, gap)
+        self._govern(t, dt, v_allow, lead, gap, leader_vel, traffic)
         self.leader_rows.append((t, float(leader_pos[0]), float(leader_pos[0] - self.lag),
                                  float(leader_vel[0]), float(leader_vel[0] - self.rate),
                                  self.lag))
@@ -385,13 +416,10 @@ class Supervisor:
         self.slot_rel[i] = nominal_rel[i]
         self._close(self.ids[i], "lane_wait", t)
 
-    def _govern(self, t, dt, x, v, ref_d, leader_vel, traffic) -> None:
+    def _govern(self, t, dt, v_allow, lead, gap, leader_vel, traffic) -> None:
+        """The governed leader's deceleration from each vehicle's allowed speed
+        (:func:`allowed_speed` over its corridor, see ``_plan``)."""
         cfg = self.cfg
-        # a vehicle changing lanes follows the nearer of the two lanes' leaders: its
-        # corridor spans from where it is to where it goes
-        centre = (x[:, 1] + ref_d) / 2
-        width = np.abs(ref_d - x[:, 1]) + self.width_m
-        v_allow, lead, gap = allowed_speed(x[:, 0], centre, width, traffic, cfg)
         v_nom = float(leader_vel[0])
         # every vehicle tracks the common leader: slowing it by r slows them all by r, so
         # the governed speed is the lowest allowed one (never below 0)

@@ -55,7 +55,9 @@ CONTEXT_RANGE_M = 200.0
 CLEAR_DECEL_MPS2 = 3.0
 #: Below this speed the heading follows the road rather than the velocity [m/s].
 HEADING_MIN_SPEED_MPS = 0.5
-_VARS = (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_LENGTH, tc.VAR_WIDTH)
+#: What the subscriptions return every step; a vehicle's length and width are read once
+#: (FormationListener._dims) and forgotten when it leaves the network.
+_VARS = (tc.VAR_POSITION, tc.VAR_SPEED)
 
 
 @dataclass
@@ -144,6 +146,7 @@ class FormationListener(StepListener):
         self._ID = None  # set by addStepListener
         self.registered = False
         self.lost: list[str] = []
+        self._dims: dict[str, tuple[float, float]] = {}  # vehicle id -> (length, width) [m]
 
     # ------------------------------------------------------------------ geometry
     def pose(self) -> tuple[np.ndarray, ...]:
@@ -182,6 +185,8 @@ class FormationListener(StepListener):
         self.actuator.insert(X, Y, ang, v, lane=np.asarray(lanes))
         if self.measure or (self.scenario.supervisor and self.scenario.supervisor.enabled):
             for vid in self.ids:
+                self._dims[vid] = (float(conn.vehicle.getLength(vid)),
+                                   float(conn.vehicle.getWidth(vid)))
                 conn.vehicle.subscribe(vid, _VARS)
                 conn.vehicle.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE,
                                               CONTEXT_RANGE_M, _VARS)
@@ -275,7 +280,10 @@ class FormationListener(StepListener):
         """Formation vehicles SUMO took out in the last step (arrived, i.e. removed after
         a collision, or starting a teleport); one or two SUMO calls."""
         sim = self.conn.simulation
-        gone = set(sim.getArrivedIDList()) | set(sim.getStartingTeleportIDList())
+        arrived = sim.getArrivedIDList()
+        gone = set(arrived) | set(sim.getStartingTeleportIDList())
+        for vid in arrived:  # no longer on the network: its size need not be kept
+            self._dims.pop(vid, None)
         return [v for v in self.ids if v in gone]
 
     def setID(self, ID) -> None:
@@ -314,12 +322,17 @@ class FormationListener(StepListener):
             others.update(ctx.get(ego, {}))
         for vid in self.ids:
             others.pop(vid, None)
+        ids = list(self.ids) + list(others)
         rows = [own[v] for v in self.ids] + list(others.values())
-        pos, speed, length, width = tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_LENGTH, tc.VAR_WIDTH
-        a = np.array([(*r[pos], r[speed], r[length], r[width]) for r in rows], dtype=float).T
+        dims = self._dims
+        for vid in others:
+            if vid not in dims:  # first seen: its size, once
+                dims[vid] = (float(veh.getLength(vid)), float(veh.getWidth(vid)))
+        pos, speed = tc.VAR_POSITION, tc.VAR_SPEED
+        a = np.array([(*r[pos], r[speed], *dims[v]) for v, r in zip(ids, rows)], dtype=float).T
         s, d = (np.asarray(c) for c in _to_road(self.road, a[0], a[1]))
         return {
-            "ids": list(self.ids) + list(others), "s": s, "d": d,
+            "ids": ids, "s": s, "d": d,
             "v": a[2], "length": a[3], "width": a[4],
             "sumo_time_s": round(float(self.conn.simulation.getTime()) - self.step_length_s, 9),
         }
