@@ -119,11 +119,18 @@ class FormationActuator:
         return len(self.ids)
 
     # ------------------------------------------------------------------ helpers
-    def _arrays(self, x, y, angle_deg, speed_mps):
-        # one (4, n) array: this runs every SUMO step for every formation vehicle
-        arrs = np.empty((4, self.n))
-        for row, a in zip(arrs, (x, y, angle_deg, speed_mps)):
-            row[:] = a
+    def _arrays(self, x, y, angle_deg, speed_mps) -> np.ndarray:
+        """The commanded state as one checked (4, n) array: x, y [m] (the front bumper
+        moved by ``front_offset_m``), angle in [0, 360) [deg], speed [m/s] (this runs
+        every SUMO step for every formation vehicle)."""
+        try:
+            arrs = np.array((x, y, angle_deg, speed_mps), dtype=float)
+        except ValueError:  # a mix of scalars and arrays
+            arrs = None
+        if arrs is None or arrs.shape != (4, self.n):  # scalars: one value for all
+            arrs = np.empty((4, self.n))
+            for row, a in zip(arrs, (x, y, angle_deg, speed_mps)):
+                row[:] = a
         if not np.isfinite(arrs).all():
             for name, a in zip(("x", "y", "angle_deg", "speed_mps"), arrs):
                 if not np.isfinite(a).all():
@@ -131,12 +138,12 @@ class FormationActuator:
         if (arrs[3] < 0).any():
             raise ValueError(f"speed_mps must be >= 0 (SUMO vehicles do not reverse), "
                              f"got {arrs[3]}")
-        x_, y_, ang, v = arrs
         if self.front_offset_m:
-            h = np.radians(90.0 - ang)
-            x_ = x_ + self.front_offset_m * np.cos(h)
-            y_ = y_ + self.front_offset_m * np.sin(h)
-        return x_, y_, np.mod(ang, 360.0), v
+            h = np.radians(90.0 - arrs[2])
+            arrs[0] += self.front_offset_m * np.cos(h)
+            arrs[1] += self.front_offset_m * np.sin(h)
+        np.mod(arrs[2], 360.0, out=arrs[2])
+        return arrs
 
     def _call(self, fn, *args, **kwargs):
         self.calls += 1
@@ -146,12 +153,13 @@ class FormationActuator:
             name = getattr(fn, "__name__", "call")
             raise SumoStepError(f"SUMO {name}{args[:1]} failed: {' '.join(str(exc).split())}") from exc
 
-    def _send(self, x, y, ang, v) -> None:
+    def _send(self, arrs: np.ndarray) -> None:
         veh = self.conn.vehicle
         move, speed = veh.moveToXY, veh.setSpeed
+        v = arrs[3]
         # one loop over plain floats (the per-call wrapper _call costs as much as
         # setSpeed itself with 1000 vehicles); a failure is reported as _call reports it
-        rows = zip(self.ids, *(np.asarray(a, dtype=float).tolist() for a in (x, y, ang, v)))
+        rows = zip(self.ids, *arrs.tolist())
         fn, vid, done = move, "", 0
         try:
             for vid, xi, yi, ai, vi in rows:
@@ -208,7 +216,8 @@ class FormationActuator:
         """
         if self.inserted:
             raise RuntimeError("formation vehicles already inserted")
-        x_, y_, ang, v = self._arrays(x, y, angle_deg, speed_mps)
+        arrs = self._arrays(x, y, angle_deg, speed_mps)
+        v = arrs[3]
         lanes = None if lane is None else np.broadcast_to(np.asarray(lane, dtype=int), (self.n,))
         veh = self.conn.vehicle
         vmax = float(self._call(self.conn.vehicletype.getMaxSpeed, self.type_id))
@@ -219,7 +228,7 @@ class FormationActuator:
             self._call(veh.setSpeedMode, vid, SPEED_MODE_ALL_CHECKS_OFF)
             self._call(veh.setLaneChangeMode, vid, LANE_CHANGE_MODE_OFF)
         self.inserted = True
-        self._send(x_, y_, ang, v)
+        self._send(arrs)
 
     def place(self, x, y, angle_deg, speed_mps) -> None:
         """Command the vehicles' state of the coming step (plant state at ``sess.time_s``).
@@ -241,7 +250,7 @@ class FormationActuator:
         """
         if not self.inserted:
             raise RuntimeError("insert() the formation vehicles before place()")
-        self._send(*self._arrays(x, y, angle_deg, speed_mps))
+        self._send(self._arrays(x, y, angle_deg, speed_mps))
 
     def signals(self, mask_left, mask_right) -> None:
         """Set the blinkers (lane-change intent) sent with every following place().
