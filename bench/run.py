@@ -127,12 +127,15 @@ def part_cosim(repeats: int = 5, overrides=()) -> dict:
     say()
     with tempfile.TemporaryDirectory() as tmp:
         run_cosim(sc, Path(tmp) / "warm")  # imports, caches
-        plain, cosim = [], []
+        plain, cosim, plain_parts, cosim_parts = [], [], [], []
         for r in range(repeats):
-            plain.append(run_plain_sumo(sc, Path(tmp) / f"plain{r}")["wall_s"])
+            p = run_plain_sumo(sc, Path(tmp) / f"plain{r}")
+            plain.append(p["wall_s"])
+            plain_parts.append(p)
             t = time.perf_counter()
-            run_cosim(sc, Path(tmp) / f"cosim{r}")
+            res = run_cosim(sc, Path(tmp) / f"cosim{r}")
             cosim.append(time.perf_counter() - t)
+            cosim_parts.append(dict(res.timing, wall_s=cosim[-1]))
     ratio = min(cosim) / min(plain)
     sup = sc.supervisor is not None and sc.supervisor.enabled
     table(["run (120 s warm-up + 50 s, 0.1 s SUMO steps, 1600 veh/h)", "best [s]",
@@ -146,7 +149,26 @@ def part_cosim(repeats: int = 5, overrides=()) -> dict:
     say(f"Co-simulation / plain SUMO: **{ratio:.2f}x** (required: at most 1.3x; medians "
         f"{statistics.median(cosim) / statistics.median(plain):.2f}x).")
     say()
-    return {"plain_s": plain, "cosim_s": cosim, "ratio": ratio, "overrides": list(overrides)}
+    bp = plain_parts[plain.index(min(plain))]
+    bc = cosim_parts[cosim.index(min(cosim))]
+    sumo_c = bc["formation_steps_s"] - bc["listener_s"]
+    table(["where the time of the best runs goes [s]", "plain SUMO", "co-simulation"], [
+        ["inputs, SUMO start, 120 s warm-up, insertion",
+         f"{bp['wall_s'] - bp['steps_s'] - bp['parse_s']:.3f}", f"{bc['warmup_s']:.3f}"],
+        ["SUMO's own steps over the 50 s", f"{bp['steps_s']:.3f}", f"{sumo_c:.3f}"],
+        ["the listener: observe, spacing, supervisor, controller, moveToXY", "",
+         f"{bc['listener_s']:.3f}"],
+        ["outputs parsed", f"{bp['parse_s']:.3f}",
+         f"{bc['wall_s'] - bc['warmup_s'] - bc['formation_steps_s']:.3f}"],
+    ])
+    say()
+    say("SUMO's own steps differ for two reasons: a moveToXY vehicle is taken off and put "
+        "back on its lane every step, and the traffic is not the same one (the formation "
+        "drives the paper's trajectory, 1-4 m/s after 22 s, and the traffic behind it "
+        "queues and changes lanes; the twin's vehicles drive at their own speed).")
+    say()
+    return {"plain_s": plain, "cosim_s": cosim, "ratio": ratio, "overrides": list(overrides),
+            "plain_parts": plain_parts, "cosim_parts": cosim_parts}
 
 
 # -- 3 ------------------------------------------------------------------------------------

@@ -54,6 +54,9 @@ class CoSimResult:
     wall_time_s: float
     supervisor: pd.DataFrame | None = None
     leader: pd.DataFrame | None = None
+    #: Wall times [s]: start to the formation's entry (inputs, SUMO start, warm-up), the
+    #: SUMO steps with the formation, and the listener's share of those (the coupling).
+    timing: dict | None = None
 
     def sumo_summary(self) -> dict:
         ids = set(self.run.ids)
@@ -160,6 +163,7 @@ class CoSimResult:
         summary = json.loads((out / "summary.json").read_text())
         summary["sumo"] = self.sumo_summary()
         summary["wall_time_s"] = round(self.wall_time_s, 3)
+        summary["timing"] = self.timing
         atomic_write(out / "summary.json",
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False,
                                                   default=_json_default) + "\n"))
@@ -267,6 +271,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     # sumo/console.log) rather than over the terminal
     quiet = contextlib.nullcontext() if gui else _stderr_to_file(sumo_dir / "console.log")
     listener = None
+    t_run = None  # when the formation's SUMO steps began
     status, message = "finished", ""
     with quiet, SumoSession(sc.road.network, [routes], [adds], options, sumo_dir, gui=gui) as sess:
         try:
@@ -279,6 +284,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
                                          stream_to=Path(out_dir) if sc.streams else None)
             listener.attach()
             sess.conn.addStepListener(listener)
+            t_run = time.perf_counter()
             for k in range(n_run):
                 sess.step()
                 if progress is not None and k % 20 == 0:
@@ -294,6 +300,12 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
             status = "failed"
             message = f"{exc} (at t = {listener.sim.k * sc.dt_s:.3f} s)"
         finally:
+            t_end = time.perf_counter()
+            if listener is not None:
+                t_run = t_end if t_run is None else t_run
+                timing = {"warmup_s": round(t_run - start, 3),
+                          "formation_steps_s": round(t_end - t_run, 3),
+                          "listener_s": round(listener.wall_s, 3)}
             if listener is not None and listener.registered:
                 listener.active = False  # libsumo's step listeners are process-global
                 with contextlib.suppress(Exception):
@@ -314,7 +326,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         collisions=_shift(det.read_collisions(sess.outputs["collisions"]), t0, ("time_s",)),
         traffic=_traffic(sumo_dir, t0), tripinfo=det.read_tripinfo(sess.outputs["tripinfo"]),
         insertion=listener.insertion.to_dict(), sumo_dir=sumo_dir,
-        wall_time_s=time.perf_counter() - start,
+        wall_time_s=time.perf_counter() - start, timing=timing,
         supervisor=None if listener.supervisor is None else
         listener.supervisor.interventions(sc.duration_s, t0),
         leader=None if listener.supervisor is None else listener.supervisor.leader_frame(t0))

@@ -108,6 +108,7 @@ class StreamedResult(RunResult):
         self.onsets_total = 0
         self._onsets = _OnsetList(self)  # kernel.py extends it directly
         self._id_fields = [_field(v) for v in self.ids]
+        self._id_axis_fields = [f"{v},{a}" for v in self._id_fields for a in AXES]
         self._veh_part = out / ".vehicles.csv.part"
         self._ev_part = out / ".events.csv.part"
         self._veh = open(self._veh_part, "w", encoding="utf-8", newline="")
@@ -174,11 +175,16 @@ class StreamedResult(RunResult):
         if not len(k):
             return
         k = np.asarray(k, dtype=np.int64)
-        t = np.round(k * self.dt, 9).tolist()
         ids, ax = self._id_fields, AXES
-        rows = zip(t, i.tolist(), j.tolist(), np.asarray(values).tolist())
-        text = "".join(["%r,%s,%s,%r\n" % (tt, ids[a], ax[b], val) for tt, a, b, val in rows])
+        # a step's time is formatted once for all its triggers (1000 vehicles: ~10 a step)
+        steps, at = np.unique(k, return_inverse=True)
+        times = [repr(tt) + "," for tt in np.round(steps * self.dt, 9).tolist()]
+        id_axis = self._id_axis_fields
+        g = (np.asarray(i, dtype=np.int64) * 2 + np.asarray(j, dtype=np.int64)).tolist()
+        text = "".join([f"{times[a]}{id_axis[b]},{val!r}\n" for a, b, val in
+                        zip(at.tolist(), g, np.asarray(values).tolist())])
         if "nan" in text:  # NaN is an empty field, as pandas writes it
+            t = np.round(k * self.dt, 9).tolist()
             text = "".join(f"{_num(tt)},{ids[a]},{ax[b]},{_num(val)}\n" for tt, a, b, val in
                            zip(t, i.tolist(), j.tolist(), np.asarray(values).tolist()))
         self._ev.write(text)

@@ -139,6 +139,9 @@ class FormationListener(StepListener):
         self.sumo_start_s = float("nan")
         self.insertion = InsertionReport(sc.insertion.policy if sc.insertion else "none")
         self.sumo_steps = 0
+        #: Wall time spent in :meth:`step` (observation, controller, supervisor, placing
+        #: the vehicles): the coupling's own share of the run [s].
+        self.wall_s = 0.0
         self._spacing = SpacingRecorder(self.ids, (self.length_m, self.width_m),
                                         stream_to=stream_to, group=len(scenario.vehicles)
                                         if scenario.fleet.copies > 1 else None)
@@ -231,6 +234,13 @@ class FormationListener(StepListener):
         """Called by SUMO after every simulation step; returns False when done."""
         if not self.active:
             return False
+        start = time.perf_counter()
+        try:
+            return self._step()
+        finally:
+            self.wall_s += time.perf_counter() - start
+
+    def _step(self) -> bool:
         conn = self.conn
         if not self.inserted:
             if self.start_s is not None and conn.simulation.getTime() + 1e-9 >= self.start_s:
