@@ -73,6 +73,10 @@ def test_default_run_completes_headless(default_run):
     assert summary["status"] == "finished"
     assert summary["sumo"]["background"]["vehicles"] > 20
     assert "Warning" not in proc.stderr  # SUMO's console goes to sumo/console.log
+    # where the time went: the listener's share is part of the formation's SUMO steps
+    timing = summary["timing"]
+    assert 0 < timing["listener_s"] < timing["formation_steps_s"] < summary["wall_time_s"]
+    assert timing["warmup_s"] + timing["formation_steps_s"] <= summary["wall_time_s"]
 
 
 def test_fcd_positions_and_speeds_match_vehicles_csv(default_run):
