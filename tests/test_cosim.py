@@ -232,6 +232,10 @@ def test_attach_to_a_users_simulation(tmp_path):
         assert formation.result.status != "failed"
         libsumo.simulationStep()  # released: SUMO drives them again
         assert set(IDS) <= set(libsumo.vehicle.getIDList())
+        out = formation.write(tmp_path / "mine")
+        names = {"vehicles.csv", "triggers.csv", "events.csv", "summary.json", "spacing.csv"}
+        assert names <= {p.name for p in out.iterdir()}
+        assert len(pd.read_csv(out / "spacing.csv")) == len(formation.spacing()) > 0
     finally:
         libsumo.close()
 

@@ -13,7 +13,7 @@ and on traci (``conn`` is either module, or a traci connection)::
     formation = attach("scenarios/paper.toml", libsumo)   # inserts the formation now
     while formation.active:
         libsumo.simulationStep()
-    formation.result.write("runs/mine")
+    formation.write("runs/mine")
 
 Only ``traci.step`` (the StepListener base class) and ``traci.constants`` are imported
 here, both plain Python; every write to SUMO goes through the actuator.
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -358,6 +359,13 @@ class FormationListener(StepListener):
         sumo_t = snap["sumo_time_s"]
         self._spacing.add(sumo_t, round(sumo_t - self.sumo_start_s, 9), snap["ids"],
                           snap["s"], snap["d"], snap["v"], snap["length"], snap["width"])
+
+    def write(self, out_dir: str | Path) -> Path:
+        """The formation's files into ``out_dir``: vehicles.csv, triggers.csv, events.csv,
+        summary.json (``result.write``) and spacing.csv (moved into place when streamed)."""
+        out = self.sim.result.write(out_dir)
+        self._spacing.finish(out / "spacing.csv")
+        return out
 
     def spacing(self) -> pd.DataFrame:
         """Per formation vehicle and SUMO step: the nearest vehicle ahead ('lead') and
