@@ -360,7 +360,9 @@ class Supervisor:
         # slot (_govern): one compiled call (_plan)
         n = len(self.ids)
         v_allow, lead, gap = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
-        _plan(x, self.held, self.held_rel, self.origin, nominal_rel, float(leader_gov[1]),
+        f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731 - one compiled type
+        _plan(f64(x), self.held, self.held_rel, f64(self.origin), f64(nominal_rel),
+              float(leader_gov[1]),
               self.want_dir, float(self.width_m), np.asarray(traffic.s, dtype=float),
               np.asarray(traffic.d, dtype=float), np.asarray(traffic.length, dtype=float),
               np.asarray(traffic.width, dtype=float), float(cfg.corridor_margin_m),
