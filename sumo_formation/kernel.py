@@ -868,6 +868,30 @@ def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
 
 
 @njit(cache=True, nogil=True)
+def _finite(a):
+    for q in a.flat:
+        if not math.isfinite(q):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _all_finite(x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat):
+    return (_finite(x) and _finite(v) and _finite(psi1) and _finite(psi2) and _finite(xs)
+            and _finite(vs) and _finite(eta1) and _finite(eta2) and _finite(h_hat)
+            and _finite(u) and _finite(w_hat))
+
+
+def all_finite(x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat) -> bool:
+    """Whether every value of the plant's and the controller's state arrays is finite
+    (``Simulation.check``, every SUMO step): one compiled call, NumPy without numba."""
+    if HAVE_NUMBA:
+        return bool(_all_finite(x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat))
+    return all(bool(np.isfinite(a).all())
+               for a in (x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat))
+
+
+@njit(cache=True, nogil=True)
 def _compact(flags, values, k0):
     """A block's per-step flags as lists, in (step, vehicle, axis) order (np.nonzero's):
     the triggers' global step, vehicle, axis and new held value, and the barrier

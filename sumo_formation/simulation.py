@@ -281,7 +281,7 @@ class Simulation:
             arrays = (self.ps.x, self.ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
                       st.eta2, st.h_hat, st.u, st.w_hat)
             # one test over all of them (every SUMO step), the vehicles only when it fails
-            if np.isfinite(np.concatenate([a.ravel() for a in arrays])).all():
+            if kernel.all_finite(*arrays):
                 bad = None
             else:
                 bad = np.zeros(self.n, dtype=bool)
