@@ -31,8 +31,10 @@ loop runs over blocks of :data:`VEHICLE_BLOCK` vehicles (``prange`` in the paral
 build), each block over the K steps, and within a step over the block's (vehicle, axis)
 entries in contiguous memory (SIMD). The numbers a vehicle gets do not depend on K, on
 the vehicles beside it or on the thread: 50 s in one block, in 1 ms blocks or in SUMO's
-0.1 s steps give the same bits. :meth:`Kernel.prefetch` computes the next block in a
-thread (the kernel runs without the GIL) while the caller steps SUMO.
+0.1 s steps give the same bits. :meth:`Kernel.prefetch` computes the next block in the
+process's worker thread (the kernel runs without the GIL) while the caller steps SUMO;
+under a supervisor only while it does not intervene, the block then kept only if it
+still does not after its next decision.
 
 Backends: ``"numpy"`` (the reference loop), ``"numba"`` (this kernel; an ImportError
 if numba is missing), ``"auto"`` (numba if it imports, else numpy).
@@ -42,6 +44,7 @@ from __future__ import annotations
 
 import math
 import os
+import queue
 import threading
 from typing import TYPE_CHECKING
 
@@ -75,9 +78,10 @@ RULE_CODES = {"dynamic": 0, "static": 1, "continuous": 2}
 #: from two threads on a 2-vCPU machine).
 PARALLEL_MIN_VEHICLES = 256
 PARALLEL_MIN_THREADS = 4
-#: Smallest block (control steps x vehicles) computed ahead in a thread by
-#: Kernel.prefetch: below it the thread's start and the hand-over of the GIL cost more
-#: than the kernel (a 4-vehicle SUMO step of 100 control steps takes 50 us).
+#: Smallest block (control steps x vehicles) computed ahead in the worker thread by
+#: Kernel.prefetch: below it the hand-over of the GIL between the worker and the caller's
+#: SUMO calls costs more than the kernel (measured on the paper's 4-vehicle
+#: co-simulation: the listener's 0.18 s became 0.27 s with every block computed ahead).
 PREFETCH_MIN_VEHICLE_STEPS = 20_000
 #: Vehicles per block of the kernel: a thread's unit of work, and the batch of values
 #: NumPy's exp and tanh loops get per step.
@@ -677,11 +681,15 @@ class Kernel:
         self.drain(sim)
         job, self._pending = self._pending, None
         if job is not None:
-            job.thread.join()
+            job.done.wait()
             if job.error is not None:
                 raise job.error
+            sup = getattr(sim, "supervisor", None)
+            # a block computed on the nominal references holds while the supervisor
+            # (deciding after SUMO's step, before this call) still does not intervene
             if (job.k0 == sim.k and job.n_steps <= n_steps and job.ctrl is sim.ctrl
-                    and getattr(sim, "supervisor", None) is None):
+                    and not job.governed
+                    and (sup is None or not getattr(sup, "intervening", True))):
                 self._commit(sim, job)
                 n_steps -= job.n_steps
                 if defer and n_steps <= 0:
@@ -702,28 +710,20 @@ class Kernel:
             self._outputs(sim, job)
 
     def prefetch(self, sim: "Simulation", n_steps: int) -> bool:
-        """Start computing the next ``n_steps`` (one block at most) in a thread, on a
-        private copy of the state, while the caller does something else (SUMO's step:
-        the kernel runs without the GIL). The next :meth:`advance` takes it over. Not
-        with a supervisor, whose references are decided between the blocks; returns
-        whether a block was started."""
+        """Start computing the next ``n_steps`` (one block at most) in the worker thread,
+        on a private copy of the state, while the caller does something else (SUMO's
+        step: the kernel runs without the GIL). The next :meth:`advance` takes it over.
+        With a supervisor only while it does not intervene, on the nominal references:
+        the block is kept if it still does not after its next decision (else dropped
+        and computed again). Returns whether a block was started."""
         n_steps = min(n_steps, self.block)
-        if (n_steps <= 0 or self._pending is not None or getattr(sim, "supervisor", None)
+        sup = getattr(sim, "supervisor", None)
+        if (n_steps <= 0 or self._pending is not None
+                or (sup is not None and getattr(sup, "intervening", True))
                 or n_steps * sim.n < PREFETCH_MIN_VEHICLE_STEPS):
             return False
         job = self._prepare(sim, n_steps, private=True)
-        started = threading.Event()
-
-        def work():
-            started.set()
-            try:
-                job.head = self.fn(*job.args)
-            except BaseException as exc:  # pragma: no cover - raised again in advance
-                job.error = exc
-
-        job.thread = threading.Thread(target=work, name="sumo_formation-kernel", daemon=True)
-        job.thread.start()
-        started.wait()
+        _worker().submit(self.fn, job)
         self._pending = job
         return True
 
@@ -752,6 +752,7 @@ class Kernel:
             ref = (False, self._no_ref, self._no_ref)
         job = _Job(k0, n_steps, first, n_rec, st)
         job.private = private
+        job.governed = ref[0]
         if private:
             _check_all(state)
             job.views = (np.empty(n_rec),) + tuple(np.empty((n_rec, n, 2)) for _ in range(7))
@@ -815,6 +816,47 @@ class Kernel:
                                    for k, g in zip(ok.tolist(), og.tolist()))
 
 
+class _Worker:
+    """The thread that computes prefetched blocks (:meth:`Kernel.prefetch`), one per
+    process, started on first use: blocks run one after the other, a job's ``done`` is
+    set when its block is computed (or failed: ``job.error``)."""
+
+    def __init__(self) -> None:
+        self.pid = os.getpid()
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.thread = threading.Thread(target=self._run, name="sumo_formation-kernel",
+                                       daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while True:
+            fn, job = self.queue.get()
+            try:
+                job.head = fn(*job.args)
+            except BaseException as exc:  # pragma: no cover - raised again in advance
+                job.error = exc
+            finally:
+                job.done.set()
+
+    def submit(self, fn, job: "_Job") -> None:
+        job.done = threading.Event()
+        self.queue.put((fn, job))
+
+
+_WORKER: _Worker | None = None
+_WORKER_LOCK = threading.Lock()
+
+
+def _worker() -> _Worker:
+    """The process's worker (a new one in a forked child, where the parent's thread
+    does not run)."""
+    global _WORKER
+    with _WORKER_LOCK:
+        if _WORKER is None or _WORKER.pid != os.getpid() or not _WORKER.thread.is_alive():
+            _WORKER = _Worker()
+        return _WORKER
+
+
 class _Job:
     """One kernel call: its block, arguments, outputs and (prefetch) thread."""
 
@@ -826,6 +868,8 @@ class _Job:
         self.views = self.state = self.accum = self.args = None
         self.flags = self.values = None
         self.private = False
+        self.governed = False  # computed on a supervisor's references
+        self.done: threading.Event | None = None  # set by the worker
 
 
 def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int

@@ -311,3 +311,36 @@ def test_compiled_governed_reference_equals_the_supervisors_adjust(governed):
         for k in range(n_steps):
             x_r, v_r = sim.reference((k0 + k) * sim.dt)
             assert np.array_equal(ref_x[k], x_r) and np.array_equal(ref_v[k], v_r), k0 + k
+
+
+@pytest.mark.parametrize("intervenes", [False, True])
+def test_a_block_prefetched_under_a_supervisor_holds_only_while_it_does_not_intervene(
+        intervenes):
+    """With a supervisor the next block is computed ahead on the nominal references while
+    the supervisor does not intervene; kept if it still does not after its next
+    decision, dropped and computed on the governed references if it does."""
+    from sumo_formation.supervisor import Supervisor, SupervisorConfig
+
+    sc = scn.load(PAPER, ["fleet.copies=60", "simulation.duration_s=0.5"])
+    runs = []
+    for pre in (True, False):
+        sim = Simulation(sc, backend="numba")
+        sim.supervisor = Supervisor(SupervisorConfig(), sim.ids, sim.origin,
+                                    lambda d: np.zeros(len(d)), lambda lane: 0.0)
+        sim.advance(100, prefetch=pre)
+        assert (sim._kernel._pending is not None) == pre
+        if intervenes:  # its decision for the next block: the leader governed
+            sim.supervisor.rate, sim.supervisor.t_update = 0.5, sim.k * sim.dt
+        kept = sim._kernel._pending
+        calls = []
+        fn = sim._kernel.fn
+        sim._kernel.fn = lambda *args: calls.append(1) or fn(*args)
+        sim.advance(100)
+        assert sim._kernel._pending is None
+        if pre:  # taken over as it is, or computed again
+            assert kept.governed is False and len(calls) == (1 if intervenes else 0)
+        runs.append(sim)
+    a, b = runs
+    np.testing.assert_array_equal(a.ps.x, b.ps.x)
+    np.testing.assert_array_equal(a.result.trigger_counts, b.result.trigger_counts)
+    assert a.k == b.k == 200

@@ -263,9 +263,10 @@ class FormationListener(StepListener):
             return False
         if self.supervisor is not None:
             self._supervise(snap)
-        # the compiled kernel where available (kernel.py); without a supervisor the next
-        # SUMO step's control steps are computed while SUMO runs that step
-        sim.advance(self.per_step, prefetch=self.supervisor is None)
+        # the compiled kernel where available (kernel.py); the next SUMO step's control
+        # steps are computed while SUMO runs that step (with a supervisor only while it
+        # does not intervene: kept if it still does not after its next decision)
+        sim.advance(self.per_step, prefetch=True)
         if sim.k >= sim.n_steps:
             sim.finish()
         self.actuator.place(*self.pose())
