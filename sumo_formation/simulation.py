@@ -84,6 +84,7 @@ class Schedule:
     def __init__(self, times: np.ndarray, offsets: np.ndarray):
         self.times = np.asarray(times, dtype=float)
         self.offsets = np.asarray(offsets, dtype=float)  # (n_steps, n, 2) [m]
+        self._times = self.times.tolist()
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> "Schedule":
@@ -91,7 +92,7 @@ class Schedule:
                    np.array([f.offsets_m for f in sc.formation], dtype=float))
 
     def at(self, t: float) -> np.ndarray:
-        k = max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
+        k = max(bisect.bisect_right(self._times, t) - 1, 0)  # searchsorted(..., 'right')
         return self.offsets[k]
 
 

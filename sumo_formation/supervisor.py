@@ -303,8 +303,7 @@ class Supervisor:
         """
         cfg = self.cfg
         self._advance_lag(t)
-        leader_gov = leader_pos - np.array([self.lag, 0.0])
-        nominal_abs = nominal_rel + self.origin
+        lead_d = float(leader_pos[1]) - 0.0  # the governed leader's lateral position
         first = self.slot_rel is None
         if first:
             self.slot_rel = nominal_rel.copy()
@@ -323,8 +322,9 @@ class Supervisor:
         else:
             todo = np.flatnonzero(self.held | (self.slot_rel != nominal_rel).any(axis=1))
         lane_now = np.asarray(self.lane_of(x[:, 1])) if todo.size else None
+        nominal_abs = nominal_rel + self.origin if todo.size else None
         for i in todo.tolist():
-            target_lane = int(self.lane_of(leader_gov[1] + nominal_abs[i, 1]))
+            target_lane = int(self.lane_of(lead_d + nominal_abs[i, 1]))
             if target_lane == int(lane_now[i]):
                 self._take(i, nominal_rel, t)
             else:
@@ -349,7 +349,7 @@ class Supervisor:
             waiting_behind.setdefault(target_lane, vid)
             if not self.held[i]:
                 if first:  # keep the own lane, take the slot's longitudinal offset
-                    own = float(self.lane_centre(int(lane_now[i]))) - leader_gov[1]
+                    own = float(self.lane_centre(int(lane_now[i]))) - lead_d
                     self.held_rel[i] = np.array([nominal_abs[i, 0], own]) - self.origin[i]
                 else:
                     self.held_rel[i] = self.slot_rel[i]
@@ -361,8 +361,7 @@ class Supervisor:
         n = len(self.ids)
         v_allow, lead, gap = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
         f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731 - one compiled type
-        _plan(f64(x), self.held, self.held_rel, f64(self.origin), f64(nominal_rel),
-              float(leader_gov[1]),
+        _plan(f64(x), self.held, self.held_rel, f64(self.origin), f64(nominal_rel), lead_d,
               self.want_dir, float(self.width_m), np.asarray(traffic.s, dtype=float),
               np.asarray(traffic.d, dtype=float), np.asarray(traffic.length, dtype=float),
               np.asarray(traffic.width, dtype=float), float(cfg.corridor_margin_m),
