@@ -121,7 +121,7 @@ def part_standalone(repeats: int = 5) -> dict:
 
 # -- 2 ------------------------------------------------------------------------------------
 
-def part_cosim(repeats: int = 5, overrides=()) -> dict:
+def part_cosim(repeats: int = 7, overrides=()) -> dict:
     sc = load(COSIM, list(overrides))
     label = "scenarios/paper.toml" + (" " + " ".join(overrides) if overrides else "")
     say(f"## 2. Co-simulation overhead: {label} vs the same SUMO run without the controller")
