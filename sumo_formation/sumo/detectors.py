@@ -187,19 +187,26 @@ def write_detectors(path: str | os.PathLike, net_file: str | os.PathLike,
 
 
 # --------------------------------------------------------------------------- parsing
-def _iter_elements(path: str | os.PathLike, tags: Iterable[str]) -> Iterator[ET.Element]:
-    """Yield completed elements with one of ``tags``; clear everything after use."""
+def _iter_elements(path: str | os.PathLike, tags: Iterable[str],
+                   starts: Iterable[str] = ()) -> Iterator[ET.Element]:
+    """Yield completed elements with one of ``tags``; clear everything after use.
+
+    Elements with one of ``starts`` (the intervals or time steps that hold the others)
+    are yielded when they open, with their attributes only."""
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"SUMO output {p} does not exist")
-    tags = set(tags)
+    tags, starts = set(tags), set(starts)
     try:
         context = ET.iterparse(str(p), events=("start", "end"))
         root = None
         for event, el in context:
             if root is None:
                 root = el
-            if event == "end" and el.tag in tags:
+            if event == "start":
+                if el.tag in starts:
+                    yield el
+            elif el.tag in tags:
                 yield el
                 el.clear()
                 if root is not None and el is not root:
@@ -383,40 +390,25 @@ def read_fcd(path: str | os.PathLike, ids: Sequence[str] | None = None) -> pd.Da
         ``--fcd-output.acceleration``, ``lane`` lane id, ``pos_m`` position on it.
     """
     keep = None if ids is None else set(ids)
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"SUMO output {p} does not exist")
     cols: dict[str, list] = {c: [] for c in FCD_COLUMNS}
     t = math.nan
-    try:
-        root = None
-        for event, el in ET.iterparse(str(p), events=("start", "end")):
-            if root is None:
-                root = el
-            if event == "start":
-                if el.tag == "timestep":
-                    t = float(el.get("time"))
-                continue
-            if el.tag == "vehicle":
-                a = el.attrib
-                vid = a.get("id")
-                if keep is None or vid in keep:
-                    cols["time_s"].append(t)
-                    cols["id"].append(vid)
-                    cols["x_m"].append(float(a["x"]))
-                    cols["y_m"].append(float(a["y"]))
-                    cols["angle_deg"].append(_f(a.get("angle")))
-                    cols["speed_mps"].append(_f(a.get("speed")))
-                    cols["accel_mps2"].append(_f(a.get("acceleration")))
-                    cols["lane"].append(a.get("lane"))
-                    cols["pos_m"].append(_f(a.get("pos")))
-                    cols["type"].append(a.get("type"))
-            elif el.tag == "timestep":
-                el.clear()
-                root.clear()
-    except ET.ParseError as exc:
-        raise SumoError(f"{p}: not a complete SUMO output ({exc}); was the SUMO session "
-                        "closed before reading?") from exc
+    for el in _iter_elements(path, ("vehicle",), starts=("timestep",)):
+        a = el.attrib
+        if el.tag == "timestep":
+            t = float(a.get("time"))
+            continue
+        vid = a.get("id")
+        if keep is None or vid in keep:
+            cols["time_s"].append(t)
+            cols["id"].append(vid)
+            cols["x_m"].append(float(a["x"]))
+            cols["y_m"].append(float(a["y"]))
+            cols["angle_deg"].append(_f(a.get("angle")))
+            cols["speed_mps"].append(_f(a.get("speed")))
+            cols["accel_mps2"].append(_f(a.get("acceleration")))
+            cols["lane"].append(a.get("lane"))
+            cols["pos_m"].append(_f(a.get("pos")))
+            cols["type"].append(a.get("type"))
     df = pd.DataFrame(cols)
     for c in ("time_s", "x_m", "y_m", "angle_deg", "speed_mps", "accel_mps2", "pos_m"):
         df[c] = df[c].astype(float)
@@ -442,29 +434,13 @@ def read_edgedata(path: str | os.PathLike) -> pd.DataFrame:
         Columns :data:`EDGEDATA_COLUMNS`; ``density_vpkm`` [veh/km],
         ``speed_mps`` / ``travel_time_s`` NaN for empty edges (SUMO omits them).
     """
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"SUMO output {p} does not exist")
     rows = []
     begin = end = math.nan
     iid = None
-    try:
-        root = None
-        for event, el in ET.iterparse(str(p), events=("start", "end")):
-            if root is None:
-                root = el
-            if event == "start":
-                if el.tag == "interval":
-                    begin, end, iid = _f(el.get("begin")), _f(el.get("end")), el.get("id")
-                continue
-            if el.tag == "edge":
-                a = el.attrib
-                rows.append((begin, end, iid, a.get("id"),
-                             *(_f(a.get(k)) for k in _EDGEDATA_ATTRS)))
-            elif el.tag == "interval":
-                el.clear()
-                root.clear()
-    except ET.ParseError as exc:
-        raise SumoError(f"{p}: not a complete SUMO output ({exc}); was the SUMO session "
-                        "closed before reading?") from exc
+    for el in _iter_elements(path, ("edge",), starts=("interval",)):
+        a = el.attrib
+        if el.tag == "interval":
+            begin, end, iid = _f(a.get("begin")), _f(a.get("end")), a.get("id")
+        else:
+            rows.append((begin, end, iid, a.get("id"), *(_f(a.get(k)) for k in _EDGEDATA_ATTRS)))
     return _frame(rows, EDGEDATA_COLUMNS)
