@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ..kernel import njit
-from ..results import atomic_write
+from ..results import atomic_write, footprint_gap
 
 SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
                    "headway_s", "ttc_s", "distance_m")
@@ -31,16 +31,17 @@ BUFFER_ROWS = 20_000
 
 
 @njit(cache=True, nogil=True)
-def spacing_rows(s, d, speed, length, width, n, group_end, fp_length, fp_width, ints, floats,
-                 row):
+def spacing_rows(s, d, speed, length, width, n, group_end, ints, floats, row):
     """One SUMO step's spacing rows (``FormationListener._measure``), written from ``row``
     on into ``ints`` (vehicle, kind 0 lead / 1 follow / 2 formation, other) and
-    ``floats`` (gap, headway, ttc, distance); returns the next free row.
+    ``floats`` (bumper gap, headway, ttc, dx, dy: the other's position relative to the
+    vehicle); returns the next free row.
 
     Per formation vehicle i (the first ``n`` entries): the nearest vehicle ahead and the
     nearest behind whose lateral extent overlaps its own (the first of equals, as
-    ``argmin``), then its footprint gap to every vehicle j of its own formation after it
-    (``i < j < group_end[i]``: a fleet's copies are formations of their own)."""
+    ``argmin``), then every vehicle j of its own formation after it (``i < j <
+    group_end[i]``: a fleet's copies are formations of their own), whose footprint gap
+    and every row's distance :meth:`SpacingRecorder.flush` computes from dx, dy."""
     m = s.shape[0]
     for i in range(n):
         best_l, jl, best_f, jf = np.inf, -1, np.inf, -1
@@ -54,36 +55,27 @@ def spacing_rows(s, d, speed, length, width, n, group_end, fp_length, fp_width, 
                         best_l, jl = ds, j
                 elif -ds < best_f:
                     best_f, jf = -ds, j
-        for kind in range(2):
-            j = jl if kind == 0 else jf
+        for kind, j in ((0, jl), (1, jf)):
             if j < 0:
                 continue
             front, rear = (j, i) if kind == 0 else (i, j)
             gap = s[front] - length[front] - s[rear]
             v_rear = speed[rear]
             closing = v_rear - speed[front]
-            ints[row, 0], ints[row, 1], ints[row, 2] = i, kind, j
-            floats[row, 0] = gap
-            floats[row, 1] = gap / v_rear if v_rear > 0.1 else np.nan
-            floats[row, 2] = gap / closing if closing > 1e-6 else np.nan
-            floats[row, 3] = np.hypot(s[j] - s[i], d[j] - d[i])
+            _row(ints, floats, row, i, kind, j, gap, gap / v_rear if v_rear > 0.1 else np.nan,
+                 gap / closing if closing > 1e-6 else np.nan, s[j] - s[i], d[j] - d[i])
             row += 1
         for j in range(i + 1, group_end[i]):
-            dx, dy = s[j] - s[i], d[j] - d[i]
-            gx, gy = abs(dx) - fp_length, abs(dy) - fp_width
-            if gx > 0 and gy > 0:
-                gap = np.hypot(gx, gy)
-            elif gx != gx or gy != gy:
-                gap = np.nan
-            else:
-                gap = gx if gx >= gy else gy
-            ints[row, 0], ints[row, 1], ints[row, 2] = i, 2, j
-            floats[row, 0] = gap
-            floats[row, 1] = np.nan
-            floats[row, 2] = np.nan
-            floats[row, 3] = np.hypot(dx, dy)
+            _row(ints, floats, row, i, 2, j, np.nan, np.nan, np.nan, s[j] - s[i], d[j] - d[i])
             row += 1
     return row
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _row(ints, floats, row, i, kind, j, gap, headway, ttc, dx, dy):
+    ints[row, 0], ints[row, 1], ints[row, 2] = i, kind, j
+    floats[row, 0], floats[row, 1], floats[row, 2] = gap, headway, ttc
+    floats[row, 3], floats[row, 4] = dx, dy
 
 
 class SpacingRecorder:
@@ -115,7 +107,7 @@ class SpacingRecorder:
         self.per_step = 2 * n + (n // g) * g * (g - 1) // 2  # most rows one step can have
         cap = max(int(buffer_rows), self.per_step)
         self._ints = np.empty((cap, 3), dtype=np.int64)
-        self._floats = np.empty((cap, 4))
+        self._floats = np.empty((cap, 5))
         self._row = 0
         self._steps: list[tuple[float, float, int]] = []  # (sumo_time_s, time_s, rows)
         self._others: list[str] = []
@@ -133,8 +125,8 @@ class SpacingRecorder:
         if self._row + self.per_step > self._ints.shape[0]:
             self.flush()
         row = self._row
-        new = spacing_rows(s, d, speed, length, width, self.n, self.group_end,
-                           self.footprint[0], self.footprint[1], self._ints, self._floats, row)
+        new = spacing_rows(s, d, speed, length, width, self.n, self.group_end, self._ints,
+                           self._floats, row)
         self._others.extend([ids[j] for j in self._ints[row:new, 2].tolist()])
         self._steps.append((sumo_time_s, time_s, new - row))
         self._row = new
@@ -146,14 +138,18 @@ class SpacingRecorder:
         r = self._row
         sizes = np.array([k for _, _, k in self._steps])
         ints, floats = self._ints[:r], self._floats[:r]
+        kind, dx, dy = ints[:, 1], floats[:, 3], floats[:, 4]
+        gap = floats[:, 0].copy()
+        pairs = kind == 2  # formation pairs: the footprint gap of results.py
+        gap[pairs] = footprint_gap(dx[pairs], dy[pairs], self.footprint)
         fr = pd.DataFrame({
             "time_s": np.repeat(np.array([t for _, t, _ in self._steps], dtype=float), sizes),
             "sumo_time_s": np.repeat(np.array([t for t, _, _ in self._steps], dtype=float),
                                      sizes),
-            "vehicle": self.ids[ints[:, 0]], "relation": KINDS[ints[:, 1]],
-            "other": self._others, "gap_m": floats[:, 0].copy(),
-            "headway_s": floats[:, 1].copy(), "ttc_s": floats[:, 2].copy(),
-            "distance_m": floats[:, 3].copy()}, columns=list(SPACING_COLUMNS))
+            "vehicle": self.ids[ints[:, 0]], "relation": KINDS[kind],
+            "other": self._others, "gap_m": gap, "headway_s": floats[:, 1].copy(),
+            "ttc_s": floats[:, 2].copy(), "distance_m": np.hypot(dx, dy)},
+            columns=list(SPACING_COLUMNS))
         self.rows += len(fr)
         ttc = fr.ttc_s.min()  # NaN-skipping
         if ttc == ttc and (self.min_ttc_s is None or ttc < self.min_ttc_s):
