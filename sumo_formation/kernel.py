@@ -875,15 +875,16 @@ class _Job:
 def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
                        ) -> tuple[np.ndarray, np.ndarray]:
     """``Simulation.reference`` at steps ``k0 .. k0 + n_steps - 1``, shape (K, n, 2) each:
-    the leader and the schedule evaluated for the whole block with NumPy (the same
-    element-wise operations as ``Leader.at`` / ``Schedule.at``, so the same bits), then
-    the supervisor's ``adjust`` (its ``adjust_block`` when it has one) per step."""
+    for :class:`~sumo_formation.supervisor.Supervisor` (``block_params``) one compiled
+    call (``_governed_block``); for any other supervisor the leader and the schedule
+    evaluated for the whole block with NumPy (the same element-wise operations as
+    ``Leader.at`` / ``Schedule.at``, so the same bits), then its ``adjust`` per step."""
     lead = sim.leader
     n = sim.n
     ref_x = np.empty((n_steps, n, 2))
     ref_v = np.empty((n_steps, n, 2))
     params = getattr(sup, "block_params", None)
-    if params is not None and HAVE_NUMBA:  # the same operations compiled, one call
+    if params is not None:
         lag, rate, accel, t_update, held, held_rel = params()
         _governed_block(k0, n_steps, float(sim.dt), lead.starts, lead.coeffs, lead.dcoeffs,
                         sim.schedule.times, sim.schedule.offsets, float(lag), float(rate),
@@ -898,12 +899,6 @@ def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
            else np.zeros((n_steps, 2)))
     rows = np.maximum(np.searchsorted(sim.schedule.times, ts, side="right") - 1, 0)
     offsets = sim.schedule.offsets[rows]  # (K, n, 2)
-    block = getattr(sup, "adjust_block", None)
-    if block is not None:
-        p, v, o = block(ts, pos, vel, offsets)
-        ref_x[:] = p[:, None, :] + o
-        ref_v[:] = np.broadcast_to(v[:, None, :], (n_steps, n, 2))
-        return ref_x, ref_v
     for s in range(n_steps):
         p, v, o = sup.adjust(float(ts[s]), pos[s], vel[s], offsets[s])
         ref_x[s] = p + o
@@ -988,7 +983,7 @@ def _governed_block(k0, n_steps, dt, starts, coeffs, dcoeffs, sched_times, sched
                     lag, rate, accel, t_update, governed, held, held_rel, ref_x, ref_v):
     """governed_reference for :class:`~sumo_formation.supervisor.Supervisor`, compiled:
     per step the leader's segment and Horner polynomial (as ``_polyval_rows``), the
-    offsets in force, the governed leader's lag and rate (as ``adjust_block``) and the
+    offsets in force, the governed leader's lag and rate (as ``Supervisor.adjust``) and the
     held slots; the same operations in the same order, so the same bits."""
     n = ref_x.shape[1]
     n_c = coeffs.shape[2]

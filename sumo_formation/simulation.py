@@ -282,13 +282,10 @@ class Simulation:
             arrays = (self.ps.x, self.ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
                       st.eta2, st.h_hat, st.u, st.w_hat)
             # one test over all of them (every SUMO step), the vehicles only when it fails
-            if kernel.all_finite(*arrays):
-                bad = None
-            else:
+            if not kernel.all_finite(*arrays):
                 bad = np.zeros(self.n, dtype=bool)
                 for arr in arrays:
                     bad |= ~np.isfinite(arr.reshape(self.n, -1)).all(axis=1)
-            if bad is not None and bad.any():
                 names = [self.ids[i] for i in np.flatnonzero(bad)[:5]]
                 raise RunFailed(f"non-finite state of {', '.join(names)} at t = "
                                 f"{self.k * self.dt:.3f} s")

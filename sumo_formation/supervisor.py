@@ -470,24 +470,10 @@ class Supervisor:
             offsets_rel = np.where(self.held[:, None], self.held_rel, offsets_rel)
         return pos, vel, offsets_rel
 
-    def adjust_block(self, ts: np.ndarray, pos: np.ndarray, vel: np.ndarray,
-                     offsets_rel: np.ndarray):
-        """:meth:`adjust` at the times ``ts`` (K,) at once, for the compiled kernel
-        (sumo_formation/kernel.py): ``pos``, ``vel`` (K, 2), ``offsets_rel`` (K, n, 2);
-        the same arithmetic element by element, so the same bits as K calls of adjust."""
-        if self.rate or self.accel or self.lag:
-            h = ts - self.t_update
-            lag = self.lag + self.rate * h + 0.5 * self.accel * h * h
-            rate = self.rate + self.accel * h
-            pos = pos - np.stack([lag, np.zeros_like(lag)], axis=1)
-            vel = vel - np.stack([rate, np.zeros_like(rate)], axis=1)
-        if self.held.any():
-            offsets_rel = np.where(self.held[None, :, None], self.held_rel[None], offsets_rel)
-        return pos, vel, offsets_rel
-
     def block_params(self):
-        """What :meth:`adjust_block` uses, for the compiled twin of it
-        (``kernel._governed_block``): lag, rate, accel, t_update, held, held_rel."""
+        """What :meth:`adjust` uses, for its compiled twin over a whole block
+        (``kernel._governed_block``, the same arithmetic element by element, so the same
+        bits): lag, rate, accel, t_update, held, held_rel."""
         return self.lag, self.rate, self.accel, self.t_update, self.held, self.held_rel
 
     # -- records ------------------------------------------------------------------------------

@@ -252,11 +252,6 @@ class FormationActuator:
             raise RuntimeError("insert() the formation vehicles before place()")
         self._send(self._arrays(x, y, angle_deg, speed_mps))
 
-    @property
-    def blinking(self) -> bool:
-        """Whether a blinker is set for the following place() calls."""
-        return bool(self._signal_mask.any())
-
     def signals(self, mask_left, mask_right) -> None:
         """Set the blinkers (lane-change intent) sent with every following place().
 

@@ -283,8 +283,7 @@ class FormationListener(StepListener):
             # the filter starts from the reference actually tracked
             x_r, v_r = sim.reference(0.0)
             sim.ctrl = ctl.init_state(sim.ps.x, sim.ps.v, x_r, v_r, len(sim.law.centres), sim.law)
-        if sup.want_dir.any() or self.actuator.blinking:
-            self.actuator.signals(sup.want_dir > 0, sup.want_dir < 0)
+        self.actuator.signals(sup.want_dir > 0, sup.want_dir < 0)
         for what, vid, speed in sup.courtesy:
             self.actuator.courtesy(vid, speed if what == "yield" else None)
         sup.courtesy.clear()
