@@ -21,7 +21,8 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from .results import RunResult, atomic_write
+from .fileio import atomic_write
+from .results import RunResult
 from .scenario import Scenario
 from .sumo import detectors as det
 from .sumo import traffic as trf

@@ -66,7 +66,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from itertools import combinations
 from pathlib import Path
@@ -75,7 +74,8 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 import pandas as pd
 
-from .results import _UMASK, atomic_write, footprint_gap
+from .fileio import atomic_save, atomic_write
+from .results import footprint_gap
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -552,21 +552,6 @@ def write_trigger_table(table: pd.DataFrame, out_dir: str | Path) -> list[Path]:
 
 # -- writing ------------------------------------------------------------------------------
 
-def _save_binary(path: Path, write) -> None:
-    """Write through a temporary file in the same folder and rename it into place, as
-    :func:`sumo_formation.results.atomic_write` does for text."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_figure(fig: "Figure", path: str | Path, dpi: int = DPI) -> Path:
     """Write a PNG with a 256-colour palette: less than half the size of full colour for
     these line plots (the dense trigger chatter of inputs.png is 225 kB otherwise, 88 kB
@@ -582,7 +567,7 @@ def save_figure(fig: "Figure", path: str | Path, dpi: int = DPI) -> Path:
     with Image.open(buf) as im:
         pal = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT,
                                          dither=Image.Dither.NONE)
-    _save_binary(path, lambda tmp: pal.save(tmp, format="PNG", optimize=True))
+    atomic_save(path, lambda tmp: pal.save(tmp, format="PNG", optimize=True))
     return path
 
 
@@ -902,7 +887,7 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
                                                     dither=Image.Dither.NONE))
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    _save_binary(out, lambda tmp: frames[0].save(
+    atomic_save(out, lambda tmp: frames[0].save(
         tmp, format="GIF", save_all=True, append_images=frames[1:],
         duration=int(round(1000.0 / fps)), loop=0))
     return len(frames)

@@ -33,7 +33,8 @@ import pandas as pd
 
 from .kernel import njit
 from .results import (AXES, PAPER_SAMPLE_S, TRIGGER_COLUMNS, VEHICLE_COLUMNS, RunResult,
-                      _per_vehicle_axis, _rate, atomic_write)
+                      _per_vehicle_axis, _rate)
+from .fileio import atomic_write
 
 if TYPE_CHECKING:  # pragma: no cover
     from .scenario import Scenario

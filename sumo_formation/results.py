@@ -13,16 +13,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import platform
-import tempfile
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+
+from .fileio import atomic_write, jsonable, versions
 
 if TYPE_CHECKING:  # pragma: no cover
     from .scenario import Scenario
@@ -283,9 +281,9 @@ class RunResult:
             "steps": self.steps,
             "simulated_time_s": round(self.steps * self.dt, 9),
             "wall_time_s": round(self.wall_time_s, 3),
-            "metrics": _jsonable(self.metrics()) if self.n_recorded else {},
+            "metrics": jsonable(self.metrics()) if self.n_recorded else {},
             "versions": versions(),
-            "scenario": _jsonable(self.scenario.to_dict()),
+            "scenario": jsonable(self.scenario.to_dict()),
         }
 
     def write(self, out_dir: str | Path) -> Path:
@@ -352,49 +350,3 @@ def min_footprint_gap(x: np.ndarray, footprint: tuple[float, float], chunk: int 
         if gap[t, p] < best:
             best, best_pair, best_t = float(gap[t, p]), (int(ii[p]), int(jj[p])), t0 + t
     return best, best_pair, best_t
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python, this package and its dependencies (None where not installed)."""
-    out = {"python": platform.python_version()}
-    for dist in ("sumo-formation", "numpy", "scipy", "pandas", "eclipse-sumo", "libsumo",
-                 "sumolib", "traci"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float) and math.isnan(obj):
-        return None
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return str(obj)  # "inf": JSON has no infinity
-    return obj
-
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def atomic_write(path: Path, write) -> None:
-    """Write a file through a temporary file in the same folder and rename it into place,
-    so that a reader never sees a half-written file."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            write(f)
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise

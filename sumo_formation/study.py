@@ -157,7 +157,7 @@ class Study:
         (with the study's SUMO options), the variant and the metric settings."""
         from dataclasses import asdict
 
-        from .results import _jsonable
+        from .fileio import jsonable as _jsonable
         from .scenario import load
         from .variants import with_study_options
 
@@ -462,7 +462,7 @@ def read_marker(case_dir: Path) -> dict | None:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    from .results import atomic_write
+    from .fileio import atomic_write
 
     text = json.dumps(data, indent=2, allow_nan=False, sort_keys=False) + "\n"
     atomic_write(path, lambda f: f.write(text))
@@ -839,7 +839,7 @@ def effect_table(study: Study, cases):
 
 def write_tables(study: Study, out: str | Path, plots: bool = True) -> SweepResult:
     """Write cases.csv, effects.csv and the plots from the markers in ``out``."""
-    from .results import atomic_write
+    from .fileio import atomic_write
 
     out = Path(out)
     cases = case_table(study, out)
@@ -901,7 +901,7 @@ def plot_study(study: Study, cases, effects, folder: Path) -> list[Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .results import _UMASK
+    from .fileio import atomic_save
     from .variants import UNITS
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -917,10 +917,7 @@ def plot_study(study: Study, cases, effects, folder: Path) -> list[Path]:
 
     def save(fig, name: str) -> None:
         path = folder / name
-        tmp = folder / f".{name}.tmp"
-        fig.savefig(tmp, dpi=110, format="png")
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
+        atomic_save(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
         paths.append(path)
 
     def style_x(ax) -> None:

@@ -71,7 +71,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .fileio import jsonable as _jsonable
 from .scenario import Scenario
+
+
+def jsonable(obj: Any) -> Any:
+    """Plain JSON data for the study tables: non-finite numbers as None."""
+    return _jsonable(obj, infinity="null")
 
 KINDS = ("background", "native", "formation")
 #: SUMO options every case runs with: an SSM device on every vehicle (so that conflicts
@@ -416,7 +422,7 @@ class _NativePlatoon:
 def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: float) -> None:
     """flow.csv, conflicts.csv, collisions.csv and traffic.csv, as run_cosim writes them."""
     from . import cosim
-    from .results import atomic_write
+    from .fileio import atomic_write
     from .sumo import detectors as det
     from .sumo.session import OUTPUT_FILES
 
@@ -557,21 +563,6 @@ def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
     out["cleared"] = len(cleared)
     out["warmup_sha"] = digest
     return out
-
-
-def jsonable(obj: Any) -> Any:
-    """Plain JSON data: NaN and infinities as None, numpy scalars as Python numbers."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def native_to_dict(cfg: NativeConfig | None) -> dict | None:

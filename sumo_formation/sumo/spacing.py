@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 
 from ..kernel import njit
-from ..results import atomic_write, footprint_gap
+from ..fileio import atomic_write
+from ..results import footprint_gap
 
 SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
                    "headway_s", "ttc_s", "distance_m")
