@@ -135,7 +135,7 @@ def clear_outputs(out: Path) -> None:
 
 
 def _cmd_validate(args) -> int:
-    from .scenario import load
+    from .sumo.checks import load
 
     sc = load(args.scenario, args.overrides)
     print(f"{args.scenario}: ok ({len(sc.vehicles) * sc.fleet.copies} vehicles, "
@@ -159,7 +159,7 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .scenario import load
+    from .sumo.checks import load
     from .simulation import Simulation
 
     path = Path(args.scenario) if args.scenario else bundled_scenario(DEFAULT_SCENARIO)

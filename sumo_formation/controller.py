@@ -25,25 +25,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-PRESETS = ("consistent", "literal")
+from ._jit import jitable
 
-#: Defaults of every controller constant, per preset. Units: o1, o2, b1, b2, g, s, l,
-#: c [1/s]; delta, rho, eps [-]; sigma1 [m]; sigma2, vm [m/s]; rate_limit [m/s^2];
-#: rbf centres and width [m/s]; rho_bar, phi [m/s^2].
-PRESET_DEFAULTS: dict[str, dict[str, float | int]] = {
-    "consistent": dict(
-        o1=9.0, o2=1.2, b1=1.5, b2=1.5, g=1.2, s=8.0, l=5.0,
-        sigma1=20.0, sigma2=8.0, vm=1.0, rate_limit=4.2, c=40.0, delta=0.8,
-        rbf_nodes=11, rbf_v_min=-15.0, rbf_v_max=15.0, rbf_width=3.0,
-        rho_bar=8.0,
-    ),
-    "literal": dict(
-        o1=9.0, o2=1.2, b1=1.5, b2=1.5, g=1.2, s=8.0, l=5.0,
-        sigma1=20.0, sigma2=300.0, vm=float("inf"), rate_limit=float("inf"), c=40.0,
-        delta=0.8, rbf_nodes=11, rbf_v_min=-15.0, rbf_v_max=15.0, rbf_width=3.0,
-        rho_bar=6.0,
-    ),
-}
+from .scenario import PRESET_DEFAULTS, PRESETS  # noqa: E402,F401 - the presets' constants
 
 
 @dataclass(frozen=True)
@@ -270,3 +254,94 @@ def integrate(st: ControllerState, out: LawOutput, v: np.ndarray, sat_u: np.ndar
     st.eta2 += dt * deta2
     st.h_hat += dt * dh
     st.w_hat += dt * dw
+
+
+# -- the compiled entries: the law for one (vehicle, axis) entry ---------------------------
+# The same equations as evaluate() / integrate() above, operand by operand, on scalars:
+# sumo_formation.kernel composes them into its step loop (tests/test_kernel.py holds the
+# two paths bit-equal). ``k`` is the tuple law_constants() makes once per kernel call.
+
+def law_constants(p: LawParams) -> tuple[float, ...]:
+    """The law's constants for the entries below, derived ones computed once."""
+    two_delta = 2.0 * p.delta
+    sig2 = p.sigma2 * p.sigma2
+    return (p.o1, p.o2, p.b1, p.b2, p.g, p.s, p.l, p.sigma2, p.vm, p.rate_limit, p.c,
+            p.delta, p.width, p.rho, p.rho_bar, sig2, 1e-6 * sig2, -(1.0 + p.rho), two_delta,
+            -two_delta * p.c, p.c / two_delta, p.s * p.l)
+
+
+(K_O1, K_O2, K_B1, K_B2, K_G, K_S, K_L, K_SIGMA2, K_VM, K_RATE, K_C, K_DELTA, K_WIDTH, K_RHO,
+ K_RHO_BAR, K_SIG2, K_FLOOR, K_GAIN_W, K_TWO_DELTA, K_NEG_TWO_DELTA_C, K_C_OVER_TWO_DELTA,
+ K_S_L) = range(22)
+
+
+@jitable
+def rbf_argument(v, centre, width):
+    """The exponent of a Gaussian node, ``-((v - c) / zeta)^2`` (as rbf_basis)."""
+    d = (v - centre) / width
+    return -d * d
+
+
+@jitable
+def law_entry(literal, k, x, v, x_r, v_r, psi1, psi2, xs, vs, eta1, eta2, h_hat, f_hat):
+    """evaluate() up to eq. (5)'s tanh, for one entry: returns alpha, S_M, z2, the
+    barrier term, whether |z2| >= sigma2, and U [m/s, m/s, m/s, s/m, -, m/s^2]."""
+    xi1 = x - x_r - psi1
+    alpha = -k[K_O1] * xi1 - k[K_B1] * psi1 + v_r
+    vm = k[K_VM]
+    lim = alpha - v_r
+    lim = -vm if lim < -vm else lim
+    lim = vm if lim > vm else lim
+    if literal:
+        xi2 = v - vs - v_r - psi2
+        feed_forward = v_r
+    else:
+        xi2 = v - xs - psi2
+        feed_forward = k[K_C] * vs
+    z2 = xi2 - eta2
+    d_hat = h_hat + k[K_G] * v
+    denom = k[K_SIG2] - z2 * z2
+    floor = k[K_FLOOR]
+    barrier = z2 / (denom if (denom > floor or denom != denom) else floor)
+    U = (-k[K_O2] * xi2 - k[K_B2] * psi2 + feed_forward - eta1 - d_hat - barrier - f_hat)
+    return alpha, v_r + lim, z2, barrier, denom <= 0.0, U
+
+
+@jitable
+def command_entry(k, U, tanh_u, tanh_rho):
+    """eq. (5): ``w = -(1 + rho) (U tanh(U z2 / eps) + rho_bar tanh(rho_bar z2 / eps))``,
+    from the two tanh values [m/s^2]."""
+    return k[K_GAIN_W] * (U * tanh_u + k[K_RHO_BAR] * tanh_rho)
+
+
+@jitable
+def integrate_entry(literal, k, dt, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, alpha, s_m,
+                    f_hat, sat_u, applied):
+    """integrate() for one entry but the RBF weights: the new psi1, psi2, x*, v*, eta1,
+    eta2, h_hat after a forward-Euler step of ``dt`` [s]."""
+    c = k[K_C]
+    dpsi1 = psi2 - k[K_B1] * psi1
+    dpsi2 = -k[K_B2] * psi2 - sat_u + applied
+    if literal:
+        dxs = c * vs
+        dvs = k[K_NEG_TWO_DELTA_C] * vs - c * (xs - alpha)
+        deta1 = -k[K_O1] * eta1 + eta2 + (vs - alpha)
+    else:
+        rate_limit = k[K_RATE]
+        rate = k[K_C_OVER_TWO_DELTA] * (s_m - xs)
+        rate = -rate_limit if rate < -rate_limit else rate
+        rate = rate_limit if rate > rate_limit else rate
+        dxs = c * vs
+        dvs = k[K_TWO_DELTA] * (rate - c * vs)
+        deta1 = -k[K_O1] * eta1 + eta2 + (xs - alpha)
+    deta2 = -k[K_O2] * eta2 - eta1
+    g = k[K_G]
+    dh = -g * h_hat - g * (g * v + f_hat + applied)
+    return (psi1 + dt * dpsi1, psi2 + dt * dpsi2, xs + dt * dxs, vs + dt * dvs,
+            eta1 + dt * deta1, eta2 + dt * deta2, h_hat + dt * dh)
+
+
+@jitable
+def weight_entry(k, dt, w, barrier, activation):
+    """One RBF weight after a forward-Euler step: ``w + dt (s barrier K - s l w)``."""
+    return w + dt * (k[K_S] * (barrier * activation) - k[K_S_L] * w)

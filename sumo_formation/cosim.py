@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from .fileio import atomic_write
-from .results import RunResult
+from .record import RunResult
 from .scenario import Scenario
 from .sumo import detectors as det
 from .sumo import traffic as trf
@@ -110,7 +110,7 @@ class CoSimResult:
         lead = self.leader
         if lead is None or not len(lead):
             return []
-        from .simulation import Leader
+        from .leader import Leader
 
         leader = Leader.from_scenario(sc)
         lead_t, lead_lag = lead.time_s.to_numpy(), lead.lag_m.to_numpy()
@@ -120,7 +120,7 @@ class CoSimResult:
         seen = [False] * len(starts)
         pending = [False] * len(starts)  # the last sample seen was outside the band
         never = [True] * len(starts)  # no sample outside the band yet
-        for times, x in _sample_chunks(run, chunk_rows):
+        for times, x in run.sample_chunks(chunk_rows):
             lag = np.interp(times, lead_t, lead_lag)
             for p, t0 in enumerate(starts):
                 t1 = starts[p + 1] if p + 1 < len(starts) else np.inf
@@ -169,23 +169,6 @@ class CoSimResult:
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False,
                                                   default=_json_default) + "\n"))
         return out
-
-
-def _sample_chunks(run: RunResult, rows: int = 200_000):
-    """The recorded (times [s], x [m] (k, n, 2)) in order: the in-memory arrays, or a
-    streamed record's vehicles.csv read back ``rows`` lines at a time."""
-    n = len(run.ids)
-    if not hasattr(run, "record_buffers"):  # in memory
-        m = run.n_recorded
-        yield np.round(run.times[:m], 9), run.x[:m]
-        return
-    if not run._closed:
-        run.flush()
-    step = max(rows // n, 1) * n
-    for chunk in pd.read_csv(run._veh_part, usecols=["time_s", "x_m", "y_m"], chunksize=step):
-        k = len(chunk) // n
-        times = chunk.time_s.to_numpy()[::n][:k]
-        yield np.round(times, 9), chunk[["x_m", "y_m"]].to_numpy()[:k * n].reshape(k, n, 2)
 
 
 def _min_or_none(series: pd.Series) -> float | None:

@@ -1,17 +1,15 @@
-"""The per-step update of :func:`sumo_formation.simulation.control_step`, compiled.
+"""The compiled step loop: the blocks' compiled entries composed into one function.
 
-One numba function (``advance_block``, ``@njit(cache=True)``) advances every vehicle by
-``K`` control steps at once: the virtual leader and the formation schedule come in as
-arrays (piecewise polynomials, offset table), the constants of the law, the trigger and
-the plant as a float vector and a few integers, and the state arrays of
-:class:`~sumo_formation.simulation.Simulation` (plant ``x``, ``v`` relative to
-``origin``; the controller's ``psi1 ... u``; the delay ring buffer and its head) are
-updated in place. The per-step outputs the run's
-:class:`~sumo_formation.results.RunResult` needs (trigger and barrier-onset flags with
-the law's values, the recorded samples every ``record_every`` steps, the largest
-|applied input| and |law|, barrier and trigger counts) go into preallocated arrays, and
-:class:`Kernel` feeds them to the RunResult as ``Simulation.step`` does: the same
-vehicles.csv, triggers.csv, events.csv.
+Each block keeps its NumPy reference and its compiled entry side by side in its own file
+(``leader.segment`` / ``horner``, ``controller.law_entry`` ..., ``plant.saturate_entry``
+..., a trigger rule's ``fire``; :func:`sumo_formation._jit.jitable`); this module only
+composes them: :func:`_build` makes the function that advances every vehicle by ``K``
+control steps at once (``advance_block``, compiled per trigger rule and cached by numba,
+:func:`kernel_for`), and :class:`Kernel` feeds it the state of a
+:class:`~sumo_formation.simulation.Simulation` (its :class:`~sumo_formation.fleet.
+FleetState`, updated in place) and its :class:`~sumo_formation.record.RunResult` (the
+samples written into the result's buffers, the triggers and barrier onsets handed over
+as ``Simulation.step`` does): the same vehicles.csv, triggers.csv, events.csv.
 
 Equations and order are those of ``control_step`` (``controller.evaluate``,
 ``trigger_mask``, ``DelayLine.push``, ``controller.integrate``, ``plant.advance``), operand
@@ -36,8 +34,7 @@ process's worker thread (the kernel runs without the GIL) while the caller steps
 under a supervisor only while it does not intervene, the block then kept only if it
 still does not after its next decision.
 
-Backends: ``"numpy"`` (the reference loop), ``"numba"`` (this kernel; an ImportError
-if numba is missing), ``"auto"`` (numba if it imports, else numpy).
+Importing this module imports numba (the package's other modules do not).
 """
 
 from __future__ import annotations
@@ -46,31 +43,14 @@ import math
 import os
 import queue
 import threading
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .simulation import Simulation
+from . import _jit, controller, leader, plant, triggers
 
-try:  # numba is a dependency; the NumPy path must keep working without it
-    import numba
-    from numba import njit, prange
+numba = _jit.numba()  # the compiled layer: numba imported, the blocks' entries registered
+from numba import prange  # noqa: E402
 
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only where numba is not installed
-    numba = None
-    HAVE_NUMBA = False
-
-    def njit(*args, **kwargs):  # noqa: D103 - a stand-in decorator
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-
-    prange = range
-
-BACKENDS = ("numpy", "numba", "auto")
-RULE_CODES = {"dynamic": 0, "static": 1, "continuous": 2}
+HAVE_NUMBA = True
 #: Fleets at least this large run the kernel on every core (numba ``parallel=True``)
 #: when numba has at least PARALLEL_MIN_THREADS threads; below that the threads' start
 #: costs more than it saves, and with two (often one core's hyperthreads) one of them is
@@ -90,10 +70,6 @@ VEHICLE_BLOCK = 64
 #: value arrays are that large: 8 MB of float64 at most).
 MAX_BLOCK_ENTRIES = 1 << 20
 
-# Indices into the float constant vector ``cf``.
-(O1, O2, B1, B2, G, S, L, SIGMA2, VM, RATE, C, DELTA, WIDTH, RHO, RHO_BAR, EPS_X, EPS_Y,
- Q_STAR, T_RHO, T_PHI, T_THRESHOLD, DT) = range(22)
-N_CONST = 22
 # Bits of the per-step flag array.
 FLAG_TRIGGER = 1
 FLAG_ONSET = 2
@@ -144,7 +120,7 @@ def _ufunc_loop(uf) -> int | None:
 
 
 NP_LOOPS = False
-if HAVE_NUMBA and os.environ.get("SUMO_FORMATION_KERNEL_LIBM") is None:
+if os.environ.get("SUMO_FORMATION_KERNEL_LIBM") is None:
     _exp_addr, _tanh_addr = _ufunc_loop(np.exp), _ufunc_loop(np.tanh)
     if _exp_addr and _tanh_addr:
         import llvmlite.binding as _llvm
@@ -152,7 +128,7 @@ if HAVE_NUMBA and os.environ.get("SUMO_FORMATION_KERNEL_LIBM") is None:
         _llvm.add_symbol("sumo_formation_np_exp_d", _exp_addr)
         _llvm.add_symbol("sumo_formation_np_tanh_d", _tanh_addr)
         NP_LOOPS = True
-if HAVE_NUMBA:
+if True:  # the NumPy loops' declarations
     from numba.core import types as _nt
 
     # void loop(char **args, npy_intp const *dimensions, npy_intp const *steps, void *data),
@@ -168,8 +144,6 @@ if HAVE_NUMBA:
                                    _ct.c_void_p)(lambda *a: None)
         _llvm.add_symbol("sumo_formation_np_exp_d", _ct.cast(_libm_stub, _ct.c_void_p).value)
         _llvm.add_symbol("sumo_formation_np_tanh_d", _ct.cast(_libm_stub, _ct.c_void_p).value)
-else:  # pragma: no cover
-    _np_exp_loop = _np_tanh_loop = None
 
 
 # -- np.einsum's summation order ----------------------------------------------------------
@@ -213,62 +187,29 @@ def _einsum_order_matches() -> bool:
 EINSUM_PAIRS = _einsum_order_matches()
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _einsum_dot(a, b, m):
-    """sum(a[:m] * b[:m]) in np.einsum's order (see _einsum_order)."""
-    l0 = 0.0
-    l1 = 0.0
-    k = 0
-    while m - k >= 8:
-        l0 = a[k + 6] * b[k + 6] + l0
-        l1 = a[k + 7] * b[k + 7] + l1
-        l0 = a[k + 4] * b[k + 4] + l0
-        l1 = a[k + 5] * b[k + 5] + l1
-        l0 = a[k + 2] * b[k + 2] + l0
-        l1 = a[k + 3] * b[k + 3] + l1
-        l0 = a[k] * b[k] + l0
-        l1 = a[k + 1] * b[k + 1] + l1
-        k += 8
-    while k < m:
-        l0 = a[k] * b[k] + l0
-        if k + 1 < m:
-            l1 = a[k + 1] * b[k + 1] + l1
-        else:
-            l1 = 0.0 * 0.0 + l1
-        k += 2
-    return 0.0 + (l0 + l1)
+def _build(vehicle_range, fire, fp):
+    """The kernel's Python function over the blocks' compiled entries, looping over
+    vehicles with ``vehicle_range`` (``prange`` or ``range``) and triggering with the rule's
+    ``fire``. A closure: numba's cache keys it on the closure's contents, so that the
+    parallel and the serial build and every rule keep their own compiled code, and on
+    ``fp`` (:func:`sumo_formation._jit.fingerprint` of the entries), so that a changed
+    entry compiles the kernel again (numba's cache watches the caller's file only)."""
 
-
-def resolve_backend(backend: str) -> str:
-    """``"numpy"`` or ``"numba"`` for a requested backend (``"auto"``: numba if it
-    imports)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if backend == "auto":
-        return "numba" if HAVE_NUMBA else "numpy"
-    if backend == "numba" and not HAVE_NUMBA:
-        raise ImportError("backend 'numba' needs the numba package (pip install numba)")
-    return backend
-
-
-def _build(vehicle_range):
-    """The kernel's Python function, looping over vehicles with ``vehicle_range``
-    (``prange`` or ``range``; a closure, so that numba's cache keeps the parallel and the
-    serial build apart: its key hashes the closure's contents, not the compile flags)."""
-
-    def advance_block(k0, n_steps, cf, literal, rule, delay_steps, every, rec_first,
-                      lead_starts, lead_coeffs, lead_dcoeffs, sched_times, sched_offsets,
-                      ref_given, ref_x, ref_v, np_loops, einsum_pairs, centres, drag_k, mass, dist_amp, dist_omega, dist_phase, dist_axis, origin,
+    def advance_block(k0, n_steps, law_k, literal, trig_p, q_star, eps, dt, delay_steps,
+                      every, rec_first, lead_starts, lead_coeffs, lead_dcoeffs, sched_times,
+                      sched_offsets, ref_given, ref_x, ref_v, np_loops, einsum_pairs, centres,
+                      drag_k, mass, dist_amp, dist_omega, dist_phase, dist_axis, origin,
                       x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, w_hat, u, buf, head,
                       trigger_counts, update_counts, max_abs_a, max_abs_w, barrier_counts,
-                      prev_violated, flags, values, rec_t, rec_x, rec_v, rec_ref, rec_err, rec_w,
-                      rec_u, rec_a):
+                      prev_violated, flags, values, rec_t, rec_x, rec_v, rec_ref, rec_err,
+                      rec_w, rec_u, rec_a):
         """Advance all vehicles from global step ``k0`` by ``n_steps`` control steps.
 
         Every per-vehicle array comes flattened, (vehicle, axis) -> 2 i + j: the state
         (``x ... u`` shape (2n,), ``w_hat`` (2n m,), ``buf`` (max(D, 1), 2n)), the
         accumulators (``trigger_counts`` ... ``prev_violated``, (2n,); ``update_counts``
         (n,)), ``sched_offsets`` (F, 2n), ``origin`` (2n,), and they are updated in place.
+        ``law_k`` is controller.law_constants(), ``trig_p`` the rule's parameter vector.
         ``flags[s, 2i+j]`` gets FLAG_TRIGGER / FLAG_ONSET bits of step ``k0 + s`` and
         ``values[s, 2i+j]`` the law's value (the held command's new value where it
         triggered). Samples at global steps ``k`` with ``k % every == 0`` go to row
@@ -279,63 +220,28 @@ def _build(vehicle_range):
         """
         n = x.shape[0] // 2
         m = centres.shape[0]
-        n_seg = lead_starts.shape[0]
-        n_deg = lead_coeffs.shape[2]
-        n_ddeg = lead_dcoeffs.shape[2]
-        n_sched = sched_times.shape[0]
-        n_terms = dist_amp.shape[0]
-        dt = cf[DT]
+        k0 = k0 + 0 * fp  # (fp: see _build)
 
         # -- what every vehicle shares: leader, schedule row, disturbance, per step ---------
         lead_pos = np.empty((n_steps, 2))
         lead_vel = np.empty((n_steps, 2))
         sched_row = np.empty(n_steps, dtype=np.int64)
         dist = np.empty((n_steps, 2))
+        has_vel = lead_dcoeffs.shape[2] > 0
         for s in range(n_steps):
             k = k0 + s
             t = k * dt
-            # Leader.at: segment = searchsorted(starts, t, 'right') - 1, at least 0
-            seg = 0
-            for q in range(n_seg):
-                if lead_starts[q] <= t:
-                    seg = q
-            # Schedule.at, likewise
-            row = 0
-            for q in range(n_sched):
-                if sched_times[q] <= t:
-                    row = q
-            sched_row[s] = row
+            seg = leader.segment(lead_starts, t)
+            sched_row[s] = leader.segment(sched_times, t)
             for j in range(2):
-                # polyval: Horner from the highest coefficient
-                p = lead_coeffs[seg, j, n_deg - 1]
-                for q in range(n_deg - 2, -1, -1):
-                    p = lead_coeffs[seg, j, q] + p * t
-                lead_pos[s, j] = p
-                p = lead_dcoeffs[seg, j, n_ddeg - 1]
-                for q in range(n_ddeg - 2, -1, -1):
-                    p = lead_dcoeffs[seg, j, q] + p * t
-                lead_vel[s, j] = p
-                # disturbance_force: np.add.at over the terms in order, from 0
-                f = 0.0
-                for q in range(n_terms):
-                    if dist_axis[q] == j:
-                        f += dist_amp[q] * math.sin(dist_omega[q] * t + dist_phase[q])
-                dist[s, j] = f
+                lead_pos[s, j] = leader.horner(lead_coeffs[seg, j], t)
+                lead_vel[s, j] = leader.horner(lead_dcoeffs[seg, j], t) if has_vel else 0.0
+                dist[s, j] = plant.disturbance_entry(t, dist_amp, dist_omega, dist_phase,
+                                                     dist_axis, j)
             if k % every == 0:
                 rec_t[k // every - rec_first] = t
 
-        o1, o2, b1, b2, g = cf[O1], cf[O2], cf[B1], cf[B2], cf[G]
-        s_gain, leak = cf[S], cf[L]
-        sigma2, vm, rate_limit, c, delta = cf[SIGMA2], cf[VM], cf[RATE], cf[C], cf[DELTA]
-        width, rho, rho_bar, q_star = cf[WIDTH], cf[RHO], cf[RHO_BAR], cf[Q_STAR]
-        t_rho, t_phi, t_threshold = cf[T_RHO], cf[T_PHI], cf[T_THRESHOLD]
-        sig2 = sigma2 * sigma2
-        floor = 1e-6 * sig2
-        gain_w = -(1.0 + rho)
-        two_delta = 2.0 * delta
-        neg_two_delta_c = -two_delta * c
-        c_over_two_delta = c / two_delta
-        s_l = s_gain * leak
+        width = law_k[controller.K_WIDTH]
         half_dt2 = 0.5 * dt * dt
 
         n_blocks = (n + VEHICLE_BLOCK - 1) // VEHICLE_BLOCK
@@ -372,7 +278,7 @@ def _build(vehicle_range):
             mass_e = np.empty(E)
             negk_e = np.empty(E)
             for e in range(E):
-                eps_e[e] = cf[EPS_X + (e & 1)]
+                eps_e[e] = eps[e & 1]
                 mass_e[e] = mass[i0 + (e >> 1)]
                 negk_e[e] = -drag_k[i0 + (e >> 1)]
             x_r_ = np.empty(E)
@@ -399,8 +305,7 @@ def _build(vehicle_range):
                 for q in range(m):
                     cq = centres[q]
                     for e in range(E):
-                        d = (v[g0 + e] - cq) / width
-                        ex_in[q, e] = -d * d
+                        ex_in[q, e] = controller.rbf_argument(v[g0 + e], cq, width)
                 if np_loops:
                     _np_exp_loop(ex_args.ctypes.data, ex_dims.ctypes.data, unit.ctypes.data, 0)
                 else:
@@ -431,17 +336,15 @@ def _build(vehicle_range):
                                 l1[e] = 0.0 * 0.0 + l1[e]
                         q += 2
                     for e in range(E):
-                        f_hat_[e] = (0.0 + (l0[e] + l1[e])) / g
+                        f_hat_[e] = (0.0 + (l0[e] + l1[e])) / law_k[controller.K_G]
                 else:
                     for e in range(E):
                         acc_f = 0.0
                         for q in range(m):
                             acc_f += W[q, e] * ex_out[q, e]
-                        f_hat_[e] = acc_f / g
+                        f_hat_[e] = acc_f / law_k[controller.K_G]
                 for e in range(E):
                     gi = g0 + e
-                    xi = x[gi]
-                    vi = v[gi]
                     if ref_given:
                         x_r = ref_x[s, gi]
                         v_r = ref_v[s, gi]
@@ -449,32 +352,16 @@ def _build(vehicle_range):
                         x_r = (lp0 if (e & 1) == 0 else lp1) + sched_offsets[row, gi]
                         v_r = lv0 if (e & 1) == 0 else lv1
                     x_r_[e] = x_r
-                    p1 = psi1[gi]
-                    p2 = psi2[gi]
-                    xi1 = xi - x_r - p1
-                    alpha = -o1 * xi1 - b1 * p1 + v_r
-                    lim = alpha - v_r
-                    lim = -vm if lim < -vm else lim
-                    lim = vm if lim > vm else lim
+                    alpha, s_m, z2, barrier, violated, U = controller.law_entry(
+                        literal, law_k, x[gi], v[gi], x_r, v_r, psi1[gi], psi2[gi], xs[gi],
+                        vs[gi], eta1[gi], eta2[gi], h_hat[gi], f_hat_[e])
                     alpha_[e] = alpha
-                    s_m_[e] = v_r + lim
-                    if literal:
-                        xi2 = vi - vs[gi] - v_r - p2
-                        feed_forward = v_r
-                    else:
-                        xi2 = vi - xs[gi] - p2
-                        feed_forward = c * vs[gi]
-                    z2 = xi2 - eta2[gi]
-                    d_hat = h_hat[gi] + g * vi
-                    denom = sig2 - z2 * z2
-                    violated_[e] = denom <= 0.0
-                    barrier = z2 / (denom if (denom > floor or denom != denom) else floor)
+                    s_m_[e] = s_m
+                    violated_[e] = violated
                     barrier_[e] = barrier
-                    U = (-o2 * xi2 - b2 * p2 + feed_forward - eta1[gi] - d_hat - barrier
-                         - f_hat_[e])
                     U_[e] = U
                     th_in[2 * e] = U * z2 / eps_e[e]
-                    th_in[2 * e + 1] = rho_bar * z2 / eps_e[e]
+                    th_in[2 * e + 1] = law_k[controller.K_RHO_BAR] * z2 / eps_e[e]
                 if np_loops:
                     _np_tanh_loop(th_args.ctypes.data, th_dims.ctypes.data, unit.ctypes.data, 0)
                 else:
@@ -492,34 +379,25 @@ def _build(vehicle_range):
                     gi = g0 + e
                     xi = x[gi]
                     vi = v[gi]
-                    U = U_[e]
-                    w = gain_w * (U * th_out[2 * e] + rho_bar * th_out[2 * e + 1])
-                    # trigger_mask
+                    w = controller.command_entry(law_k, U_[e], th_out[2 * e], th_out[2 * e + 1])
                     ui = u[gi]
-                    if first or rule == 2:
-                        trig = True
-                    elif rule == 0:
-                        trig = abs(w - ui) >= t_rho * abs(ui) + t_phi
-                    else:
-                        trig = abs(w - ui) >= t_threshold
+                    trig = first or fire(w, ui, trig_p)
                     trig_[e] = trig
                     ui = w if trig else ui
                     u[gi] = ui
                     values[s, gi] = w
                     trigger_counts[gi] += 1 if trig else 0
-                    # DelayLine.push, saturate
+                    # DelayLine.push
                     if delay_steps == 0:
                         delayed = ui
                     else:
                         delayed = buf[h, gi]
                         buf[h, gi] = ui
-                    applied = -q_star if delayed < -q_star else delayed
-                    applied = q_star if applied > q_star else applied
-                    sat_u = -q_star if ui < -q_star else ui
-                    sat_u = q_star if sat_u > q_star else sat_u
-                    acc = (negk_e[e] * vi * abs(vi) + (d0 if (e & 1) == 0 else d1) / mass_e[e]
-                           + applied)
-                    # RunResult.observe_step
+                    applied = plant.saturate_entry(delayed, q_star)
+                    sat_u = plant.saturate_entry(ui, q_star)
+                    acc = plant.acceleration_entry(negk_e[e], vi, d0 if (e & 1) == 0 else d1,
+                                                   mass_e[e], applied)
+                    # RunResult's extremes and barrier onsets
                     aa = abs(applied)
                     if aa > max_abs_a[gi] or aa != aa:
                         max_abs_a[gi] = aa
@@ -535,48 +413,19 @@ def _build(vehicle_range):
                         rec_w[r, gi] = w
                         rec_u[r, gi] = ui
                         rec_a[r, gi] = applied
-                    # controller.integrate
-                    p1 = psi1[gi]
-                    p2 = psi2[gi]
-                    xs_ = xs[gi]
-                    vs_ = vs[gi]
-                    e1 = eta1[gi]
-                    e2 = eta2[gi]
-                    hh = h_hat[gi]
-                    alpha = alpha_[e]
-                    dpsi1 = p2 - b1 * p1
-                    dpsi2 = -b2 * p2 - sat_u + applied
-                    if literal:
-                        dxs = c * vs_
-                        dvs = neg_two_delta_c * vs_ - c * (xs_ - alpha)
-                        deta1 = -o1 * e1 + e2 + (vs_ - alpha)
-                    else:
-                        rate = c_over_two_delta * (s_m_[e] - xs_)
-                        rate = -rate_limit if rate < -rate_limit else rate
-                        rate = rate_limit if rate > rate_limit else rate
-                        dxs = c * vs_
-                        dvs = two_delta * (rate - c * vs_)
-                        deta1 = -o1 * e1 + e2 + (xs_ - alpha)
-                    deta2 = -o2 * e2 - e1
-                    dh = -g * hh - g * (g * vi + f_hat_[e] + applied)
-                    psi1[gi] = p1 + dt * dpsi1
-                    psi2[gi] = p2 + dt * dpsi2
-                    xs[gi] = xs_ + dt * dxs
-                    vs[gi] = vs_ + dt * dvs
-                    eta1[gi] = e1 + dt * deta1
-                    eta2[gi] = e2 + dt * deta2
-                    h_hat[gi] = hh + dt * dh
-                    # plant.advance
-                    x[gi] = xi + (dt * vi + half_dt2 * acc)
-                    v[gi] = vi + dt * acc
+                    (psi1[gi], psi2[gi], xs[gi], vs[gi], eta1[gi], eta2[gi],
+                     h_hat[gi]) = controller.integrate_entry(
+                        literal, law_k, dt, vi, psi1[gi], psi2[gi], xs[gi], vs[gi], eta1[gi],
+                        eta2[gi], h_hat[gi], alpha_[e], s_m_[e], f_hat_[e], sat_u, applied)
+                    x[gi], v[gi] = plant.advance_entry(xi, vi, acc, dt, half_dt2)
                 for b in range(nb):
                     if trig_[2 * b] or trig_[2 * b + 1]:
                         update_counts[i0 + b] += 1
                 # the RBF weights (controller.integrate, last)
                 for q in range(m):
                     for e in range(E):
-                        dw = s_gain * (barrier_[e] * ex_out[q, e]) - s_l * W[q, e]
-                        W[q, e] = W[q, e] + dt * dw
+                        W[q, e] = controller.weight_entry(law_k, dt, W[q, e], barrier_[e],
+                                                          ex_out[q, e])
                 if delay_steps > 0:
                     h = (h + 1) % delay_steps
             for e in range(E):
@@ -589,30 +438,42 @@ def _build(vehicle_range):
     return advance_block
 
 
-_advance_serial = _build(range)
-_advance_prange = _build(prange)
-if HAVE_NUMBA:
-    advance_block = njit(cache=True, nogil=True, error_model="numpy")(_advance_serial)
-    advance_block_parallel = njit(cache=True, nogil=True, parallel=True,
-                                  error_model="numpy")(_advance_prange)
-else:  # pragma: no cover
-    advance_block = advance_block_parallel = None
+#: The compiled kernels made so far: (rule, parallel) -> numba dispatcher.
+_KERNELS: dict = {}
+_OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 
 
-def compile_seconds() -> float:
+def _entries(rule: str):
+    return (triggers.module(rule).fire, leader.segment, leader.horner,
+            controller.rbf_argument, controller.law_entry, controller.command_entry,
+            controller.integrate_entry, controller.weight_entry, plant.saturate_entry,
+            plant.disturbance_entry, plant.acceleration_entry, plant.advance_entry)
+
+
+def kernel_for(rule: str, parallel: bool = False):
+    """The compiled block function for a trigger rule (serial or ``parallel``), made on
+    first use (from numba's cache when it holds it)."""
+    key = (rule, bool(parallel))
+    fn = _KERNELS.get(key)
+    if fn is None:
+        fire = triggers.module(rule).fire
+        py = _build(prange if parallel else range, fire, _jit.fingerprint(*_entries(rule)))
+        fn = _KERNELS[key] = numba.njit(parallel=bool(parallel), **_OPTIONS)(py)
+    return fn
+
+
+def compile_seconds(rule: str = "dynamic") -> float:
     """Seconds numba takes to compile the serial kernel from scratch (not from its
     cache and without touching it), for reporting compile time apart."""
     import time
 
-    if not HAVE_NUMBA:  # pragma: no cover
-        return 0.0
-    fresh = njit(cache=False, nogil=True, error_model="numpy")(_build(range))
-    sig = advance_block.signatures
-    t0 = time.perf_counter()
-    if sig:
-        fresh.compile(sig[0])
-    else:  # pragma: no cover - called before the kernel ran once
+    fn = kernel_for(rule)
+    if not fn.signatures:  # pragma: no cover - called before the kernel ran once
         raise RuntimeError("run the kernel once before timing its compilation")
+    fresh = numba.njit(cache=False, nogil=True, error_model="numpy")(
+        _build(range, triggers.module(rule).fire, _jit.fingerprint(*_entries(rule))))
+    t0 = time.perf_counter()
+    fresh.compile(fn.signatures[0])
     return time.perf_counter() - t0
 
 
@@ -624,25 +485,16 @@ class Kernel:
     and ``RunResult.observe_step`` / ``record`` do.
     """
 
-    def __init__(self, sim: "Simulation", parallel: bool | None = None):
-        if not HAVE_NUMBA:  # pragma: no cover
-            raise ImportError("the compiled kernel needs numba")
-        law, thr, plant = sim.law, sim.thr, sim.plant
-        cf = np.empty(N_CONST)
-        cf[[O1, O2, B1, B2, G, S, L, SIGMA2, VM, RATE, C, DELTA, WIDTH, RHO, RHO_BAR]] = (
-            law.o1, law.o2, law.b1, law.b2, law.g, law.s, law.l, law.sigma2, law.vm,
-            law.rate_limit, law.c, law.delta, law.width, law.rho, law.rho_bar)
-        cf[[EPS_X, EPS_Y]] = law.eps
-        cf[Q_STAR] = plant.q_star
-        cf[[T_RHO, T_PHI, T_THRESHOLD]] = thr.rho, thr.phi, thr.threshold
-        cf[DT] = sim.dt
+    def __init__(self, sim: "simulation.Simulation", parallel: bool | None = None):
+        law, trig, plant = sim.law, sim.trigger, sim.plant
         if law.q_star != plant.q_star:  # pragma: no cover - build_params makes them equal
             raise ValueError("the law's and the plant's saturation bounds differ")
-        if thr.rule not in RULE_CODES:
-            raise ValueError(f"unknown trigger rule {thr.rule!r}")
-        self.cf = cf
+        self.rule = trig.rule
+        self.law_k = controller.law_constants(law)
         self.literal = bool(law.literal)
-        self.rule = RULE_CODES[thr.rule]
+        self.trig_p = trig.vector
+        self.q_star = float(plant.q_star)
+        self.eps = np.ascontiguousarray(law.eps, dtype=np.float64)
         self.delay_steps = int(plant.delay_steps)
         f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
         self.lead = (f64(sim.leader.starts), f64(sim.leader.coeffs), f64(sim.leader.dcoeffs))
@@ -658,19 +510,20 @@ class Kernel:
             parallel = (sim.n >= PARALLEL_MIN_VEHICLES
                         and numba.config.NUMBA_NUM_THREADS >= PARALLEL_MIN_THREADS)
         self.parallel = bool(parallel)
-        self.fn = advance_block_parallel if self.parallel else advance_block
+        self.fn = kernel_for(self.rule, self.parallel)
         self.block = max(MAX_BLOCK_ENTRIES // (2 * sim.n), 1)
         self._no_ref = np.zeros((1, 2))
         self._pending: _Job | None = None
         self._deferred: _Job | None = None
         self._flat_key = self._flat_cache = self._flat_objs = None
         # the kernel's constant arguments, in its order
-        self._consts_a = (self.cf, self.literal, self.rule, self.delay_steps)
+        self._consts_a = (self.law_k, self.literal, self.trig_p, self.q_star, self.eps,
+                          float(sim.dt), self.delay_steps)
         self._consts_b = (*self.lead, self.sched[0], self.sched[1])
         self._consts_c = (NP_LOOPS, EINSUM_PAIRS, self.centres, self.drag_k, self.mass,
                           *self.dist, self.origin)
 
-    def advance(self, sim: "Simulation", n_steps: int, defer: bool = False) -> None:
+    def advance(self, sim: "simulation.Simulation", n_steps: int, defer: bool = False) -> None:
         """Take ``n_steps`` control steps of ``sim`` (in blocks), recording as ``step``.
 
         A block :meth:`prefetch` computed ahead is taken when it starts at ``sim.k`` and
@@ -703,13 +556,13 @@ class Kernel:
             self._finish(sim, job)
             n_steps -= todo
 
-    def drain(self, sim: "Simulation") -> None:
+    def drain(self, sim: "simulation.Simulation") -> None:
         """Record the block :meth:`advance` deferred (see there); no-op without one."""
         job, self._deferred = self._deferred, None
         if job is not None:
             self._outputs(sim, job)
 
-    def prefetch(self, sim: "Simulation", n_steps: int) -> bool:
+    def prefetch(self, sim: "simulation.Simulation", n_steps: int) -> bool:
         """Start computing the next ``n_steps`` (one block at most) in the worker thread,
         on a private copy of the state, while the caller does something else (SUMO's
         step: the kernel runs without the GIL). The next :meth:`advance` takes it over.
@@ -727,7 +580,7 @@ class Kernel:
         self._pending = job
         return True
 
-    def _prepare(self, sim: "Simulation", n_steps: int, private: bool) -> "_Job":
+    def _prepare(self, sim: "simulation.Simulation", n_steps: int, private: bool) -> "_Job":
         """The kernel's arguments for the block ``sim.k .. sim.k + n_steps - 1``: the
         simulation's own arrays, or (``private``) copies of them."""
         rec_obj = sim.result
@@ -737,11 +590,10 @@ class Kernel:
         last = (k0 + n_steps - 1) // every
         n_rec = max(last - first + 1, 0)
         n = sim.n
-        ps, st = sim.ps, sim.ctrl
-        state = (ps.x, ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1, st.eta2, st.h_hat,
-                 st.w_hat, st.u, sim.delay.buffer)
-        accum = (rec_obj.trigger_counts, rec_obj.update_counts, rec_obj.max_abs_a,
-                 rec_obj.max_abs_w, rec_obj.barrier_counts, rec_obj._prev_violated)
+        st = sim.ctrl
+        fleet = sim.fleet
+        state = fleet.arrays()
+        accum = rec_obj.accumulators()
         sup = getattr(sim, "supervisor", None)
         if sup is not None and getattr(sup, "intervening", True):
             # a governed reference (supervisor.py): Simulation.reference, step by step
@@ -754,19 +606,19 @@ class Kernel:
         job.private = private
         job.governed = ref[0]
         if private:
-            _check_all(state)
+            fleet.check_layout()
             job.views = (np.empty(n_rec),) + tuple(np.empty((n_rec, n, 2)) for _ in range(7))
-            job.state = [a.copy() for a in state]
+            job.state = fleet.copy()
             job.accum = [a.copy() for a in accum]
-            flat_args = _flat_args(job.state, job.accum, n)
+            flat_args = (*fleet.flat(job.state), tuple(a.reshape(-1) for a in job.accum))
         else:
-            job.views = record_views(rec_obj, first, n_rec)
+            job.views = rec_obj.buffers(first, n_rec)
             job.state, job.accum = state, accum
             # the same arrays block after block: their checked, flattened views are kept
             key = tuple(map(id, state + accum))
             if key != self._flat_key:
-                _check_all(state)
-                self._flat_cache = _flat_args(state, accum, n)
+                fleet.check_layout()
+                self._flat_cache = (*fleet.flat(), tuple(a.reshape(-1) for a in accum))
                 self._flat_key, self._flat_objs = key, state + accum  # (ids stay valid)
             flat_args = self._flat_cache
         job.flags = np.empty((n_steps, 2 * n), dtype=np.uint8)
@@ -779,41 +631,36 @@ class Kernel:
             job.flags, job.values, rec_t, *(a.reshape(n_rec, 2 * n) for a in rec))
         return job
 
-    def _commit(self, sim: "Simulation", job: "_Job") -> None:
+    def _commit(self, sim: "simulation.Simulation", job: "_Job") -> None:
         """Take over a prefetched block: its state, counters and records."""
-        ps, st, rec_obj = sim.ps, sim.ctrl, sim.result
-        for dst, src in zip((ps.x, ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1, st.eta2,
-                             st.h_hat, st.w_hat, st.u, sim.delay.buffer), job.state):
-            np.copyto(dst, src)
-        for dst, src in zip((rec_obj.trigger_counts, rec_obj.update_counts, rec_obj.max_abs_a,
-                             rec_obj.max_abs_w, rec_obj.barrier_counts, rec_obj._prev_violated),
-                            job.accum):
+        sim.fleet.restore(job.state)
+        for dst, src in zip(sim.result.accumulators(), job.accum):
             np.copyto(dst, src)
         sim.delay.head = int(job.head)
         sim.k = job.k0 + job.n_steps
 
-    def _finish(self, sim: "Simulation", job: "_Job") -> None:
+    def _finish(self, sim: "simulation.Simulation", job: "_Job") -> None:
         sim.delay.head = int(job.head)
         sim.k = job.k0 + job.n_steps
         self._outputs(sim, job)
 
-    def _outputs(self, sim: "Simulation", job: "_Job") -> None:
+    def _outputs(self, sim: "simulation.Simulation", job: "_Job") -> None:
         """A computed block's records, trigger events and barrier onsets to the result
         (the records first copied from a prefetched block's own buffers)."""
         rec_obj = sim.result
         if job.private and job.n_rec:
             own = job.views
-            job.views = record_views(rec_obj, job.first, job.n_rec)
+            job.views = rec_obj.buffers(job.first, job.n_rec)
             for dst, src in zip(job.views, own):
                 np.copyto(dst, src)
         if job.n_rec:
-            commit_records(rec_obj, job.first, job.n_rec, job.views)
+            rec_obj.commit(job.first, job.n_rec)
         ek, ei, ej, ev, ok, og = _compact(job.flags, job.values, job.k0)
         if ek.size:
-            add_events(rec_obj, ek, ei, ej, ev)
+            rec_obj.add_events(ek, ei, ej, ev)
         if ok.size:
-            rec_obj._onsets.extend((int(k) * rec_obj.dt, int(g) >> 1, int(g) & 1)
-                                   for k, g in zip(ok.tolist(), og.tolist()))
+            rec_obj.add_onsets([(int(k) * rec_obj.dt, int(g) >> 1, int(g) & 1)
+                                for k, g in zip(ok.tolist(), og.tolist())])
 
 
 class _Worker:
@@ -872,12 +719,12 @@ class _Job:
         self.done: threading.Event | None = None  # set by the worker
 
 
-def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
+def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
                        ) -> tuple[np.ndarray, np.ndarray]:
     """``Simulation.reference`` at steps ``k0 .. k0 + n_steps - 1``, shape (K, n, 2) each:
     for :class:`~sumo_formation.supervisor.Supervisor` (``block_params``) one compiled
     call (``_governed_block``); for any other supervisor the leader and the schedule
-    evaluated for the whole block with NumPy (the same element-wise operations as
+    evaluated for the whole block (``Leader.block``: the same operations as
     ``Leader.at`` / ``Schedule.at``, so the same bits), then its ``adjust`` per step."""
     lead = sim.leader
     n = sim.n
@@ -893,10 +740,7 @@ def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
                         np.ascontiguousarray(held_rel, dtype=np.float64), ref_x, ref_v)
         return ref_x, ref_v
     ts = (k0 + np.arange(n_steps)) * sim.dt
-    seg = np.maximum(np.searchsorted(lead.starts, ts, side="right") - 1, 0)
-    pos = _polyval_rows(ts, lead.coeffs[seg])
-    vel = (_polyval_rows(ts, lead.dcoeffs[seg]) if lead.dcoeffs.shape[-1]
-           else np.zeros((n_steps, 2)))
+    pos, vel = lead.block(ts)
     rows = np.maximum(np.searchsorted(sim.schedule.times, ts, side="right") - 1, 0)
     offsets = sim.schedule.offsets[rows]  # (K, n, 2)
     for s in range(n_steps):
@@ -906,31 +750,7 @@ def governed_reference(sim: "Simulation", sup, k0: int, n_steps: int
     return ref_x, ref_v
 
 
-@njit(cache=True, nogil=True)
-def _finite(a):
-    for q in a.flat:
-        if not math.isfinite(q):
-            return False
-    return True
-
-
-@njit(cache=True, nogil=True)
-def _all_finite(x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat):
-    return (_finite(x) and _finite(v) and _finite(psi1) and _finite(psi2) and _finite(xs)
-            and _finite(vs) and _finite(eta1) and _finite(eta2) and _finite(h_hat)
-            and _finite(u) and _finite(w_hat))
-
-
-def all_finite(x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat) -> bool:
-    """Whether every value of the plant's and the controller's state arrays is finite
-    (``Simulation.check``, every SUMO step): one compiled call, NumPy without numba."""
-    if HAVE_NUMBA:
-        return bool(_all_finite(x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat))
-    return all(bool(np.isfinite(a).all())
-               for a in (x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, u, w_hat))
-
-
-@njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def _compact(flags, values, k0):
     """A block's per-step flags as lists, in (step, vehicle, axis) order (np.nonzero's):
     the triggers' global step, vehicle, axis and new held value, and the barrier
@@ -966,110 +786,41 @@ def _compact(flags, values, k0):
     return ek, ei, ej, ev, ok, og
 
 
-@njit(cache=True, nogil=True)
-def _bisect_right(a, x):
-    lo, hi = 0, a.shape[0]
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if x < a[mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    return lo
+def _build_governed(fp):
+    """The governed block (see _build for ``fp``)."""
 
-
-@njit(cache=True, nogil=True)
-def _governed_block(k0, n_steps, dt, starts, coeffs, dcoeffs, sched_times, sched_offsets,
-                    lag, rate, accel, t_update, governed, held, held_rel, ref_x, ref_v):
-    """governed_reference for :class:`~sumo_formation.supervisor.Supervisor`, compiled:
-    per step the leader's segment and Horner polynomial (as ``_polyval_rows``), the
-    offsets in force, the governed leader's lag and rate (as ``Supervisor.adjust``) and the
-    held slots; the same operations in the same order, so the same bits."""
-    n = ref_x.shape[1]
-    n_c = coeffs.shape[2]
-    n_dc = dcoeffs.shape[2]
-    for k in range(n_steps):
-        t = (k0 + k) * dt
-        seg = max(_bisect_right(starts, t) - 1, 0)
-        row = max(_bisect_right(sched_times, t) - 1, 0)
-        p = np.empty(2)
-        v = np.empty(2)
-        for a in range(2):
-            c0 = coeffs[seg, a, n_c - 1] + t * 0
-            for i in range(2, n_c + 1):
-                c0 = coeffs[seg, a, n_c - i] + c0 * t
-            p[a] = c0
-            if n_dc:
-                c0 = dcoeffs[seg, a, n_dc - 1] + t * 0
-                for i in range(2, n_dc + 1):
-                    c0 = dcoeffs[seg, a, n_dc - i] + c0 * t
-                v[a] = c0
-            else:
-                v[a] = 0.0
-        if governed:
-            h = t - t_update
-            p[0] = p[0] - (lag + rate * h + 0.5 * accel * h * h)
-            p[1] = p[1] - 0.0
-            v[0] = v[0] - (rate + accel * h)
-            v[1] = v[1] - 0.0
-        for i in range(n):
+    def governed_block(k0, n_steps, dt, starts, coeffs, dcoeffs, sched_times, sched_offsets,
+                       lag, rate, accel, t_update, governed, held, held_rel, ref_x, ref_v):
+        """governed_reference for :class:`~sumo_formation.supervisor.Supervisor`, compiled:
+        per step the leader's segment and polynomial (leader.segment, leader.horner), the
+        offsets in force, the governed leader's lag and rate (as ``Supervisor.adjust``)
+        and the held slots; the same operations in the same order, so the same bits."""
+        n = ref_x.shape[1]
+        has_vel = dcoeffs.shape[2] > 0
+        k0 = k0 + 0 * fp
+        for k in range(n_steps):
+            t = (k0 + k) * dt
+            seg = leader.segment(starts, t)
+            row = leader.segment(sched_times, t)
+            p = np.empty(2)
+            v = np.empty(2)
             for a in range(2):
-                o = held_rel[i, a] if held[i] else sched_offsets[row, i, a]
-                ref_x[k, i, a] = p[a] + o
-                ref_v[k, i, a] = v[a]
+                p[a] = leader.horner(coeffs[seg, a], t)
+                v[a] = leader.horner(dcoeffs[seg, a], t) if has_vel else 0.0
+            if governed:
+                h = t - t_update
+                p[0] = p[0] - (lag + rate * h + 0.5 * accel * h * h)
+                p[1] = p[1] - 0.0
+                v[0] = v[0] - (rate + accel * h)
+                v[1] = v[1] - 0.0
+            for i in range(n):
+                for a in range(2):
+                    o = held_rel[i, a] if held[i] else sched_offsets[row, i, a]
+                    ref_x[k, i, a] = p[a] + o
+                    ref_v[k, i, a] = v[a]
+
+    return governed_block
 
 
-def _polyval_rows(ts: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
-    """``polyval(ts[k], coeffs[k].T)`` for every k (Horner from the highest coefficient,
-    as numpy.polynomial.polynomial.polyval), shape (K, 2)."""
-    t = ts[:, None]
-    c0 = coeffs[:, :, -1] + t * 0
-    for i in range(2, coeffs.shape[-1] + 1):
-        c0 = coeffs[:, :, -i] + c0 * t
-    return c0
-
-
-def _check_all(state) -> None:
-    names = ("x", "v", "psi1", "psi2", "xs", "vs", "eta1", "eta2", "h_hat", "w_hat", "u",
-             "delay buffer")
-    for arr, name in zip(state, names):
-        _check(arr, name)
-
-
-def _flat_args(state, accum, n: int):
-    """The kernel's flattened views of the state and accumulator arrays."""
-    buf = state[-1]
-    return (tuple(a.reshape(-1) for a in state[:-1]), buf.reshape(buf.shape[0], 2 * n),
-            tuple(a.reshape(-1) for a in accum))
-
-
-def _check(arr: np.ndarray, name: str) -> None:
-    if arr.dtype != np.float64 or not arr.flags.c_contiguous:
-        raise ValueError(f"{name} must be a C-contiguous float64 array for the kernel")
-
-
-# -- the RunResult side: plain (preallocated) or streamed (sumo_formation.recorder) -------
-
-def record_views(rec, first: int, n_rec: int) -> tuple[np.ndarray, ...]:
-    """Arrays the kernel writes samples ``first .. first + n_rec - 1`` into: slices of a
-    preallocated RunResult's arrays, or buffers of a streamed one."""
-    if hasattr(rec, "record_buffers"):
-        return rec.record_buffers(first, n_rec)
-    sl = slice(first, first + n_rec)
-    return (rec.times[sl], rec.x[sl], rec.v[sl], rec.ref[sl], rec.err[sl], rec.w[sl],
-            rec.u[sl], rec.a[sl])
-
-
-def commit_records(rec, first: int, n_rec: int, views) -> None:
-    if hasattr(rec, "commit_records"):
-        rec.commit_records(first, n_rec, views)
-    else:
-        rec.n_recorded = first + n_rec
-
-
-def add_events(rec, k, i, j, values) -> None:
-    """Triggers, in (step, vehicle, axis) order, as ``RunResult.observe_step`` keeps them."""
-    if hasattr(rec, "add_events"):
-        rec.add_events(k, i, j, values)
-    else:
-        rec._events.append((k.astype(np.int64), i, j, values))
+_governed_block = numba.njit(cache=True, nogil=True)(
+    _build_governed(_jit.fingerprint(leader.segment, leader.horner)))

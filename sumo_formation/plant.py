@@ -10,9 +10,12 @@ Everything is element-wise over arrays of shape ``(n_vehicles, 2)``; axis 1 is
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from ._jit import jitable
 
 
 @dataclass(frozen=True)
@@ -124,3 +127,37 @@ def advance(x: np.ndarray, v: np.ndarray, acc: np.ndarray, dt: float) -> None:
     """
     x += dt * v + (0.5 * dt * dt) * acc
     v += dt * acc
+
+
+# -- the compiled entries: the plant for one (vehicle, axis) entry ------------------------
+# saturate(), drag(), disturbance_force() and advance() above on scalars, operand by
+# operand: composed by sumo_formation.kernel (bit-equal to the NumPy path).
+
+@jitable
+def saturate_entry(u, q_star):
+    """``clip(u, -q*, q*)`` of one value [m/s^2] (NaN stays NaN, as np.clip)."""
+    u = -q_star if u < -q_star else u
+    return q_star if u > q_star else u
+
+
+@jitable
+def disturbance_entry(t, amp, omega, phase, axis, j):
+    """The disturbance force on axis ``j`` at time t [N]: the terms of that axis in order,
+    from 0 (as np.add.at)."""
+    f = 0.0
+    for q in range(amp.shape[0]):
+        if axis[q] == j:
+            f += amp[q] * math.sin(omega[q] * t + phase[q])
+    return f
+
+
+@jitable
+def acceleration_entry(neg_drag_k, v, force, mass, applied):
+    """Drag, disturbance per unit mass and the applied input [m/s^2]."""
+    return neg_drag_k * v * abs(v) + force / mass + applied
+
+
+@jitable
+def advance_entry(x, v, acc, dt, half_dt2):
+    """advance() of one entry: the new position [m] and velocity [m/s]."""
+    return x + (dt * v + half_dt2 * acc), v + dt * acc

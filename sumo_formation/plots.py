@@ -75,12 +75,12 @@ import numpy as np
 import pandas as pd
 
 from .fileio import atomic_save, atomic_write
-from .results import footprint_gap
+from .record import footprint_gap
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-    from .results import RunResult
+    from .record import RunResult
 
 #: Vehicles drawn by default; more make the per-vehicle grids illegible.
 MAX_VEHICLES = 8

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .kernel import HAVE_NUMBA, njit
+from ._jit import HAVE_NUMBA, njit
 from .road import _U_TOL, RoadFrame
 
 if not HAVE_NUMBA:  # pragma: no cover - the listener then keeps RoadFrame's NumPy maps

@@ -27,12 +27,34 @@ import math
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
-from .controller import PRESET_DEFAULTS, PRESETS
-from .supervisor import SupervisorConfig
 from .errors import ScenarioError
-from .trigger import RULES
+from .triggers import RULES
+
+# ---------------------------------------------------------------------------------------
+# Vocabularies and the controller presets' constants (defined here once)
+# ---------------------------------------------------------------------------------------
+
+PRESETS = ("consistent", "literal")
+
+#: Defaults of every controller constant, per preset. Units: o1, o2, b1, b2, g, s, l,
+#: c [1/s]; delta, rho, eps [-]; sigma1 [m]; sigma2, vm [m/s]; rate_limit [m/s^2];
+#: rbf centres and width [m/s]; rho_bar, phi [m/s^2].
+PRESET_DEFAULTS: dict[str, dict[str, float | int]] = {
+    "consistent": dict(
+        o1=9.0, o2=1.2, b1=1.5, b2=1.5, g=1.2, s=8.0, l=5.0,
+        sigma1=20.0, sigma2=8.0, vm=1.0, rate_limit=4.2, c=40.0, delta=0.8,
+        rbf_nodes=11, rbf_v_min=-15.0, rbf_v_max=15.0, rbf_width=3.0,
+        rho_bar=8.0,
+    ),
+    "literal": dict(
+        o1=9.0, o2=1.2, b1=1.5, b2=1.5, g=1.2, s=8.0, l=5.0,
+        sigma1=20.0, sigma2=300.0, vm=float("inf"), rate_limit=float("inf"), c=40.0,
+        delta=0.8, rbf_nodes=11, rbf_v_min=-15.0, rbf_v_max=15.0, rbf_width=3.0,
+        rho_bar=6.0,
+    ),
+}
 
 # ---------------------------------------------------------------------------------------
 # Dataclasses (resolved, validated values)
@@ -181,6 +203,50 @@ STREAM_AUTO_SAMPLES = 2_000_000
 
 
 @dataclass(frozen=True)
+class SupervisorConfig:
+    """Constants of the supervisor (scenario section ``[supervisor]``).
+
+    Parameters
+    ----------
+    enabled : bool
+    min_gap_m : float
+        Bumper gap always kept to a vehicle ahead or behind in the target corridor [m].
+    gap_time_s : float
+        Extra gap per m/s of closing speed [s].
+    accept_decel_mps2 : float
+        The closing vehicle must be able to match speeds braking at most this [m/s^2].
+    corridor_margin_m : float
+        Lateral margin added to the corridor of a lane change [m].
+    headway_s : float
+        Time headway of the speed governor's following rule [s].
+    standstill_m : float
+        Standstill gap of the following rule [m].
+    slow_rate_mps2 : float
+        How fast the governor may slow the formation's reference [m/s^2].
+    release_rate_mps2 : float
+        How fast it gives the slowdown back [m/s^2].
+    courtesy_after_s : float
+        After a vehicle has waited this long for a lane change, the vehicle behind it in
+        the target lane that refuses the gap is asked to let it in (it slows to the
+        formation's speed, as a cooperative driver would) [s]; inf: never ask.
+    courtesy_decel_mps2 : float
+        Only a vehicle that can fall in behind braking at most this is asked [m/s^2].
+    """
+
+    enabled: bool = True
+    min_gap_m: float = 4.0
+    gap_time_s: float = 1.0
+    accept_decel_mps2: float = 3.0
+    corridor_margin_m: float = 0.3
+    headway_s: float = 1.2
+    standstill_m: float = 3.0
+    slow_rate_mps2: float = 4.0
+    release_rate_mps2: float = 1.0
+    courtesy_after_s: float = 3.0
+    courtesy_decel_mps2: float = 3.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     description: str
@@ -202,7 +268,7 @@ class Scenario:
     traffic: TrafficConfig | None = None
     detectors: DetectorConfig | None = None
     insertion: InsertionConfig | None = None
-    supervisor: "SupervisorConfig | None" = None
+    supervisor: SupervisorConfig | None = None
     on_nonfinite: str = "stop"  # a non-finite plant state: 'stop' (failed) or 'continue'
     on_barrier: str = "record"  # |z2| >= sigma2: 'record' and go on, or 'stop' (failed)
     stream: bool | str = "auto"  # the record to disk as it comes: True, False, 'auto'
@@ -398,8 +464,13 @@ DEFAULT_DISTURBANCE = (
 )
 
 
-def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
+         checks: Sequence[Callable[[Scenario], None]] = ()) -> Scenario:
     """Load, override and validate a scenario file.
+
+    What needs more than the file (its ``[road]`` against the SUMO network) is checked by
+    the layer that owns it: :func:`sumo_formation.sumo.checks.load` passes its checks
+    here, ``checks``, each called with the scenario and raising ScenarioError.
 
     Parameters
     ----------
@@ -421,7 +492,10 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scena
     for item in overrides:
         keys.add(apply_override(raw, item, file))
     try:
-        return from_dict(raw, file)
+        sc = from_dict(raw, file)
+        for check in checks:
+            check(sc)
+        return sc
     except ScenarioError as exc:
         if exc.key in keys:
             raise ScenarioError(exc.file, exc.key, f"{exc.problem} (from --set)") from None
@@ -564,7 +638,6 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
         detectors = _detectors(file, top.raw("detectors", {}))
         insertion = _insertion(file, top.raw("insertion", {}))
         supervisor = _supervisor(file, top.raw("supervisor", {}))
-        _check_on_network(file, road, traffic, detectors)
     else:
         for sec in sumo_sections[1:]:
             if sec in raw:
@@ -842,31 +915,3 @@ def _supervisor(file: str, table: Any) -> SupervisorConfig:
         vals[key] = r.number(key, getattr(d, key), check=_positive)
     r.done()
     return SupervisorConfig(**vals)
-
-
-def _check_on_network(file: str, road: RoadConfig, traffic: TrafficConfig,
-                      detectors: DetectorConfig) -> None:
-    """What can only be checked against the network: the route's edges, the reference
-    lane, the start and the stations on the route, one demand per lane."""
-    from .road import RoadFrame
-
-    try:
-        frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, 0.0)
-    except ValueError as exc:
-        text = " ".join(str(exc).split())
-        key = "road.reference_lane" if "lane" in text and "edge" not in text else "road.route"
-        raise ScenarioError(file, key, text) from None
-    except Exception as exc:  # an unreadable network
-        raise ScenarioError(file, "road.network", f"cannot be read as a SUMO network: "
-                            f"{' '.join(str(exc).split())}") from None
-    length = frame.length_m
-    if road.start_m >= length:
-        raise ScenarioError(file, "road.start_m", f"must lie on the route (0 .. {length:.0f} m), "
-                            f"got {road.start_m}")
-    for x in detectors.stations_m:
-        if x > length:
-            raise ScenarioError(file, "detectors.stations_m", f"every station must lie on the "
-                                f"route (0 .. {length:.0f} m), got {x}")
-    if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
-        raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
-                            f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")

@@ -8,8 +8,6 @@ Everything in the step is vectorized over ``(n_vehicles, 2)``; the per-step upda
 
 from __future__ import annotations
 
-import bisect
-
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,101 +15,39 @@ from typing import Callable
 
 import numpy as np
 
+from . import _jit
 from . import controller as ctl
-from . import kernel
 from . import plant as plt_
 from .errors import RunFailed
-from .results import RunResult
+from .fleet import FleetState, PlantState
+from .leader import Leader, Schedule
+from .record import RunResult
 from .scenario import Scenario
-from .trigger import TriggerThresholds, trigger_mask
+from .triggers import Trigger
+
+BACKENDS = ("numpy", "numba", "auto")
 
 
-def _horner(c: list[float], t: float) -> float:
-    """polyval's Horner scheme for one axis: ascending coefficients ``c``."""
-    c0 = c[-1] + t * 0.0
-    for i in range(2, len(c) + 1):
-        c0 = c[-i] + c0 * t
-    return c0
+def resolve_backend(backend: str) -> str:
+    """``"numpy"`` or ``"numba"`` for a requested backend (``"auto"``: numba if it is
+    installed)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "auto":
+        return "numba" if _jit.HAVE_NUMBA else "numpy"
+    if backend == "numba" and not _jit.HAVE_NUMBA:
+        raise ImportError("backend 'numba' needs the numba package (pip install numba)")
+    return backend
 
 
-class Leader:
-    """The virtual leader's trajectory: piecewise polynomials in absolute time.
-
-    Parameters
-    ----------
-    starts : ndarray, shape (n_seg,)
-        Segment start times [s]; segment k holds on ``[starts[k], starts[k+1])``.
-    coeffs : ndarray, shape (n_seg, 2, degree + 1)
-        Ascending polynomial coefficients of (x, y) per segment.
-    """
-
-    def __init__(self, starts: np.ndarray, coeffs: np.ndarray):
-        self.starts = np.asarray(starts, dtype=float)
-        self.coeffs = np.asarray(coeffs, dtype=float)
-        deg = self.coeffs.shape[-1] - 1
-        powers = np.arange(1, deg + 1, dtype=float)
-        self.dcoeffs = self.coeffs[..., 1:] * powers if deg else np.zeros_like(self.coeffs)
-        self._starts = self.starts.tolist()
-        self._c = self.coeffs.tolist()
-        self._dc = (self.dcoeffs.tolist() if self.dcoeffs.shape[-1]
-                    else [None] * len(self._starts))
-
-    @classmethod
-    def from_scenario(cls, sc: Scenario) -> "Leader":
-        deg = max(max(len(s.x_m), len(s.y_m)) for s in sc.leader)
-        coeffs = np.zeros((len(sc.leader), 2, deg))
-        for k, seg in enumerate(sc.leader):
-            coeffs[k, 0, : len(seg.x_m)] = seg.x_m
-            coeffs[k, 1, : len(seg.y_m)] = seg.y_m
-        return cls(np.array([s.t_start_s for s in sc.leader]), coeffs)
-
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Position [m] and velocity [m/s] of the leader at time t [s], shape (2,) each.
-
-        ``numpy.polynomial.polynomial.polyval`` (Horner from the highest coefficient,
-        ``c[-1] + t * 0`` first) on plain floats: the same operations, so the same bits,
-        without NumPy's per-call cost (the SUMO listener calls it every step)."""
-        k = max(bisect.bisect_right(self._starts, t) - 1, 0)
-        t = float(t)
-        return (np.array([_horner(c, t) for c in self._c[k]]),
-                np.array([_horner(c, t) for c in self._dc[k]]) if self._dc[k] is not None
-                else np.zeros(2))
-
-
-class Schedule:
-    """The formation-offset schedule: offsets in force from each time on."""
-
-    def __init__(self, times: np.ndarray, offsets: np.ndarray):
-        self.times = np.asarray(times, dtype=float)
-        self.offsets = np.asarray(offsets, dtype=float)  # (n_steps, n, 2) [m]
-        self._times = self.times.tolist()
-
-    @classmethod
-    def from_scenario(cls, sc: Scenario) -> "Schedule":
-        return cls(np.array([f.t_s for f in sc.formation]),
-                   np.array([f.offsets_m for f in sc.formation], dtype=float))
-
-    def at(self, t: float) -> np.ndarray:
-        k = max(bisect.bisect_right(self._times, t) - 1, 0)  # searchsorted(..., 'right')
-        return self.offsets[k]
-
-
-@dataclass
-class PlantState:
-    """Plant state: position [m] and velocity [m/s], shape (n, 2), paper frame."""
-
-    x: np.ndarray
-    v: np.ndarray
-
-
-def build_params(sc: Scenario) -> tuple[ctl.LawParams, TriggerThresholds, plt_.PlantParams]:
+def build_params(sc: Scenario) -> tuple[ctl.LawParams, Trigger, plt_.PlantParams]:
     """The law, trigger and plant constants of a (fleet-expanded) scenario."""
     c, tr, pl = sc.controller, sc.trigger, sc.plant
     values = {k: getattr(c, k) for k in ctl.PRESET_DEFAULTS[c.preset] if k != "rho_bar"}
     values["rho_bar"] = tr.rho_bar
     law = ctl.make_params(values, preset=c.preset, rho=tr.rho, eps=(tr.eps1, tr.eps2),
                           q_star=pl.saturation_mps2)
-    thr = TriggerThresholds(tr.rule, tr.rho, tr.phi, tr.threshold)
+    trig = Trigger.from_config(tr)
     mass = np.array([v.mass_kg for v in sc.vehicles])
     k_drag = 0.5 * pl.air_density_kgpm3 * pl.frontal_area_m2 * pl.drag_coefficient / mass
     terms = pl.disturbance
@@ -124,7 +60,7 @@ def build_params(sc: Scenario) -> tuple[ctl.LawParams, TriggerThresholds, plt_.P
                              for t in terms], dtype=float),
         dist_axis=np.array([0 if t.axis == "x" else 1 for t in terms], dtype=int),
     )
-    return law, thr, plant
+    return law, trig, plant
 
 
 @dataclass
@@ -140,14 +76,14 @@ class StepOutput:
 
 def control_step(first: bool, t: float, dt: float, ps: PlantState, st: ctl.ControllerState,
                  delay: plt_.DelayLine, x_r: np.ndarray, v_r: np.ndarray, law: ctl.LawParams,
-                 thr: TriggerThresholds, plant: plt_.PlantParams) -> StepOutput:
+                 trig: Trigger, plant: plt_.PlantParams) -> StepOutput:
     """Advance plant and controller by one control step, in place.
 
     Order: the law at the step start, the trigger, the delay line, then forward Euler for
     the controller and the exact zero-order-hold update for the plant.
     """
     out = ctl.evaluate(ps.x, ps.v, x_r, v_r, st, law)
-    mask = trigger_mask(out.w, st.u, first, thr)
+    mask = trig.mask(out.w, st.u, first)
     np.copyto(st.u, out.w, where=mask)
     applied = plt_.saturate(delay.push(st.u), plant.q_star)
     sat_u = plt_.saturate(st.u, plant.q_star)
@@ -193,7 +129,7 @@ class Simulation:
         self.n = n = len(self.ids)
         self.dt = sc.dt_s
         self.n_steps = sc.n_steps
-        self.law, self.thr, self.plant = build_params(sc)
+        self.law, self.trigger, self.plant = build_params(sc)
         self.leader = Leader.from_scenario(sc)
         # Positions are integrated relative to each vehicle's first formation slot: the
         # loop then computes the same numbers wherever on the road a formation is, and
@@ -211,17 +147,21 @@ class Simulation:
         x_r, v_r = self.reference(0.0)
         self.ctrl = ctl.init_state(self.ps.x, self.ps.v, x_r, v_r, len(self.law.centres), self.law)
         self.delay = plt_.DelayLine(self.plant.delay_steps, (n, 2))
+        self.fleet = FleetState(self.ps, self.ctrl, self.delay)
         self.k = 0
         self.status = "ready"
         if stream_to is None:
             self.result = RunResult.allocate(sc, self.ids)
-        else:  # recorder.py: streamed to disk, bounded memory
-            from .recorder import StreamedResult
-
-            self.result = StreamedResult.open(sc, self.ids, stream_to)
+        else:  # streamed to disk, bounded memory
+            self.result = RunResult.open(sc, self.ids, stream_to)
         # backend of advance() (sumo_formation/kernel.py)
-        self.backend = kernel.resolve_backend(backend)
-        self._kernel = kernel.Kernel(self) if self.backend == "numba" else None
+        self.backend = resolve_backend(backend)
+        if self.backend == "numba":
+            from . import kernel  # imports numba: only where the kernel runs
+
+            self._kernel = kernel.Kernel(self)
+        else:
+            self._kernel = None
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference positions relative to ``origin`` [m] and velocities [m/s], (n, 2)."""
@@ -240,7 +180,7 @@ class Simulation:
             x0, v0 = self.ps.x + self.origin, self.ps.v.copy()
             err = self.ps.x - x_r
         out = control_step(self.k == 0, t, self.dt, self.ps, self.ctrl, self.delay, x_r, v_r,
-                           self.law, self.thr, self.plant)
+                           self.law, self.trigger, self.plant)
         rec.observe_step(self.k, out)
         if self.k % rec.every == 0:
             rec.record(self.k // rec.every, t, x0, v0, x_r + self.origin, err, out.law.w,
@@ -278,15 +218,9 @@ class Simulation:
         under ``simulation.on_barrier = "stop"``; both raise :class:`RunFailed`."""
         sc = self.scenario
         if sc.on_nonfinite == "stop":
-            st = self.ctrl
-            arrays = (self.ps.x, self.ps.v, st.psi1, st.psi2, st.xs, st.vs, st.eta1,
-                      st.eta2, st.h_hat, st.u, st.w_hat)
             # one test over all of them (every SUMO step), the vehicles only when it fails
-            if not kernel.all_finite(*arrays):
-                bad = np.zeros(self.n, dtype=bool)
-                for arr in arrays:
-                    bad |= ~np.isfinite(arr.reshape(self.n, -1)).all(axis=1)
-                names = [self.ids[i] for i in np.flatnonzero(bad)[:5]]
+            if not self.fleet.all_finite():
+                names = [self.ids[i] for i in self.fleet.bad_vehicles()[:5]]
                 raise RunFailed(f"non-finite state of {', '.join(names)} at t = "
                                 f"{self.k * self.dt:.3f} s")
         if sc.on_barrier == "stop" and self.result.barrier_counts.any():

@@ -28,51 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kernel import njit
-
-
-@dataclass(frozen=True)
-class SupervisorConfig:
-    """Constants of the supervisor (scenario section ``[supervisor]``).
-
-    Parameters
-    ----------
-    enabled : bool
-    min_gap_m : float
-        Bumper gap always kept to a vehicle ahead or behind in the target corridor [m].
-    gap_time_s : float
-        Extra gap per m/s of closing speed [s].
-    accept_decel_mps2 : float
-        The closing vehicle must be able to match speeds braking at most this [m/s^2].
-    corridor_margin_m : float
-        Lateral margin added to the corridor of a lane change [m].
-    headway_s : float
-        Time headway of the speed governor's following rule [s].
-    standstill_m : float
-        Standstill gap of the following rule [m].
-    slow_rate_mps2 : float
-        How fast the governor may slow the formation's reference [m/s^2].
-    release_rate_mps2 : float
-        How fast it gives the slowdown back [m/s^2].
-    courtesy_after_s : float
-        After a vehicle has waited this long for a lane change, the vehicle behind it in
-        the target lane that refuses the gap is asked to let it in (it slows to the
-        formation's speed, as a cooperative driver would) [s]; inf: never ask.
-    courtesy_decel_mps2 : float
-        Only a vehicle that can fall in behind braking at most this is asked [m/s^2].
-    """
-
-    enabled: bool = True
-    min_gap_m: float = 4.0
-    gap_time_s: float = 1.0
-    accept_decel_mps2: float = 3.0
-    corridor_margin_m: float = 0.3
-    headway_s: float = 1.2
-    standstill_m: float = 3.0
-    slow_rate_mps2: float = 4.0
-    release_rate_mps2: float = 1.0
-    courtesy_after_s: float = 3.0
-    courtesy_decel_mps2: float = 3.0
+from ._jit import njit
+from .scenario import SupervisorConfig
 
 
 @dataclass

@@ -550,8 +550,7 @@ def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
     out["tracking_rms_m"] = math.nan
     out["trigger_savings_pct"] = math.nan
     if vr.run is not None and vr.run.n_recorded:
-        err = vr.run.err[:vr.run.n_recorded]
-        out["tracking_rms_m"] = float(np.sqrt(np.mean(np.sum(err ** 2, axis=-1))))
+        out["tracking_rms_m"] = vr.run.tracking_rms()  # every sample, streamed or not
         tt = vr.run.trigger_table()
         out["trigger_savings_pct"] = float(tt[tt.axis == "both"].rate_pct.mean())
 

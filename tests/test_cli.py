@@ -11,7 +11,7 @@ import pytest
 
 from conftest import PAPER
 from sumo_formation.cli import main
-from sumo_formation.results import TRIGGER_COLUMNS, VEHICLE_COLUMNS
+from sumo_formation.record import TRIGGER_COLUMNS, VEHICLE_COLUMNS
 
 
 def cli(*args):

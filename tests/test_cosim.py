@@ -16,7 +16,7 @@ import pytest
 from conftest import PAPER, ROOT
 from sumo_formation import load
 from sumo_formation.cosim import run_cosim, sumo_options, write_inputs
-from sumo_formation.recorder import FLUSH_ROWS
+from sumo_formation.record import FLUSH_ROWS
 from sumo_formation.road import RoadFrame
 from sumo_formation.simulation import Simulation
 from sumo_formation.sumo import detectors as det

@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 from conftest import PAPER, ROOT
-from sumo_formation import cli, load, results
+from sumo_formation import cli, load
+from sumo_formation.record import sinks
 from sumo_formation.cosim import run_cosim
 from sumo_formation.sumo import SumoStepError
 from sumo_formation.sumo import actuator as act
@@ -88,7 +89,7 @@ def test_interrupted_run_keeps_its_outputs(tmp_path, sig):
 
 
 def test_disk_full_leaves_no_half_file(tmp_path, monkeypatch, capsys):
-    original = results.atomic_write
+    original = sinks.atomic_write
 
     def full(path, write):
         if path.name == "vehicles.csv":
@@ -98,7 +99,7 @@ def test_disk_full_leaves_no_half_file(tmp_path, monkeypatch, capsys):
             raise OSError(errno.ENOSPC, "No space left on device")
         return original(path, write)
 
-    monkeypatch.setattr(results, "atomic_write", full)
+    monkeypatch.setattr(sinks, "atomic_write", full)
     out = tmp_path / "out"
     code = cli.main(["run", str(PAPER), "--out", str(out), "--quiet",
                      "--set", "simulation.duration_s=1.0"])

@@ -44,14 +44,14 @@ def assert_equal_runs(fast, ref, *, pos_tol=1e-6):
     ev_f, ev_r = fast.events(), ref.events()
     pd.testing.assert_frame_equal(ev_f[["time_s", "vehicle", "axis"]],
                                   ev_r[["time_s", "vehicle", "axis"]])
-    assert [o[1:] for o in fast._onsets] == [o[1:] for o in ref._onsets]
+    assert [o[1:] for o in fast.onsets] == [o[1:] for o in ref.onsets]
     if BITWISE:
         for name in FIELDS + ("times",):
             np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
         np.testing.assert_array_equal(fast.max_abs_a, ref.max_abs_a)
         np.testing.assert_array_equal(fast.max_abs_w, ref.max_abs_w)
         pd.testing.assert_frame_equal(ev_f, ev_r)
-        assert fast._onsets == ref._onsets
+        assert fast.onsets == ref.onsets
 
 
 @pytest.mark.slow
@@ -78,7 +78,7 @@ def test_kernel_literal_barrier_onsets():
     """The literal preset violates the barrier (|z2| >= sigma2) early on: counts and onsets."""
     fast, ref = pair("controller.preset=literal", "controller.sigma2=2.0",
                      "simulation.duration_s=3.0")
-    assert ref.barrier_counts.sum() > 0 and ref._onsets
+    assert ref.barrier_counts.sum() > 0 and ref.onsets
     assert_equal_runs(fast, ref)
 
 
@@ -229,11 +229,11 @@ def test_a_prefetched_block_is_dropped_when_the_state_was_replaced():
     assert sim.k == ref.k == 200
 
 
-# -- streamed recording (sumo_formation.recorder) -----------------------------------------
+# -- streamed recording (sumo_formation.record.sinks) -----------------------------------------
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_streamed_files_equal_the_in_memory_ones(tmp_path, monkeypatch, backend):
-    from sumo_formation import recorder
+    from sumo_formation.record import sinks as recorder
 
     monkeypatch.setattr(recorder, "FLUSH_ROWS", 37)  # many small chunks
     over = ["controller.preset=literal", "controller.sigma2=2.0", "simulation.duration_s=4.0",
@@ -242,7 +242,7 @@ def test_streamed_files_equal_the_in_memory_ones(tmp_path, monkeypatch, backend)
     ref = Simulation(sc, backend=backend).run()
     ref.write(tmp_path / "ref")
     streamed = Simulation(sc, backend=backend, stream_to=tmp_path / "s").run()
-    assert isinstance(streamed, recorder.StreamedResult)
+    assert streamed.streamed and not ref.streamed
     assert streamed.times.shape[0] < sc.n_steps // sc.record_every
     streamed.write()
     for name in ("vehicles.csv", "events.csv", "triggers.csv"):
@@ -257,7 +257,7 @@ def test_streamed_files_equal_the_in_memory_ones(tmp_path, monkeypatch, backend)
 
 
 def test_streamed_files_hold_complete_lines_while_running(tmp_path, monkeypatch):
-    from sumo_formation import recorder
+    from sumo_formation.record import sinks as recorder
 
     monkeypatch.setattr(recorder, "FLUSH_ROWS", 40)
     sc = scn.load(PAPER, ["simulation.duration_s=2.0"])
@@ -274,7 +274,7 @@ def test_streamed_memory_stays_flat(tmp_path, monkeypatch):
     """Peak traced memory of a streamed run does not grow with the simulated time."""
     import tracemalloc
 
-    from sumo_formation import recorder
+    from sumo_formation.record import sinks as recorder
 
     monkeypatch.setattr(recorder, "FLUSH_ROWS", 2000)
     peaks = {}

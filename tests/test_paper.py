@@ -10,7 +10,7 @@ import pytest
 
 from conftest import PAPER
 from sumo_formation.cli import main
-from sumo_formation.results import min_footprint_gap
+from sumo_formation.record import min_footprint_gap
 
 pytestmark = pytest.mark.slow
 

@@ -18,7 +18,7 @@ from PIL import Image  # noqa: E402  (pillow comes with matplotlib)
 
 from sumo_formation import plots  # noqa: E402
 from sumo_formation.cli import main  # noqa: E402
-from sumo_formation.results import min_footprint_gap  # noqa: E402
+from sumo_formation.record import min_footprint_gap  # noqa: E402
 
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper-standalone.toml"
 DURATION = 3.0
@@ -160,7 +160,7 @@ def test_distances_are_pairwise_and_the_gap_is_the_metric(data, csv):
             np.testing.assert_allclose(y, np.hypot(*(X[:, a] - X[:, b]).T), rtol=0, atol=1e-12)
             i, x, gap = lines.pop(f"{pair} footprint_gap_m")
             assert i == 1
-            # the gap at a sample is results.min_footprint_gap's over that one sample
+            # the gap at a sample is record.min_footprint_gap's over that one sample
             for k in (0, len(t) // 2, len(t) - 1):
                 assert gap[k] == pytest.approx(min_footprint_gap(X[k:k + 1, [a, b]], fp)[0],
                                                abs=1e-12)

@@ -8,7 +8,8 @@ import pytest
 from conftest import PAPER
 from sumo_formation import scenario as scn
 from sumo_formation.plant import saturate
-from sumo_formation.simulation import Leader, Simulation
+from sumo_formation.leader import Leader
+from sumo_formation.simulation import Simulation
 
 
 def run(*over):

@@ -32,7 +32,8 @@ from traci import constants as tc
 from traci.step import StepListener
 
 from ..road import RoadFrame
-from ..scenario import Scenario, load
+from ..scenario import Scenario
+from .checks import load
 from .. import controller as ctl
 from ..simulation import Simulation
 

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..kernel import njit
+from .._jit import njit
 from ..fileio import atomic_write
-from ..results import footprint_gap
+from ..record.metrics import footprint_gap
 
 SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
                    "headway_s", "ttc_s", "distance_m")
@@ -141,7 +141,7 @@ class SpacingRecorder:
         ints, floats = self._ints[:r], self._floats[:r]
         kind, dx, dy = ints[:, 1], floats[:, 3], floats[:, 4]
         gap = floats[:, 0].copy()
-        pairs = kind == 2  # formation pairs: the footprint gap of results.py
+        pairs = kind == 2  # formation pairs: the footprint gap of record/metrics.py
         gap[pairs] = footprint_gap(dx[pairs], dy[pairs], self.footprint)
         fr = pd.DataFrame({
             "time_s": np.repeat(np.array([t for _, t, _ in self._steps], dtype=float), sizes),

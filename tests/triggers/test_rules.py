@@ -8,15 +8,19 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from sumo_formation.trigger import TriggerThresholds, trigger_mask
+from sumo_formation.triggers import RULES, Trigger
+
+
+def trigger_mask(w, u, first, trig):
+    return trig.mask(w, u, first)
 
 vals = hnp.arrays(np.float64, (6, 2), elements=st.floats(-30, 30))
-DYN = TriggerThresholds("dynamic", rho=0.01, phi=3.0)
+DYN = Trigger("dynamic", (0.01, 3.0))
 
 
 def test_first_step_always_triggers():
-    for rule in ("dynamic", "static", "continuous"):
-        thr = TriggerThresholds(rule)
+    for rule in RULES:
+        thr = Trigger(rule, (0.5, 3.0)[:len(__import__("sumo_formation.triggers", fromlist=["module"]).module(rule).PARAMS)])
         assert trigger_mask(np.zeros((3, 2)), np.zeros((3, 2)), True, thr).all()
 
 
@@ -37,15 +41,15 @@ def test_dynamic_threshold_boundary():
 
 @given(vals, vals, st.floats(0.1, 10))
 def test_static_rule(w, u, thr):
-    mask = trigger_mask(w, u, False, TriggerThresholds("static", threshold=thr))
+    mask = trigger_mask(w, u, False, Trigger("static", (thr,)))
     assert np.array_equal(mask, np.abs(w - u) >= thr)
 
 
 @given(vals, vals)
 def test_continuous_rule_always(w, u):
-    assert trigger_mask(w, u, False, TriggerThresholds("continuous")).all()
+    assert trigger_mask(w, u, False, Trigger("continuous")).all()
 
 
 def test_unknown_rule():
     with pytest.raises(ValueError, match="unknown trigger rule"):
-        trigger_mask(np.zeros((1, 2)), np.zeros((1, 2)), False, TriggerThresholds("sometimes"))
+        trigger_mask(np.zeros((1, 2)), np.zeros((1, 2)), False, Trigger("sometimes"))

@@ -1,0 +1,321 @@
+"""Where a run's samples and trigger events go: held in memory, or streamed to CSV.
+
+A *sample sink* holds rows of ``(sample, vehicle, axis)`` arrays (times, x, v, ref, err,
+w, u, a) and feeds every chunk it completes to the run's
+:class:`~sumo_formation.record.metrics.RunningMetrics`; an *event sink* keeps the
+triggers and feeds them likewise. Both kinds write the same bytes:
+:class:`StreamedSamples` formats rows as pandas' ``to_csv`` formats the frame of
+:class:`MemorySamples` (the shortest repr, NaN as an empty field).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..fileio import atomic_write
+from .metrics import AXES
+
+VEHICLE_COLUMNS = ("time_s", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x_m", "ref_y_m",
+                   "err_x_m", "err_y_m", "w_x_mps2", "w_y_mps2", "u_x_mps2", "u_y_mps2",
+                   "a_x_mps2", "a_y_mps2")
+EVENT_COLUMNS = ("time_s", "vehicle", "axis", "value")
+#: Rows of vehicles.csv a streamed record holds before it writes them [rows].
+FLUSH_ROWS = 50_000
+_NAMES = ("x", "v", "ref", "err", "w", "u", "a")
+
+
+def _num(v: float) -> str:
+    """A float as pandas' to_csv writes it: the shortest repr, NaN as an empty field."""
+    return "" if v != v else repr(v)
+
+
+def _field(text: str) -> str:
+    """A string field as the csv module quotes it (minimal quoting)."""
+    if any(c in text for c in ',"\r\n'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+class _Rows:
+    """Arrays of ``rows`` samples: ``times`` (rows,) and x ... a (rows, n, 2)."""
+
+    def _allocate(self, rows: int, n: int) -> None:
+        self.times = np.full(rows, np.nan)
+        for name in _NAMES:
+            setattr(self, name, np.full((rows, n, 2), np.nan))
+
+    def _views(self, start: int, count: int) -> tuple[np.ndarray, ...]:
+        sl = slice(start, start + count)
+        return (self.times[sl],) + tuple(getattr(self, name)[sl] for name in _NAMES)
+
+
+class MemorySamples(_Rows):
+    """Every sample of the run, preallocated: ``times`` and x ... a hold the whole run."""
+
+    streamed = False
+
+    def __init__(self, n_rec: int, ids: tuple[str, ...], metrics):
+        self.ids, self.metrics = ids, metrics
+        self._allocate(n_rec, len(ids))
+        self.n_recorded = 0
+        self._folded = 0
+
+    def record(self, idx: int, t: float, x, v, ref, err, w, u, a) -> None:
+        self.times[idx] = t
+        self.x[idx], self.v[idx], self.ref[idx], self.err[idx] = x, v, ref, err
+        self.w[idx], self.u[idx], self.a[idx] = w, u, a
+        self.n_recorded = idx + 1
+
+    def buffers(self, first: int, n_rec: int) -> tuple[np.ndarray, ...]:
+        return self._views(first, n_rec)
+
+    def commit(self, first: int, n_rec: int) -> None:
+        self.n_recorded = first + n_rec
+
+    def flush(self) -> None:
+        """Fold the samples not yet folded into the metrics (all at once)."""
+        m = self.n_recorded
+        if m > self._folded:
+            sl = slice(self._folded, m)
+            self.metrics.fold_samples(self._folded, np.round(self.times[sl], 9), self.x[sl],
+                                      self.err[sl])
+            self._folded = m
+
+    def frame(self) -> pd.DataFrame:
+        """The recorded samples as a long table, one row per sample and vehicle."""
+        m = self.n_recorded
+        n = len(self.ids)
+        cols = {
+            "time_s": np.repeat(np.round(self.times[:m], 9), n),
+            "vehicle": np.tile(np.asarray(self.ids, dtype=object), m),
+        }
+        for name, arr in (("x_m", self.x), ("vx_mps", self.v), ("ref_x_m", self.ref),
+                          ("err_x_m", self.err), ("w_x_mps2", self.w), ("u_x_mps2", self.u),
+                          ("a_x_mps2", self.a)):
+            for j, ax in enumerate(AXES):
+                cols[name.replace("x", ax, 1) if ax == "y" else name] = arr[:m, :, j].reshape(-1)
+        return pd.DataFrame(cols, columns=VEHICLE_COLUMNS)
+
+    def chunks(self, rows: int = 200_000):
+        """(times [s], x [m] (k, n, 2)) of the recorded samples, in order."""
+        m = self.n_recorded
+        yield np.round(self.times[:m], 9), self.x[:m]
+
+    def close(self) -> None:
+        self.flush()
+
+    def write(self, out: Path) -> None:
+        atomic_write(out / "vehicles.csv", lambda f: self.frame().to_csv(f, index=False))
+
+
+class StreamedSamples(_Rows):
+    """Samples written to ``vehicles.csv`` as they come: ``times`` and x ... a hold the
+    rows not yet written, ``base`` the sample index of their first row.
+
+    While the run goes the file is ``.vehicles.csv.part`` in the output folder and holds
+    complete lines only; :meth:`write` renames it into place.
+    """
+
+    streamed = True
+
+    def __init__(self, ids: tuple[str, ...], metrics, out_dir: Path, flush_rows: int | None):
+        self.ids, self.metrics = ids, metrics
+        n = len(ids)
+        self.rows = max((FLUSH_ROWS if flush_rows is None else flush_rows) // max(n, 1), 1)
+        self._allocate(self.rows, n)
+        self.n_recorded = 0
+        self.base = 0
+        self.rows_written = 0
+        self._id_fields = [_field(v) for v in ids]
+        self.path = out_dir / ".vehicles.csv.part"
+        self._file = open(self.path, "w", encoding="utf-8", newline="")
+        self._file.write(",".join(VEHICLE_COLUMNS) + "\n")
+        self._file.flush()
+        self.closed = False
+
+    def record(self, idx: int, t: float, x, v, ref, err, w, u, a) -> None:
+        if idx - self.base >= self.times.shape[0]:
+            self.flush()
+        r = idx - self.base
+        self.times[r] = t
+        self.x[r], self.v[r], self.ref[r], self.err[r] = x, v, ref, err
+        self.w[r], self.u[r], self.a[r] = w, u, a
+        self.n_recorded = idx + 1
+
+    def buffers(self, first: int, n_rec: int) -> tuple[np.ndarray, ...]:
+        if first - self.base + n_rec > self.times.shape[0]:
+            self.flush()
+        if first != self.n_recorded:  # pragma: no cover
+            raise ValueError("samples must be recorded in order")
+        if n_rec > self.times.shape[0]:  # a long kernel block: grow to it (bounded)
+            self._allocate(n_rec, len(self.ids))
+        return self._views(first - self.base, n_rec)
+
+    def commit(self, first: int, n_rec: int) -> None:
+        self.n_recorded = first + n_rec
+        if self.n_recorded - self.base >= self.rows:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered samples (complete lines), fold them into the metrics."""
+        m = self.n_recorded - self.base
+        if m <= 0:
+            return
+        times = np.round(self.times[:m], 9)
+        x, v, ref, err = self.x[:m], self.v[:m], self.ref[:m], self.err[:m]
+        w, u, a = self.w[:m], self.u[:m], self.a[:m]
+        self.metrics.fold_samples(self.base, times, x, err)
+        cols = np.stack([x[..., 0], x[..., 1], v[..., 0], v[..., 1], ref[..., 0], ref[..., 1],
+                         err[..., 0], err[..., 1], w[..., 0], w[..., 1], u[..., 0], u[..., 1],
+                         a[..., 0], a[..., 1]], axis=-1).tolist()  # (m, n, 14)
+        ids = self._id_fields
+        fmt = "%s,%s," + ",".join(["%r"] * 14) + "\n"
+        lines = []
+        for tt, rows in zip(times.tolist(), cols):
+            ts = _num(tt)
+            lines.extend([fmt % (ts, vid, *row) for vid, row in zip(ids, rows)])
+        text = "".join(lines)
+        if "nan" in text:  # NaN is an empty field, as pandas writes it
+            text = "".join(ts_ + "," + vid + "," + ",".join(map(_num, row)) + "\n"
+                           for ts_, rows in zip(map(_num, times.tolist()), cols)
+                           for vid, row in zip(ids, rows))
+        self._file.write(text)
+        self._file.flush()
+        self.rows_written += m * len(ids)
+        self.base = self.n_recorded
+
+    def frame(self) -> pd.DataFrame:
+        """vehicles.csv read back (everything recorded so far)."""
+        if not self.closed:
+            self.flush()
+        return pd.read_csv(self.path)
+
+    def chunks(self, rows: int = 200_000):
+        """(times [s], x [m] (k, n, 2)) read back from the file ``rows`` lines at a time."""
+        n = len(self.ids)
+        if not self.closed:
+            self.flush()
+        step = max(rows // n, 1) * n
+        for chunk in pd.read_csv(self.path, usecols=["time_s", "x_m", "y_m"], chunksize=step):
+            k = len(chunk) // n
+            times = chunk.time_s.to_numpy()[::n][:k]
+            yield np.round(times, 9), chunk[["x_m", "y_m"]].to_numpy()[:k * n].reshape(k, n, 2)
+
+    def close(self) -> None:
+        if not self.closed:
+            self.flush()
+            self._file.close()
+            self.closed = True
+
+    def write(self, out: Path) -> None:
+        self.close()
+        if self.path != out / "vehicles.csv":
+            os.replace(self.path, out / "vehicles.csv")
+            self.path = out / "vehicles.csv"
+
+
+class MemoryEvents:
+    """Every trigger of the run, in memory: (step, vehicle, axis, value) chunks."""
+
+    streamed = False
+
+    def __init__(self, ids: tuple[str, ...], dt: float, metrics):
+        self.ids, self.dt, self.metrics = ids, dt, metrics
+        self._chunks: list = []
+        self._folded = 0
+        self.count = 0
+
+    def add(self, k, i, j, values) -> None:
+        self._chunks.append((np.asarray(k, dtype=np.int64), i, j, values))
+        self.count += len(k)
+
+    def flush(self) -> None:
+        """Fold the events not yet folded into the metrics."""
+        if self._folded < len(self._chunks):
+            new = self._chunks[self._folded:]
+            k, i, j = (np.concatenate(c) for c in list(zip(*new))[:3])
+            self.metrics.fold_events(k, i, j)
+            self._folded = len(self._chunks)
+
+    def frame(self) -> pd.DataFrame:
+        """Every trigger: time_s, vehicle, axis, value (the new held command [m/s^2])."""
+        if self._chunks:
+            k, i, j, val = (np.concatenate(c) for c in zip(*self._chunks))
+        else:
+            k = i = j = np.zeros(0, dtype=np.int64)
+            val = np.zeros(0)
+        return pd.DataFrame({
+            "time_s": np.round(k * self.dt, 9),
+            "vehicle": np.asarray(self.ids, dtype=object)[i] if i.size else np.zeros(0, dtype=object),
+            "axis": np.asarray(AXES, dtype=object)[j] if j.size else np.zeros(0, dtype=object),
+            "value": val,
+        })
+
+    def close(self) -> None:
+        self.flush()
+
+    def write(self, out: Path) -> None:
+        atomic_write(out / "events.csv", lambda f: self.frame().to_csv(f, index=False))
+
+
+class StreamedEvents:
+    """Triggers written to ``events.csv`` as they come (``.events.csv.part`` until
+    :meth:`write`), folded into the metrics at once."""
+
+    streamed = True
+
+    def __init__(self, ids: tuple[str, ...], dt: float, metrics, out_dir: Path):
+        self.ids, self.dt, self.metrics = ids, dt, metrics
+        self._id_fields = [_field(v) for v in ids]
+        self._id_axis_fields = [f"{v},{a}" for v in self._id_fields for a in AXES]
+        self.path = out_dir / ".events.csv.part"
+        self._file = open(self.path, "w", encoding="utf-8", newline="")
+        self._file.write(",".join(EVENT_COLUMNS) + "\n")
+        self._file.flush()
+        self.count = 0
+        self.closed = False
+
+    def add(self, k, i, j, values) -> None:
+        if not len(k):
+            return
+        k = np.asarray(k, dtype=np.int64)
+        ids, ax = self._id_fields, AXES
+        # a step's time is formatted once for all its triggers (1000 vehicles: ~10 a step)
+        steps, at = np.unique(k, return_inverse=True)
+        times = [repr(tt) + "," for tt in np.round(steps * self.dt, 9).tolist()]
+        id_axis = self._id_axis_fields
+        g = (np.asarray(i, dtype=np.int64) * 2 + np.asarray(j, dtype=np.int64)).tolist()
+        text = "".join([f"{times[a]}{id_axis[b]},{val!r}\n" for a, b, val in
+                        zip(at.tolist(), g, np.asarray(values).tolist())])
+        if "nan" in text:  # NaN is an empty field, as pandas writes it
+            t = np.round(k * self.dt, 9).tolist()
+            text = "".join(f"{_num(tt)},{ids[a]},{ax[b]},{_num(val)}\n" for tt, a, b, val in
+                           zip(t, i.tolist(), j.tolist(), np.asarray(values).tolist()))
+        self._file.write(text)
+        self.count += len(k)
+        self.metrics.fold_events(k, i, j)
+
+    def flush(self) -> None:
+        if not self.closed:
+            self._file.flush()
+
+    def frame(self) -> pd.DataFrame:
+        """events.csv read back."""
+        self.flush()
+        return pd.read_csv(self.path)
+
+    def close(self) -> None:
+        if not self.closed:
+            self._file.close()
+            self.closed = True
+
+    def write(self, out: Path) -> None:
+        self.close()
+        if self.path != out / "events.csv":
+            os.replace(self.path, out / "events.csv")
+            self.path = out / "events.csv"

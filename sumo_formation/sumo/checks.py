@@ -1,0 +1,49 @@
+"""Checks of a scenario against its SUMO network, before SUMO starts.
+
+:func:`load` is :func:`sumo_formation.scenario.load` with these checks: what the CLI,
+:func:`~sumo_formation.sumo.listener.attach` and the studies load a scenario with.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import ScenarioError
+from ..road import RoadFrame
+from ..scenario import Scenario
+from ..scenario import load as _load_file
+
+
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Load, override and validate a scenario file, its ``[road]`` checked against its
+    network (:func:`check_network`); errors as :func:`sumo_formation.scenario.load`."""
+    return _load_file(path, overrides, checks=(check_network,))
+
+
+def check_network(sc: Scenario) -> None:
+    """What can only be checked against the network: the route's edges, the reference
+    lane, the start and the stations on the route, one demand per lane."""
+    if sc.road is None:
+        return
+    file, road, traffic, detectors = sc.source, sc.road, sc.traffic, sc.detectors
+
+    try:
+        frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, 0.0)
+    except ValueError as exc:
+        text = " ".join(str(exc).split())
+        key = "road.reference_lane" if "lane" in text and "edge" not in text else "road.route"
+        raise ScenarioError(file, key, text) from None
+    except Exception as exc:  # an unreadable network
+        raise ScenarioError(file, "road.network", f"cannot be read as a SUMO network: "
+                            f"{' '.join(str(exc).split())}") from None
+    length = frame.length_m
+    if road.start_m >= length:
+        raise ScenarioError(file, "road.start_m", f"must lie on the route (0 .. {length:.0f} m), "
+                            f"got {road.start_m}")
+    for x in detectors.stations_m:
+        if x > length:
+            raise ScenarioError(file, "detectors.stations_m", f"every station must lie on the "
+                                f"route (0 .. {length:.0f} m), got {x}")
+    if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
+        raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
+                            f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")

@@ -1,0 +1,172 @@
+"""The house's layers: every import of the package (top-level, function-level and
+type-checking ones) points down the layer order of docs/architecture.md, and no import
+cycle closes. A checker of its own test below proves it can fail."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "sumo_formation"
+
+#: The layer order, bottom first (docs/architecture.md). A module may import its own
+#: layer and those below; the package's face (__init__) and __main__ stand outside.
+LAYERS = (
+    ("base", ("errors", "_jit", "fileio")),
+    ("trigger rules", ("triggers",)),
+    ("scenario", ("scenario",)),
+    ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor")),
+    ("kernel", ("kernel",)),
+    ("record", ("record",)),
+    ("simulation", ("simulation",)),
+    ("sumo", ("sumo",)),
+    ("study and plots", ("study", "plots")),
+    ("cli", ("cli",)),
+)
+FACE = ("__init__", "__main__")
+
+
+def module_name(path: Path, root: Path, package: str) -> str:
+    rel = path.relative_to(root).with_suffix("")
+    parts = [package, *rel.parts]
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def imports_of(path: Path, name: str, modules: set[str]) -> list[tuple[str, int]]:
+    """Every module of the package that ``path`` (module ``name``) imports, anywhere in
+    the file, with the line."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    is_pkg = path.name == "__init__.py"
+    here = name.split(".") if is_pkg else name.split(".")[:-1]
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                out.append((alias.name, node.lineno))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here[: len(here) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.append((mod, node.lineno))
+            for alias in node.names:  # `from . import kernel`: the submodule
+                sub = f"{mod}.{alias.name}"
+                if sub in modules:
+                    out.append((sub, node.lineno))
+    root = name.split(".")[0]
+    return [(m, ln) for m, ln in out if m == root or m.startswith(root + ".")]
+
+
+def layer_of(name: str, package: str) -> int | None:
+    parts = name.split(".")
+    if len(parts) == 1 or parts[1] in FACE:
+        return None
+    for i, (_, rooms) in enumerate(LAYERS):
+        if parts[1] in rooms:
+            return i
+    raise AssertionError(f"{name} is in no layer of LAYERS (tests/test_architecture.py)")
+
+
+def check(root: Path, package: str) -> list[str]:
+    """The problems: imports against the layer order, imports of the face from inside,
+    import cycles."""
+    files = {module_name(p, root, package): p for p in root.rglob("*.py")}
+    modules = set(files)
+    graph: dict[str, set[str]] = {}
+    problems = []
+    for name, path in sorted(files.items()):
+        mine = layer_of(name, package)
+        graph[name] = set()
+        for target, line in imports_of(path, name, modules):
+            if target not in modules:
+                continue
+            if target != name:
+                graph[name].add(target)
+            theirs = layer_of(target, package)
+            if mine is None:
+                continue
+            if theirs is None:
+                if target == package and name.split(".")[1] not in FACE:
+                    problems.append(f"{path.name}:{line}: {name} imports the package's face")
+                continue
+            if theirs > mine:
+                problems.append(f"{path.relative_to(root.parent)}:{line}: {name} "
+                                f"({LAYERS[mine][0]}) imports {target} ({LAYERS[theirs][0]})")
+    # cycles: Tarjan's strongly connected components
+    index, low, stack, on, sccs = {}, {}, [], set(), []
+
+    def visit(v, counter=[0]):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                sccs.append(sorted(comp))
+
+    sys.setrecursionlimit(10000)
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    problems += [f"import cycle: {' <-> '.join(c)}" for c in sccs]
+    return problems
+
+
+def test_the_package_follows_its_layers():
+    assert check(PACKAGE, "sumo_formation") == []
+
+
+def test_the_checker_catches_an_upward_import_and_a_cycle(tmp_path):
+    pkg = tmp_path / "sumo_formation"
+    (pkg / "sumo").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sumo" / "__init__.py").write_text("")
+    (pkg / "controller.py").write_text("def f():\n    from .sumo import session\n")
+    (pkg / "sumo" / "session.py").write_text("from .. import controller\n")
+    (pkg / "scenario.py").write_text("from .cli import main\n")
+    (pkg / "cli.py").write_text("from . import scenario\n")
+    problems = check(pkg, "sumo_formation")
+    text = "\n".join(problems)
+    assert "controller (core blocks) imports sumo_formation.sumo.session (sumo)" in text
+    assert "scenario (scenario) imports sumo_formation.cli (cli)" in text
+    assert "import cycle: sumo_formation.controller <-> sumo_formation.sumo.session" in text
+    assert "import cycle: sumo_formation.cli <-> sumo_formation.scenario" in text
+
+
+def test_loading_a_scenario_imports_no_numba():
+    code = ("import sys; from sumo_formation import load; "
+            "load('scenarios/paper.toml'); load('scenarios/paper-standalone.toml'); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('numba', 'llvmlite', 'matplotlib', 'libsumo', 'traci', 'dask')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout.strip()
+    assert out == "[]"
+
+
+@pytest.mark.parametrize("name", ["load", "Scenario", "Simulation", "RunResult", "attach"])
+def test_the_public_face(name):
+    import sumo_formation
+
+    assert name in sumo_formation.__all__
+    assert getattr(sumo_formation, name) is not None
