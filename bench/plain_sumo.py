@@ -1,7 +1,7 @@
 """The co-simulation's comparison run: the same SUMO run without the controller.
 
 Same network, background demand, seed, step length, detectors, devices and outputs as
-``sumo_formation.cosim.run_cosim`` (its ``write_inputs`` and ``sumo_options``), the same
+``sumo_formation.sumo.cosim.run_cosim`` (its ``write_inputs`` and ``sumo_options``), the same
 warm-up, the same background vehicles cleared where the formation enters; then the four
 formation vehicles are inserted at the same time, place and speed as ordinary SUMO
 vehicles of the formation vType (driven by SUMO's Krauss model, no moveToXY), and SUMO
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sumo_formation import cosim
+from sumo_formation.sumo import cosim
 from sumo_formation.scenario import Scenario
 from sumo_formation.sumo import detectors as det
 from sumo_formation.sumo.listener import FormationListener

@@ -12,7 +12,7 @@
    compile time reported apart (a fresh compile, and the first call of this process,
    which loads numba's cache).
 2. Co-simulation overhead: scenarios/paper.toml (background traffic) through
-   ``cosim.run_cosim`` against the same SUMO run with the four formation vehicles as
+   ``sumo.cosim.run_cosim`` against the same SUMO run with the four formation vehicles as
    ordinary SUMO vehicles (bench/plain_sumo.py): same network, demand, seed, step length,
    devices and outputs, the same post-processing. Runs alternate; the best of each is
    compared.
@@ -47,7 +47,7 @@ from numpy_loop import run_numpy_loop  # noqa: E402
 from plain_sumo import run_plain_sumo  # noqa: E402
 
 from sumo_formation import kernel, load  # noqa: E402
-from sumo_formation.cosim import run_cosim  # noqa: E402
+from sumo_formation.sumo.cosim import run_cosim  # noqa: E402
 from sumo_formation.simulation import Simulation  # noqa: E402
 
 STANDALONE = ROOT / "scenarios" / "paper-standalone.toml"

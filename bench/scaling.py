@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from longroad import build_long_road  # noqa: E402
 
 from sumo_formation import load  # noqa: E402
-from sumo_formation.cosim import sumo_options, write_inputs  # noqa: E402
+from sumo_formation.sumo.cosim import sumo_options, write_inputs  # noqa: E402
 from sumo_formation.sumo.listener import FormationListener  # noqa: E402
 from sumo_formation.sumo.session import SumoSession, _stderr_to_file  # noqa: E402
 

@@ -114,7 +114,7 @@ def _arc_points(x0: float, y0: float, h0: float, radius: float, length: float,
     the last (half-length) segments are tangent at the arc's end points, so the edge
     joins the neighbouring edges without a kink and netconvert builds zero-size
     junctions.  The curvature of the polygon in the discrete Frenet sense used by
-    :class:`sumo_formation.road.RoadFrame` is exactly ``1/radius``.
+    :class:`sumo_formation.sumo.road.RoadFrame` is exactly ``1/radius``.
 
     Parameters
     ----------

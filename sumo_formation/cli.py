@@ -191,7 +191,7 @@ def _cmd_run(args) -> int:
     bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
     try:
         if sc.cosim:
-            from .cosim import run_cosim
+            from .sumo.cosim import run_cosim
 
             cosim = run_cosim(sc, out, gui=args.gui, progress=bar)
             result = cosim.run

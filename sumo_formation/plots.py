@@ -953,9 +953,9 @@ def _network_file(road: dict) -> Path:
 
 
 def road_frame(summary: dict):
-    """The run's :class:`~sumo_formation.road.RoadFrame` (SUMO x, y -> paper x, y), from
+    """The run's :class:`~sumo_formation.sumo.road.RoadFrame` (SUMO x, y -> paper x, y), from
     ``summary.json`` ``scenario.road``."""
-    from .road import RoadFrame
+    from .sumo.road import RoadFrame
 
     road = summary["scenario"]["road"]
     return RoadFrame.from_net(_network_file(road), road["route"], road["reference_lane"],

@@ -848,7 +848,7 @@ def _check_on_network(file: str, road: RoadConfig, traffic: TrafficConfig,
                       detectors: DetectorConfig) -> None:
     """What can only be checked against the network: the route's edges, the reference
     lane, the start and the stations on the route, one demand per lane."""
-    from .road import RoadFrame
+    from .sumo.road import RoadFrame
 
     try:
         frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, 0.0)

@@ -32,7 +32,7 @@ BEGIN, END = "<!-- supervisor:begin -->", "<!-- supervisor:end -->"
 def one_case(args: tuple) -> dict:
     """Run one case in this process and return its headline figures."""
     demand, seed, supervised, traffic = args
-    from .cosim import run_cosim
+    from .sumo.cosim import run_cosim
     from .scenario import load
 
     sets = [f"traffic.demand_vph={demand}", f"simulation.seed={seed}",

@@ -243,7 +243,7 @@ def run_variant(kind: str, sc: Scenario, out_dir: str | Path,
 
 
 def _run_formation(sc: Scenario, out: Path) -> VariantRun:
-    from .cosim import run_cosim
+    from .sumo.cosim import run_cosim
 
     res = run_cosim(sc, out)
     res.write(out)
@@ -255,7 +255,7 @@ def _run_formation(sc: Scenario, out: Path) -> VariantRun:
 
 def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantRun:
     """background / native: the formation's SUMO run with SUMO's own vehicles (or none)."""
-    from . import cosim
+    from .sumo import cosim
     from .sumo.listener import FormationListener
     from .sumo.session import SumoSession, _stderr_to_file
 
@@ -421,7 +421,7 @@ class _NativePlatoon:
 
 def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: float) -> None:
     """flow.csv, conflicts.csv, collisions.csv and traffic.csv, as run_cosim writes them."""
-    from . import cosim
+    from .sumo import cosim
     from .fileio import atomic_write
     from .sumo import detectors as det
     from .sumo.session import OUTPUT_FILES

@@ -15,9 +15,9 @@ import pytest
 
 from conftest import PAPER, ROOT
 from sumo_formation import load
-from sumo_formation.cosim import run_cosim, sumo_options, write_inputs
+from sumo_formation.sumo.cosim import run_cosim, sumo_options, write_inputs
 from sumo_formation.recorder import FLUSH_ROWS
-from sumo_formation.road import RoadFrame
+from sumo_formation.sumo.road import RoadFrame
 from sumo_formation.simulation import Simulation
 from sumo_formation.sumo import detectors as det
 from sumo_formation.sumo.listener import FormationListener, attach

@@ -15,7 +15,7 @@ import pytest
 
 from conftest import PAPER, ROOT
 from sumo_formation import cli, load, results
-from sumo_formation.cosim import run_cosim
+from sumo_formation.sumo.cosim import run_cosim
 from sumo_formation.sumo import SumoStepError
 from sumo_formation.sumo import actuator as act
 from sumo_formation.sumo import listener as lis

@@ -1,4 +1,4 @@
-"""sumo_formation.road: the road frame (s, d) on the committed networks."""
+"""sumo_formation.sumo.road: the road frame (s, d) on the committed networks."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 sumolib = pytest.importorskip("sumolib")
 
-from sumo_formation.road import (  # noqa: E402
+from sumo_formation.sumo.road import (  # noqa: E402
     RoadFrame,
     heading_to_sumo_angle_deg,
     sumo_angle_to_heading_rad,
@@ -105,7 +105,7 @@ def test_from_net_errors():
 
 
 def test_road_module_uses_no_sumo_runtime():
-    tree = ast.parse((ROOT / "sumo_formation" / "road.py").read_text(encoding="utf-8"))
+    tree = ast.parse((ROOT / "sumo_formation" / "sumo" / "road.py").read_text(encoding="utf-8"))
     imported = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):

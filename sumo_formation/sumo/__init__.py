@@ -2,6 +2,18 @@
 
 Modules
 -------
+cosim
+    :func:`~sumo_formation.sumo.cosim.run_cosim`, a SUMO run: inputs, warm-up, the
+    listener, SUMO's outputs as CSV.
+road
+    :class:`~sumo_formation.sumo.road.RoadFrame`, the road frame (s, d) <-> SUMO x, y and
+    heading, from the network through sumolib (no SUMO runtime).
+roadjit
+    The road frame's per-step maps compiled with numba (needs numba).
+listener
+    :class:`~sumo_formation.sumo.listener.FormationListener`, the StepListener plugin.
+spacing
+    ``spacing.csv`` rows, compiled.
 session
     :class:`~sumo_formation.sumo.session.SumoOptions` and the
     :class:`~sumo_formation.sumo.session.SumoSession` context manager (starts libsumo,
@@ -15,9 +27,11 @@ detectors
     E1 induction loops and edgeData as an additional file, and streaming parsers of
     SUMO's XML outputs into :class:`pandas.DataFrame`.
 
-Importing this package (or ``traffic`` / ``detectors``) does not import libsumo or
-traci; only :mod:`~sumo_formation.sumo.session` and
-:mod:`~sumo_formation.sumo.actuator` do, lazily, when a session is started.
+Importing this package (or ``traffic``, ``detectors``, ``road``, ``roadjit``,
+``cosim``) does not import libsumo or traci (``listener`` imports traci's plain-Python
+``traci.step`` and ``traci.constants``); only :mod:`~sumo_formation.sumo.session` and
+:mod:`~sumo_formation.sumo.actuator` start libsumo or traci, lazily, when a session is
+started.
 """
 
 from __future__ import annotations

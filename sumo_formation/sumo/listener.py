@@ -31,13 +31,13 @@ import pandas as pd
 from traci import constants as tc
 from traci.step import StepListener
 
-from ..road import RoadFrame
+from .road import RoadFrame
 from ..scenario import Scenario, load
 from .. import controller as ctl
 from ..simulation import Simulation
 
 try:  # compiled road maps for the per-step pose and observation (numba)
-    from .. import roadjit
+    from . import roadjit
 except ImportError:  # pragma: no cover - without numba
     roadjit = None
 

@@ -9,8 +9,8 @@ import pytest
 
 from sumo_formation.sumo.actuator import (FormationActuator, SIGNAL_BLINKER_LEFT,
                                           SIGNAL_BLINKER_RIGHT)
-from sumo_formation.road import heading_to_sumo_angle_deg as heading_to_sumo_angle
-from sumo_formation.road import sumo_angle_to_heading_rad as sumo_angle_to_heading
+from sumo_formation.sumo.road import heading_to_sumo_angle_deg as heading_to_sumo_angle
+from sumo_formation.sumo.road import sumo_angle_to_heading_rad as sumo_angle_to_heading
 from sumo_formation.sumo.detectors import read_collisions, read_fcd, read_ssm, read_tripinfo
 from sumo_formation.sumo.session import SumoOptions, SumoSession
 from sumo_formation.sumo.traffic import VehicleTypeSpec, write_routes

@@ -21,14 +21,14 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from .fileio import atomic_write
-from .results import RunResult
-from .scenario import Scenario
-from .sumo import detectors as det
-from .sumo import traffic as trf
-from .sumo import SumoError
-from .sumo.session import SumoOptions, SumoSession, _stderr_to_file
-from .sumo.spacing import SpacingRecorder
+from ..fileio import atomic_write
+from ..results import RunResult
+from ..scenario import Scenario
+from . import detectors as det
+from . import traffic as trf
+from . import SumoError
+from .session import SumoOptions, SumoSession, _stderr_to_file
+from .spacing import SpacingRecorder
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
 FLOW_COLUMNS = ("time_s", "sumo_time_s", "station", "station_m", "lane", "begin_s", "end_s",
@@ -110,7 +110,7 @@ class CoSimResult:
         lead = self.leader
         if lead is None or not len(lead):
             return []
-        from .simulation import Leader
+        from ..simulation import Leader
 
         leader = Leader.from_scenario(sc)
         lead_t, lead_lag = lead.time_s.to_numpy(), lead.lag_m.to_numpy()
@@ -251,10 +251,8 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     progress : callable, optional
         Called with the fraction done.
     """
-    from .sumo.listener import FormationListener
-
+    from .listener import FormationListener, check_on_road
     from .road import RoadFrame
-    from .sumo.listener import check_on_road
 
     start = time.perf_counter()
     road = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,

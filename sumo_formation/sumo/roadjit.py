@@ -17,11 +17,11 @@ import math
 
 import numpy as np
 
-from .kernel import HAVE_NUMBA, njit
+from ..kernel import HAVE_NUMBA, njit
 from .road import _U_TOL, RoadFrame
 
 if not HAVE_NUMBA:  # pragma: no cover - the listener then keeps RoadFrame's NumPy maps
-    raise ImportError("sumo_formation.roadjit needs numba")
+    raise ImportError("sumo_formation.sumo.roadjit needs numba")
 
 
 def pose(road: RoadFrame, x: np.ndarray, v: np.ndarray, min_speed: float):
