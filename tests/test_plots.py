@@ -93,7 +93,7 @@ def test_velocities_plot_the_csv_and_the_leader(data, csv):
     np.testing.assert_allclose(vx, 10.0 + 0.1 * t, rtol=0, atol=1e-12)  # d/dt (0.05 t^2 + 10 t + 35)
     assert np.all(left["leader vy_mps"][2] == 0.0)
     # the leader's polynomial segments: -2 t^2 + 92 t - 785 from 20 s, -0.05 t^2 + 6.2 t + 158.8 from 22 s
-    v = plots._leader_velocity(data.summary, np.array([19.9, 21.0, 30.0]))
+    v = plots.leader_velocity(data.summary, np.array([19.9, 21.0, 30.0]))
     np.testing.assert_allclose(v[:, 0], [11.99, 8.0, 3.2], atol=1e-12)
 
 
