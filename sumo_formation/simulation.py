@@ -108,7 +108,7 @@ class Simulation:
         numba when it imports. :meth:`step` is always the NumPy path.
     stream_to : path, optional
         Stream vehicles.csv and events.csv into this folder as they are recorded
-        (:class:`sumo_formation.recorder.StreamedResult`: memory does not grow with the
+        (:meth:`sumo_formation.record.RunResult.open`: memory does not grow with the
         simulated time); ``result.write()`` finishes the files there.
 
     Attributes

@@ -344,3 +344,24 @@ def test_a_block_prefetched_under_a_supervisor_holds_only_while_it_does_not_inte
     np.testing.assert_array_equal(a.ps.x, b.ps.x)
     np.testing.assert_array_equal(a.result.trigger_counts, b.result.trigger_counts)
     assert a.k == b.k == 200
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_streamed_tracking_rms_covers_every_sample(tmp_path, monkeypatch, backend):
+    """tracking_rms_m of a study case: every recorded sample, streamed or not (it was
+    taken from the streamed record's last buffer only: 3.74 m against 8.39 m in memory
+    on a 5 s run)."""
+    from sumo_formation.record import sinks
+
+    monkeypatch.setattr(sinks, "FLUSH_ROWS", 400)
+    sc = scn.load(PAPER, ["simulation.duration_s=5.0"])
+    ref = Simulation(sc, backend=backend).run()
+    streamed = Simulation(sc, backend=backend, stream_to=tmp_path).run()
+    streamed.write()
+    frame = pd.read_csv(tmp_path / "vehicles.csv")
+    want = float(np.sqrt(np.mean(frame.err_x_m ** 2 + frame.err_y_m ** 2)))
+    assert ref.tracking_rms() == pytest.approx(want, rel=1e-12)
+    assert streamed.tracking_rms() == pytest.approx(want, rel=1e-12)
+    # what the streamed record still holds in memory is one buffer, not the run
+    held = streamed.err[: streamed.n_recorded - streamed.samples.base]
+    assert held.shape[0] < len(frame) // len(streamed.ids)

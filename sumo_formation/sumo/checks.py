@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ScenarioError
-from ..road import RoadFrame
+from .road import RoadFrame
 from ..scenario import Scenario
 from ..scenario import load as _load_file
 
