@@ -21,7 +21,7 @@ from sumo_formation import cosim
 from sumo_formation.scenario import Scenario
 from sumo_formation.sumo import detectors as det
 from sumo_formation.sumo.listener import FormationListener
-from sumo_formation.sumo.session import SumoSession, _stderr_to_file
+from sumo_formation.sumo.session import SumoSession, stderr_to_file
 
 
 def add_plain_vehicles(twin: FormationListener) -> None:
@@ -55,7 +55,7 @@ def run_plain_sumo(sc: Scenario, out_dir: str | Path) -> dict[str, float]:
     options = cosim.sumo_options(sc)
     n_warm = int(round(sc.sumo.warmup_s / sc.sumo.step_length_s))
     n_run = int(round(sc.duration_s / sc.sumo.step_length_s)) + 1
-    with _stderr_to_file(sumo_dir / "console.log"), SumoSession(
+    with stderr_to_file(sumo_dir / "console.log"), SumoSession(
             sc.road.network, [routes], [adds], options, sumo_dir) as sess:
         for _ in range(n_warm):
             sess.step()

@@ -40,7 +40,7 @@ from longroad import build_long_road  # noqa: E402
 from sumo_formation import load  # noqa: E402
 from sumo_formation.cosim import sumo_options, write_inputs  # noqa: E402
 from sumo_formation.sumo.listener import FormationListener  # noqa: E402
-from sumo_formation.sumo.session import SumoSession, _stderr_to_file  # noqa: E402
+from sumo_formation.sumo.session import SumoSession, stderr_to_file  # noqa: E402
 
 SHIFT_M = 50.0
 LEADER_MPS = 10.0
@@ -94,7 +94,7 @@ def run_formations(copies: int, duration_s: float, work: str | Path, *, extra=()
     per_s = int(round(1.0 / sc.sumo.step_length_s))
     samples = []
     t_warm = time.perf_counter()
-    with _stderr_to_file(sumo_dir / "console.log"), SumoSession(
+    with stderr_to_file(sumo_dir / "console.log"), SumoSession(
             sc.road.network, [routes], [adds], options, sumo_dir) as sess:
         for _ in range(n_warm):
             sess.step()

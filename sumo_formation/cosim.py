@@ -27,7 +27,7 @@ from .scenario import Scenario
 from .sumo import detectors as det
 from .sumo import traffic as trf
 from .sumo import SumoError
-from .sumo.session import SumoOptions, SumoSession, _stderr_to_file
+from .sumo.session import SumoOptions, SumoSession, stderr_to_file as _stderr_to_file
 from .sumo.spacing import SpacingRecorder
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"

@@ -257,7 +257,7 @@ def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantR
     """background / native: the formation's SUMO run with SUMO's own vehicles (or none)."""
     from . import cosim
     from .sumo.listener import FormationListener
-    from .sumo.session import SumoSession, _stderr_to_file
+    from .sumo.session import SumoSession, stderr_to_file
 
     start = time.perf_counter()
     sumo_dir = out / "sumo"
@@ -271,7 +271,7 @@ def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantR
     n_warm = int(round(sc.sumo.warmup_s / step))
     n_run = int(round(sc.duration_s / step)) + 1
     notes: dict[str, Any] = {}
-    with _stderr_to_file(sumo_dir / "console.log"), SumoSession(
+    with stderr_to_file(sumo_dir / "console.log"), SumoSession(
             sc.road.network, route_files, [adds], options, sumo_dir) as sess:
         for _ in range(n_warm):
             sess.step()
@@ -319,7 +319,10 @@ class _NativePlatoon:
     """The formation's vehicles as SUMO vehicles, given the formation's references."""
 
     def __init__(self, sc: Scenario, conn: Any, twin: Any, cfg: NativeConfig):
+        from .sumo.actuator import NativeActuator
+
         self.conn, self.cfg, self.road, self.twin = conn, cfg, twin.road, twin
+        self.actuator = NativeActuator(conn)  # the only writes: through the actuator
         self.force = cfg.forced_insertion
         self.sim = twin.sim  # the scenario's leader, schedule and initial state
         self.ids = tuple(twin.ids)
@@ -340,7 +343,7 @@ class _NativePlatoon:
         return pos + offsets + self.sim.origin
 
     def insert(self) -> None:
-        conn, road = self.conn, self.road
+        act, road = self.actuator, self.road
         x = self.sim.ps.x + self.sim.origin
         v = self.sim.ps.v
         lanes = np.asarray(road.lane_index_at(x[:, 1]))
@@ -350,19 +353,15 @@ class _NativePlatoon:
             k = int(road.edge_index_at(x[i, 0]))
             edge = edges[k]
             route_id = f"native_from_{edge}"
-            if route_id not in conn.route.getIDList():
-                conn.route.add(route_id, list(edges[k:]))
+            act.add_route(route_id, edges[k:])
             pos = float(x[i, 0] - road.edge_start_s(edge))
-            conn.vehicle.add(vid, route_id, typeID=NATIVE_TYPE, depart="now",
-                             departLane=str(int(lanes[i])), departPos=repr(pos),
-                             departSpeed=repr(float(np.hypot(*v[i]))))
+            act.add(vid, route_id, NATIVE_TYPE, int(lanes[i]), pos, float(np.hypot(*v[i])))
             if self.force:
                 # where the formation enters: SUMO's insertion check would hold a vehicle
                 # back while a background vehicle behind is too close for its model, and
                 # vehicle.add takes no lateral position; one moveToXY (as the formation's
                 # insertion) places it exactly, from the next step on SUMO drives it
-                conn.vehicle.moveToXY(vid, "", -1, float(X[i]), float(Y[i]), float(ang[i]),
-                                      keepRoute=2)
+                act.place(vid, X[i], Y[i], ang[i])
 
     def command(self, t: float) -> None:
         """Before the SUMO step that shows paper time t: maxSpeed and lane requests."""
@@ -393,13 +392,14 @@ class _NativePlatoon:
             # a lower maxSpeed is obeyed at once: lower it at most at the comfortable
             # deceleration
             cap = max(cap, float(veh.getSpeed(vid)) - cfg.decel_mps2 * self.step_s)
-            veh.setMaxSpeed(vid, max(cap, self.min_speed_cap))
+            self.actuator.set_max_speed(vid, max(cap, self.min_speed_cap))
             if not cfg.lane_changes:
                 continue
             lane = int(self.road.lane_index_at(slots[i, 1]))
             if self.requested.get(vid) != phase:
                 self.requested[vid] = phase
-                veh.changeLane(vid, lane, max(end - t, self.step_s) + self.step_s)
+                self.actuator.change_lane(vid, lane,
+                                          max(end - t, self.step_s) + self.step_s)
                 self.lane_requests.append({"time_s": t, "vehicle": vid, "phase": phase,
                                            "lane": lane, "from_lane": int(veh.getLaneIndex(vid))})
             if (vid, phase) not in self.reached and int(veh.getLaneIndex(vid)) == lane:

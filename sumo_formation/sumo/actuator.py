@@ -319,3 +319,48 @@ class FormationActuator:
             self._call(conn.vehicletype.setColor, self.type_id, color)
         if self.route_id not in conn.route.getIDList():
             self._call(conn.route.add, self.route_id, list(route_edges))
+
+
+class NativeActuator:
+    """Insert and command SUMO's own vehicles (a study's ``native`` variant): SUMO drives
+    them with its car-following and lane-change models; this only adds them, places them
+    once, caps their speed and asks for lanes.
+
+    The calls go to SUMO unwrapped (an error is SUMO's own exception), one per method.
+
+    Parameters
+    ----------
+    conn : module or traci.connection.Connection
+        ``SumoSession.conn`` (libsumo module or traci connection).
+    """
+
+    def __init__(self, conn: Any):
+        self.conn = conn
+
+    def add_route(self, route_id: str, edges: Sequence[str]) -> None:
+        """Add a route of these edges unless one of that id exists."""
+        if route_id not in self.conn.route.getIDList():
+            self.conn.route.add(route_id, list(edges))
+
+    def add(self, vid: str, route_id: str, type_id: str, lane: int, pos_m: float,
+            speed_mps: float) -> None:
+        """Add a vehicle departing now on lane ``lane`` at ``pos_m`` along its first edge
+        with ``speed_mps`` (SUMO's insertion checks apply)."""
+        self.conn.vehicle.add(vid, route_id, typeID=type_id, depart="now",
+                              departLane=str(int(lane)), departPos=repr(float(pos_m)),
+                              departSpeed=repr(float(speed_mps)))
+
+    def place(self, vid: str, x: float, y: float, angle_deg: float) -> None:
+        """One ``moveToXY`` to this exact position (front bumper, incl. the lateral
+        offset) and SUMO angle [deg]; from the next step on SUMO drives the vehicle."""
+        self.conn.vehicle.moveToXY(vid, "", -1, float(x), float(y), float(angle_deg),
+                                   keepRoute=KEEP_ROUTE_EXACT)
+
+    def set_max_speed(self, vid: str, speed_mps: float) -> None:
+        """The vehicle's maxSpeed [m/s] (obeyed at once, within its models)."""
+        self.conn.vehicle.setMaxSpeed(vid, speed_mps)
+
+    def change_lane(self, vid: str, lane: int, duration_s: float) -> None:
+        """Ask for lane index ``lane`` for ``duration_s``; SUMO's lane-change model
+        decides when a gap is good enough."""
+        self.conn.vehicle.changeLane(vid, lane, duration_s)

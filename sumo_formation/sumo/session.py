@@ -389,7 +389,7 @@ class VehicleStates:
 
 # --------------------------------------------------------------------------- session
 @contextlib.contextmanager
-def _stderr_to_file(path: Path) -> Iterator[None]:
+def stderr_to_file(path: Path) -> Iterator[None]:
     """Redirect the process' file descriptor 2 (C-level stderr) into ``path``."""
     sys.stderr.flush()
     saved = os.dup(2)
@@ -653,7 +653,7 @@ class SumoSession:
                                  "close it or use backend='traci')")
         log = self.outputs["start_log"]
         error: Exception | None = None
-        with _stderr_to_file(log):
+        with stderr_to_file(log):
             try:
                 libsumo.start(self.command)
             except Exception as exc:  # libsumo.TraCIException, sometimes RuntimeError
