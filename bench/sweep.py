@@ -13,7 +13,6 @@ and variants), ``--seeds 0`` all of them.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -31,9 +30,7 @@ from sumo_formation import study as st  # noqa: E402
 def subset(study: st.Study, seeds: int) -> st.Study:
     if seeds <= 0:
         return study
-    keep = set(study.seeds[:seeds])
-    return dataclasses.replace(study, seeds=tuple(s for s in study.seeds if s in keep),
-                               _cases=tuple(c for c in study.cases() if c.seed in keep))
+    return study.with_seeds(study.seeds[:seeds])
 
 
 def run(study: st.Study, workers: int, folder: Path) -> dict:

@@ -37,7 +37,7 @@ def test_bad_file_names_its_key(path):
 @pytest.mark.parametrize("path", BAD[::5], ids=[p.stem for p in BAD[::5]])
 def test_cli_one_line_exit_2_nothing_written(path, tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "sumo_formation.cli", "run", str(path),
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "run", str(path),
                            "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

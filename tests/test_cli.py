@@ -15,7 +15,7 @@ from sumo_formation.results import TRIGGER_COLUMNS, VEHICLE_COLUMNS
 
 
 def cli(*args):
-    return subprocess.run([sys.executable, "-m", "sumo_formation.cli", *args],
+    return subprocess.run([sys.executable, "-m", "sumo_formation", *args],
                           capture_output=True, text=True, timeout=600)
 
 

@@ -32,7 +32,7 @@ IDS = ["AV1", "AV2", "AV3", "AV4"]
 def default_run(tmp_path_factory):
     """The main job, as `sumo-formation run` runs it."""
     out = tmp_path_factory.mktemp("paper")
-    proc = subprocess.run([sys.executable, "-m", "sumo_formation.cli", "run", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "run", "--out", str(out)],
                           capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     return out, proc
@@ -42,7 +42,7 @@ def default_run(tmp_path_factory):
 def unsupervised_run(tmp_path_factory):
     """The main job without the supervisor: the paper's controller alone in traffic."""
     out = tmp_path_factory.mktemp("unsupervised")
-    proc = subprocess.run([sys.executable, "-m", "sumo_formation.cli", "run", "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "run", "--out", str(out),
                            "--set", "supervisor.enabled=false"],
                           capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
@@ -241,7 +241,7 @@ def test_attach_to_a_users_simulation(tmp_path):
 
 
 def test_sumo_option_sumo_rejects_is_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "sumo_formation.cli", "run", str(COSIM),
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "run", str(COSIM),
                            "--out", str(tmp_path / "o"), "--set", 'sumo.extra_args=["--bogus-option"]'],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2

@@ -73,7 +73,7 @@ def test_move_to_xy_failure(tmp_path, monkeypatch):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_interrupted_run_keeps_its_outputs(tmp_path, sig):
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "sumo_formation.cli", "run", str(COSIM),
+    proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "run", str(COSIM),
                              "--out", str(out), "--set", "sumo.warmup_s=10.0",
                              # 1 ms SUMO steps: a run of about a minute to interrupt
                              "--set", "sumo.step_length_s=0.001"],

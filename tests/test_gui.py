@@ -33,7 +33,7 @@ def test_gui_run_equals_headless_run(tmp_path, display):
     sets = ["--set", "simulation.duration_s=5.0", "--set", "sumo.warmup_s=20.0"]
     env = {**os.environ, "DISPLAY": display}
     for name, extra in (("gui", ["--gui"]), ("headless", [])):
-        proc = subprocess.run([sys.executable, "-m", "sumo_formation.cli", "run",
+        proc = subprocess.run([sys.executable, "-m", "sumo_formation", "run",
                                str(ROOT / "scenarios" / "paper.toml"), "--out",
                                str(tmp_path / name), "--quiet", *extra, *sets],
                               capture_output=True, text=True, timeout=300, env=env)

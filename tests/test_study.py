@@ -23,7 +23,7 @@ import pytest
 
 from sumo_formation import study as st
 from sumo_formation.errors import ScenarioError
-from sumo_formation.variants import MetricsConfig, merged_conflicts
+from sumo_formation.study.metrics import MetricsConfig, merged_conflicts
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -41,7 +41,7 @@ def write_study(folder: Path, name: str = "mini", grid: str = '"traffic.demand_v
 
 
 def sweep_cmd(study: Path, out: Path, *more: str) -> list[str]:
-    return [sys.executable, "-m", "sumo_formation.study", "sweep", str(study), "--out", str(out),
+    return [sys.executable, "-m", "sumo_formation", "sweep", str(study), "--out", str(out),
             *more]
 
 
@@ -199,7 +199,7 @@ def test_sweep_writes_cases_effects_plots_and_run_folders(mini):
         assert (out / "plots" / f"{name}.png").stat().st_size > 1000
     assert (out / "plots" / "effects-vs-background.png").exists()
     assert "6 finished" in proc.stdout
-    text = st.report(study, out)
+    text = st.report_markdown(study, out)
     assert "| 2400 | formation - background |" in text and "Levels" in text
 
 
@@ -323,26 +323,39 @@ def test_killed_sweep_resumes_without_redoing_finished_cases(tmp_path):
     assert (cases.status == "finished").all() and len(cases) == 4
 
 
-@pytest.mark.sumo
-def test_cli_sweep_subcommand(tmp_path):
+def test_cli_sweep_bad_study_is_one_line_exit_2(tmp_path, capsys):
     from sumo_formation import cli
 
-    parser = cli._parser()
-    sub = next(a for a in parser._actions if a.dest == "command")
-    if "sweep" not in sub.choices:
-        pytest.skip("sumo-formation sweep is not wired into cli.py yet")
-    path = write_study(tmp_path, "viacli", variants='["background"]',
-                       grid='"traffic.demand_vph" = [800.0]')
-    out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "sumo_formation.cli", "sweep", str(path),
-                           "--out", str(out), "--workers", "1", "--no-plots"],
-                          capture_output=True, text=True, timeout=300)
+    path = write_study(tmp_path, "bad", variants='["background", "nativ"]')
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "variants.nativ.kind" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.sumo
+def test_cli_report_of_a_finished_sweep(mini, tmp_path, capsys):
+    from sumo_formation import cli
+
+    path, out, _ = mini
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "report", str(out)],
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert (out / "cases.csv").exists()
+    text = st.report_markdown(st.load_study(path), out)
+    assert proc.stdout == text + "\n"
+    doc = tmp_path / "doc.md"
+    doc.write_text(f"before\n{st.REPORT_BEGIN}\nold\n{st.REPORT_END}\nafter\n")
+    md = tmp_path / "rep" / "report.md"
+    assert cli.main(["report", str(out), "--out", str(md), "--write", str(doc)]) == 0
+    assert md.read_text() == text + "\n"
+    assert doc.read_text() == f"before\n{st.REPORT_BEGIN}\n{text}\n{st.REPORT_END}\nafter\n"
+    capsys.readouterr()
+    assert cli.main(["report", str(tmp_path)]) == 2  # not a sweep's folder
+    assert "no study.json" in capsys.readouterr().err
 
 
 def test_pytest_runs_with_the_package_importable():
     # the case processes import the package from where this test imported it
-    env = st._child_env()
+    env = st.child_env()
     assert str(ROOT) in env["PYTHONPATH"].split(os.pathsep)
     assert env["OMP_NUM_THREADS"] == "1"

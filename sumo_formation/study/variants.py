@@ -1,4 +1,4 @@
-"""The variants of a traffic-impact case, and the metrics every variant is measured by.
+"""The variants of a traffic-impact case: what each kind runs in SUMO.
 
 A case is one SUMO run of a co-simulation scenario. Its variant says what happens at the
 formation's start (SUMO time ``T0 = sumo.warmup_s``):
@@ -28,56 +28,26 @@ steps; at ``T0`` the insertion policy removes the same background vehicles in ev
 variant (the ones the formation's footprints would overlap), so that all three have the
 same background population and SUMO draws the same departures. The background traffic
 is therefore identical across the variants up to ``T0``: :func:`measure` hashes the
-fcd.xml timesteps before ``T0`` (``warmup_sha``) so that a study can check it.
+fcd.xml timesteps before ``T0`` (``warmup_sha``) so that a study can check it
+(:mod:`sumo_formation.study.metrics`).
 
-:func:`measure` turns SUMO's outputs of any variant into the same metrics (units in the
-names, window ``[T0, T0 + duration]``):
-
-``throughput_vph``
-    vehicles that passed the E1 loops of the throughput station (all lanes) in the
-    window, per hour [veh/h];
-``bg_mean_speed_mps``
-    space-mean speed of the background vehicles in the window: the sum of their speeds
-    over every SUMO step in the window over the number of vehicle-steps (fcd.xml) [m/s];
-``bg_time_loss_s``, ``bg_time_loss_per_veh_s``
-    tripinfo ``timeLoss`` plus ``departDelay`` summed over (and averaged per vehicle of)
-    the background vehicles still on the road or waiting to enter at ``T0`` or
-    departing before the end (``bg_vehicles``; the removed ones excluded), accumulated
-    up to their arrival or the end of the run [s]. The part accrued before ``T0`` is the
-    same in every variant, so paired differences measure the loss after ``T0``;
-``conflicts_ttc_lt_<x>s``
-    SSM conflicts (every vehicle carries an SSM device) with a minimum TTC below x s
-    reached in the window; the two records of a pair that SSM writes from each side are
-    merged into one conflict;
-``collisions``
-    SUMO's collisions in the window;
-``tracking_rms_m``
-    formation only: RMS over samples and vehicles of the position error norm of
-    ``vehicles.csv`` (the position minus the reference the controller tracks) [m];
-``trigger_savings_pct``
-    formation only: mean over vehicles of ``triggers.csv`` ``rate_pct`` (axis ``both``) [%].
+SUMO is written to only through :mod:`sumo_formation.sumo.actuator`: the formation's
+vehicles by the co-simulation's :class:`~sumo_formation.sumo.actuator.FormationActuator`,
+the native variant's by :class:`~sumo_formation.sumo.actuator.NativeActuator`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import re
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from .fileio import jsonable as _jsonable
-from .scenario import Scenario
-
-
-def jsonable(obj: Any) -> Any:
-    """Plain JSON data for the study tables: non-finite numbers as None."""
-    return _jsonable(obj, infinity="null")
+from ..scenario import Scenario
 
 KINDS = ("background", "native", "formation")
 #: SUMO options every case runs with: an SSM device on every vehicle (so that conflicts
@@ -88,7 +58,6 @@ STUDY_SUMO_ARGS = ("--device.ssm.probability", "1",
                    "--tripinfo-output.write-undeparted", "true")
 NATIVE_TYPE = "native"
 NATIVE_FILE = "native.rou.xml"
-DEFAULT_TTC_THRESHOLDS_S = (1.5, 3.0)
 
 
 # --------------------------------------------------------------------------- settings
@@ -133,7 +102,7 @@ class NativeConfig:
     @classmethod
     def from_dict(cls, data: dict, fail) -> "NativeConfig":
         """From a study's variant table; ``fail(key, problem)`` raises."""
-        from .sumo.traffic import CAR_FOLLOW_MODELS
+        from ..sumo.traffic import CAR_FOLLOW_MODELS
 
         known = {f for f in cls.__dataclass_fields__}
         vals: dict[str, Any] = {}
@@ -157,40 +126,6 @@ class NativeConfig:
                 val = float(val)
             vals[key] = val
         return cls(**vals)
-
-
-@dataclass(frozen=True)
-class MetricsConfig:
-    """What :func:`measure` counts.
-
-    Attributes
-    ----------
-    throughput_station_m : float or None
-        Route position of the E1 station whose flow is the throughput [m]; one of
-        ``detectors.stations_m``; None: the last station.
-    ttc_thresholds_s : tuple of float
-        A conflict count per threshold: SSM conflicts with min TTC below it [s]; at most
-        ``sumo.ssm_ttc_s`` (SSM records nothing above it).
-    """
-
-    throughput_station_m: float | None = None
-    ttc_thresholds_s: tuple[float, ...] = DEFAULT_TTC_THRESHOLDS_S
-
-    def conflict_names(self) -> list[str]:
-        return [f"conflicts_ttc_lt_{t:g}s" for t in self.ttc_thresholds_s]
-
-    def headline(self) -> list[str]:
-        """Names of the headline metrics, in table order."""
-        return (["throughput_vph", "bg_mean_speed_mps", "bg_time_loss_s",
-                 "bg_time_loss_per_veh_s"] + self.conflict_names()
-                + ["collisions", "tracking_rms_m", "trigger_savings_pct"])
-
-
-#: Units of the headline metrics, for tables and plot axes.
-UNITS = {"throughput_vph": "veh/h", "bg_mean_speed_mps": "m/s", "bg_time_loss_s": "s",
-         "bg_time_loss_per_veh_s": "s", "collisions": "", "tracking_rms_m": "m",
-         "trigger_savings_pct": "%"}
-
 
 def with_study_options(sc: Scenario) -> Scenario:
     """The scenario with :data:`STUDY_SUMO_ARGS` appended to ``sumo.extra_args`` (options
@@ -243,7 +178,7 @@ def run_variant(kind: str, sc: Scenario, out_dir: str | Path,
 
 
 def _run_formation(sc: Scenario, out: Path) -> VariantRun:
-    from .cosim import run_cosim
+    from ..cosim import run_cosim
 
     res = run_cosim(sc, out)
     res.write(out)
@@ -255,9 +190,9 @@ def _run_formation(sc: Scenario, out: Path) -> VariantRun:
 
 def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantRun:
     """background / native: the formation's SUMO run with SUMO's own vehicles (or none)."""
-    from . import cosim
-    from .sumo.listener import FormationListener
-    from .sumo.session import SumoSession, stderr_to_file
+    from .. import cosim
+    from ..sumo.listener import FormationListener
+    from ..sumo.session import SumoSession, stderr_to_file
 
     start = time.perf_counter()
     sumo_dir = out / "sumo"
@@ -298,7 +233,7 @@ def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantR
 
 
 def _write_native_type(path: Path, sc: Scenario, cfg: NativeConfig) -> Path:
-    from .sumo.traffic import VehicleTypeSpec
+    from ..sumo.traffic import VehicleTypeSpec
 
     length, width = sc.metrics.footprint_m
     vt = VehicleTypeSpec(id=NATIVE_TYPE, vclass="passenger", length_m=length, width_m=width,
@@ -319,7 +254,7 @@ class _NativePlatoon:
     """The formation's vehicles as SUMO vehicles, given the formation's references."""
 
     def __init__(self, sc: Scenario, conn: Any, twin: Any, cfg: NativeConfig):
-        from .sumo.actuator import NativeActuator
+        from ..sumo.actuator import NativeActuator
 
         self.conn, self.cfg, self.road, self.twin = conn, cfg, twin.road, twin
         self.actuator = NativeActuator(conn)  # the only writes: through the actuator
@@ -421,10 +356,10 @@ class _NativePlatoon:
 
 def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: float) -> None:
     """flow.csv, conflicts.csv, collisions.csv and traffic.csv, as run_cosim writes them."""
-    from . import cosim
-    from .fileio import atomic_write
-    from .sumo import detectors as det
-    from .sumo.session import OUTPUT_FILES
+    from .. import cosim
+    from ..fileio import atomic_write
+    from ..sumo import detectors as det
+    from ..sumo.session import OUTPUT_FILES
 
     frames = {
         "flow": cosim._flow(sumo_dir, layout, t0),
@@ -437,137 +372,3 @@ def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: floa
     }
     for name, frame in frames.items():
         atomic_write(out / f"{name}.csv", lambda f, fr=frame: fr.to_csv(f, index=False))
-
-
-# --------------------------------------------------------------------------- metrics
-_TIMESTEP_RE = re.compile(rb'<timestep time="([^"]+)"')
-_VEHICLE_RE = re.compile(rb'<vehicle id="([^"]+)"[^>]*? speed="([^"]+)"')
-
-
-def fcd_window(path: Path, t0: float, t_end: float, exclude: set[str]
-               ) -> tuple[str, float, int]:
-    """From fcd.xml: the SHA-256 of every timestep before ``t0`` (the warm-up, byte for
-    byte), and the mean speed [m/s] and number of vehicle-steps of the vehicles not in
-    ``exclude`` over the timesteps in ``[t0, t_end]``."""
-    data = Path(path).read_bytes()
-    split = end = None
-    first = None
-    for m in _TIMESTEP_RE.finditer(data):
-        t = float(m.group(1))
-        if first is None:
-            first = m.start()
-        if split is None and t >= t0 - 1e-6:
-            split = m.start()
-        if t > t_end + 1e-6:
-            end = m.start()
-            break
-    if first is None:
-        return hashlib.sha256(b"").hexdigest(), math.nan, 0
-    split = len(data) if split is None else split
-    digest = hashlib.sha256(data[first:split]).hexdigest()
-    total, n = 0.0, 0
-    skip = {e.encode() for e in exclude}
-    for m in _VEHICLE_RE.finditer(data, split, len(data) if end is None else end):
-        if m.group(1) in skip:
-            continue
-        total += float(m.group(2))
-        n += 1
-    return digest, (total / n if n else math.nan), n
-
-
-def merged_conflicts(ssm: pd.DataFrame) -> pd.DataFrame:
-    """SSM conflicts with the two one-sided records of a pair merged: one row per pair of
-    vehicles and overlapping time interval, with the smallest TTC and its time."""
-    cols = ["a", "b", "begin_s", "end_s", "min_ttc_s", "min_ttc_time_s"]
-    if not len(ssm):
-        return pd.DataFrame(columns=cols)
-    f = ssm[["ego", "foe", "begin_s", "end_s", "min_ttc_s", "min_ttc_time_s"]].copy()
-    f["a"] = np.where(f.ego < f.foe, f.ego, f.foe)
-    f["b"] = np.where(f.ego < f.foe, f.foe, f.ego)
-    rows = []
-    for (a, b), g in f.sort_values(["a", "b", "begin_s", "end_s"]).groupby(["a", "b"], sort=True):
-        cur = None
-        for r in g.itertuples(index=False):
-            if cur is not None and r.begin_s <= cur[3] + 1e-9:
-                cur[3] = max(cur[3], r.end_s)
-                if np.isfinite(r.min_ttc_s) and not (r.min_ttc_s >= cur[4]):
-                    cur[4], cur[5] = r.min_ttc_s, r.min_ttc_time_s
-                continue
-            if cur is not None:
-                rows.append(tuple(cur))
-            cur = [a, b, r.begin_s, r.end_s, r.min_ttc_s, r.min_ttc_time_s]
-        rows.append(tuple(cur))
-    return pd.DataFrame(rows, columns=cols)
-
-
-def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
-    """The metrics of a variant's run (see the module notes), JSON-able; NaN where a
-    metric does not apply."""
-    from .sumo import detectors as det
-    from .sumo.session import OUTPUT_FILES
-
-    sc, sumo_dir = vr.scenario, vr.sumo_dir
-    t0 = vr.sumo_start_s
-    t_end = round(t0 + sc.duration_s, 9)
-    eps = 1e-6
-    own, cleared = set(vr.own_ids), set(vr.cleared)
-    out: dict[str, Any] = {}
-
-    # throughput at the station [veh/h]
-    stations = list(sc.detectors.stations_m)
-    target = stations[-1] if cfg.throughput_station_m is None else cfg.throughput_station_m
-    k = int(np.argmin([abs(s - target) for s in stations]))
-    e1 = det.read_e1(sumo_dir / det.E1_FILE)
-    sel = e1[(e1.station == k) & (e1.begin_s >= t0 - eps) & (e1.end_s <= t_end + eps)]
-    span = float((sel.drop_duplicates("begin_s").end_s
-                  - sel.drop_duplicates("begin_s").begin_s).sum()) if len(sel) else 0.0
-    out["throughput_vph"] = float(sel.n_veh.sum()) / span * 3600.0 if span > 0 else math.nan
-
-    # background speed in the window, the warm-up's digest
-    digest, speed, samples = fcd_window(sumo_dir / OUTPUT_FILES["fcd"], t0, t_end,
-                                        own | cleared)
-    out["bg_mean_speed_mps"] = speed
-
-    # background time loss (tripinfo)
-    trip = det.read_tripinfo(sumo_dir / OUTPUT_FILES["tripinfo"])
-    bg = trip[~trip.id.isin(own | cleared)]
-    bg = bg[~(bg.arrival_s < t0 - eps) & (bg.depart_s <= t_end + eps)]
-    loss = (bg.time_loss_s.fillna(0.0) + bg.depart_delay_s.fillna(0.0).clip(lower=0.0))
-    out["bg_time_loss_s"] = float(loss.sum())
-    out["bg_time_loss_per_veh_s"] = float(loss.mean()) if len(bg) else math.nan
-
-    # conflicts under TTC thresholds, collisions
-    ssm = det.read_ssm(sumo_dir / OUTPUT_FILES["ssm"], missing_ok=True)
-    merged = merged_conflicts(ssm)
-    inwin = merged[(merged.min_ttc_time_s >= t0 - eps) & (merged.min_ttc_time_s <= t_end + eps)]
-    for thr, name in zip(cfg.ttc_thresholds_s, cfg.conflict_names()):
-        out[name] = int((inwin.min_ttc_s < thr).sum())
-    col = det.read_collisions(sumo_dir / OUTPUT_FILES["collisions"])
-    col = col[(col.time_s >= t0 - eps) & (col.time_s <= t_end + eps)]
-    out["collisions"] = int(len(col))
-
-    # the formation's own figures
-    out["tracking_rms_m"] = math.nan
-    out["trigger_savings_pct"] = math.nan
-    if vr.run is not None and vr.run.n_recorded:
-        err = vr.run.err[:vr.run.n_recorded]
-        out["tracking_rms_m"] = float(np.sqrt(np.mean(np.sum(err ** 2, axis=-1))))
-        tt = vr.run.trigger_table()
-        out["trigger_savings_pct"] = float(tt[tt.axis == "both"].rate_pct.mean())
-
-    # context (not headline metrics)
-    out["bg_vehicles"] = int(len(bg))
-    out["bg_vehicle_steps"] = int(samples)
-    out["collisions_own"] = int((col.collider.isin(own) | col.victim.isin(own)).sum()) \
-        if len(col) and own else 0
-    out["cleared"] = len(cleared)
-    out["warmup_sha"] = digest
-    return out
-
-
-def native_to_dict(cfg: NativeConfig | None) -> dict | None:
-    return None if cfg is None else asdict(cfg)
-
-
-__all__ = ["KINDS", "MetricsConfig", "NativeConfig", "VariantRun", "fcd_window", "jsonable",
-           "measure", "merged_conflicts", "run_variant", "with_study_options"]

@@ -1,0 +1,46 @@
+"""What a command shows its user on the terminal: the exit codes, one-line errors and
+the progress bar."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def error(message: str) -> None:
+    """``sumo-formation: error: <message>`` on stderr (one line, no traceback)."""
+    print(f"sumo-formation: error: {message}", file=sys.stderr)
+
+
+class Progress:
+    """A one-line progress bar on stderr; silent unless stderr is a terminal."""
+
+    def __init__(self, label: str, enabled: bool):
+        self.label, self.enabled = label, enabled
+        self.start = time.perf_counter()
+        # a stream of its own on the terminal: SUMO's console (fd 2) may be redirected
+        self.stream = os.fdopen(os.dup(sys.stderr.fileno()), "w") if enabled else None
+
+    def __call__(self, frac: float) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(round(frac * width))
+        elapsed = time.perf_counter() - self.start
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
+                          f"{100 * frac:5.1f}% {elapsed:6.1f}s")
+        self.stream.flush()
+
+    def newline(self) -> None:
+        """End the bar's line, so that a message printed now stands on its own."""
+        if self.enabled:
+            self.stream.write("\n")
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.close()
+            self.enabled = False

@@ -1,0 +1,88 @@
+"""``sumo-formation sweep``: run a traffic-impact study (:mod:`sumo_formation.study`):
+paired cases on local processes or a Dask cluster, their effect tables and plots."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+from pathlib import Path
+
+from .console import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress, error
+
+DESCRIPTION = ("Run every case of a study file, each in its own SUMO process, on local "
+               "processes or a Dask cluster; rerunning into the same --out resumes. See "
+               "docs/studies.md.")
+
+
+def sweep_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The arguments of ``sumo-formation sweep``."""
+    p.add_argument("study", metavar="STUDY", help="study file (TOML), e.g. "
+                   "scenarios/study-switch-impact.toml")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder; rerunning into it resumes (finished cases are skipped)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="cases run at a time on this machine, each in its own process "
+                   "(default: the number of CPUs)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the cases on a Dask distributed cluster, e.g. "
+                   "tcp://127.0.0.1:8786 (DIR must be shared with its workers)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="override a scenario key in every case "
+                   "(repeatable), e.g. --set simulation.duration_s=20")
+    p.add_argument("--no-plots", action="store_true", help="write the tables only")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    return p
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``sumo-formation sweep``: exit 0 when every case finished, 1 when some failed,
+    2 on a bad study file, 130 when interrupted (rerun to resume)."""
+    from ..study import CASES_DIR, load_study, sweep, write_tables
+
+    study = load_study(args.study, args.overrides)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        error(f"--out {out}: exists and is not a folder")
+        return EXIT_USAGE
+    if args.workers is not None and args.workers < 1:
+        error(f"--workers must be >= 1, got {args.workers}")
+        return EXIT_USAGE
+    workers = args.workers or os.cpu_count() or 1
+    quiet = getattr(args, "quiet", False)
+    bar = Progress(study.name, enabled=not quiet and sys.stderr.isatty())
+    failed: list[str] = []
+
+    def progress(done: int, total: int, rec: dict | None) -> None:
+        if rec is not None and rec.get("status") == "failed":
+            failed.append(rec["id"])
+            bar.newline()
+            print(f"sumo-formation: case {rec['id']} failed: {rec.get('error')}",
+                  file=sys.stderr)
+        bar.label = f"{study.name} {done}/{total} cases" + (f", {len(failed)} failed"
+                                                            if failed else "")
+        bar(done / total if total else 1.0)
+
+    try:
+        res = sweep(study, out, workers=workers, scheduler=args.scheduler, progress=progress,
+                    plots=not getattr(args, "no_plots", False))
+    except KeyboardInterrupt:
+        bar.close()
+        with contextlib.suppress(Exception):
+            write_tables(study, out, plots=False)
+        print(f"sumo-formation: interrupted; rerun the same command to resume "
+              f"(finished cases are kept in {out}/{CASES_DIR})", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        bar.close()
+    if not quiet:
+        where = (f"Dask at {args.scheduler}" if args.scheduler
+                 else f"{workers} local process{'es' if workers != 1 else ''}")
+        print(f"{study.name}: {len(res.cases)} cases: {res.finished} finished, "
+              f"{res.failed} failed, {res.pending} pending ({res.ran} run now on {where}, "
+              f"{res.skipped} already finished) in {res.wall_time_s:.1f} s")
+        print(f"  wrote {out}/cases.csv, {out}/effects.csv"
+              + (f", {len(res.plots)} plots in {out}/plots/" if res.plots else "")
+              + f", run folders in {out}/{CASES_DIR}/")
+    return EXIT_OK if res.failed == 0 and res.pending == 0 else EXIT_FAILED

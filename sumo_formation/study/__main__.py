@@ -1,0 +1,40 @@
+"""``python -m sumo_formation.study run-case CASE_DIR``: one prepared case in this
+process (internal: the process the study runner starts for every case; the command line
+is ``sumo-formation sweep``).
+
+SIGTERM stops the case as Ctrl-C does (the sweep terminates the cases still running when
+it is interrupted): the simulation ends, no marker is written and a rerun redoes the case.
+The process also exits when the process that started it dies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from .runner import run_case, watch_parent
+
+
+def _sigterm(signum, frame):  # pragma: no cover - exercised in a subprocess test
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m sumo_formation.study", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    rc = sub.add_parser("run-case", help="run one prepared case (internal)")
+    rc.add_argument("case_dir")
+    args = p.parse_args(argv)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _sigterm)
+    watch_parent()
+    rec = run_case(args.case_dir)
+    # 0: a marker (finished or failed) is written; the runner reads the marker, the code
+    # only explains a process that wrote none
+    return 0 if rec["status"] in ("finished", "failed") else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
