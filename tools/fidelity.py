@@ -1,6 +1,6 @@
 """The paper's reported figures beside ours, for both presets.
 
-    python -m sumo_formation.fidelity [--write docs/paper-fidelity.md]
+    python tools/fidelity.py [--write docs/paper-fidelity.md]
 
 Runs ``scenarios/paper-standalone.toml`` with the ``consistent`` and ``literal`` presets
 (dynamic trigger) and with the ``static`` rule, and prints a Markdown table; with
@@ -13,9 +13,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from .cli import bundled_scenario
-from .scenario import load
-from .simulation import Simulation
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # the package of this checkout
+
+from sumo_formation.cli.bundled import bundled_scenario  # noqa: E402
+from sumo_formation.scenario import load  # noqa: E402
+from sumo_formation.simulation import Simulation  # noqa: E402
 
 #: Table I of the paper: (longitudinal, lateral) triggers, Rate [%], Rate* [%].
 PAPER_TRIGGERS = {"AV1": (358, 127, 95.15, 85.93), "AV2": (517, 297, 91.86, 51.37),
@@ -97,7 +100,7 @@ def table() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sumo_formation.fidelity", description=__doc__,
+    p = argparse.ArgumentParser(prog="python tools/fidelity.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--write", type=Path, help="replace the generated block of this Markdown file")
     args = p.parse_args(argv)

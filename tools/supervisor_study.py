@@ -2,7 +2,7 @@
 cost? ``scenarios/paper.toml`` at three background demands and five seeds, with and
 without the supervisor.
 
-    python -m sumo_formation.supervisor_study [--workers 2] [--write docs/supervisor.md]
+    python tools/supervisor_study.py [--workers 2] [--write docs/supervisor.md]
 
 Prints a Markdown table (collisions, minimum TTC from SSM, lane-change waits, when the
 30 s switch completed against the nominal run without traffic); with ``--write`` it
@@ -18,7 +18,10 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from .cli import bundled_scenario
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # the package of this checkout
+
+from sumo_formation.cli.bundled import bundled_scenario  # noqa: E402
 
 DEMANDS = {"light": 800.0, "medium": 1600.0, "heavy": 3200.0}
 #: The runs go on 10 s past the paper's 50 s, so that a switch that waited long for its
@@ -32,8 +35,8 @@ BEGIN, END = "<!-- supervisor:begin -->", "<!-- supervisor:end -->"
 def one_case(args: tuple) -> dict:
     """Run one case in this process and return its headline figures."""
     demand, seed, supervised, traffic = args
-    from .cosim import run_cosim
-    from .scenario import load
+    from sumo_formation.cosim import run_cosim
+    from sumo_formation.scenario import load
 
     sets = [f"traffic.demand_vph={demand}", f"simulation.seed={seed}",
             f"simulation.duration_s={DURATION_S}",
@@ -102,7 +105,7 @@ def table(rows: list[dict], nominal: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sumo_formation.supervisor_study",
+    p = argparse.ArgumentParser(prog="python tools/supervisor_study.py",
                                 description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--workers", type=int, default=2)
