@@ -56,11 +56,10 @@ def imports_of(path: Path, name: str, modules: set[str]) -> list[tuple[str, int]
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
-            out.append((mod, node.lineno))
-            for alias in node.names:  # `from . import kernel`: the submodule
-                sub = f"{mod}.{alias.name}"
-                if sub in modules:
-                    out.append((sub, node.lineno))
+            subs = [f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in modules]
+            out.extend((sub, node.lineno) for sub in subs)  # `from . import kernel`
+            if len(subs) < len(node.names):  # names of the module itself
+                out.append((mod, node.lineno))
     root = name.split(".")[0]
     return [(m, ln) for m, ln in out if m == root or m.startswith(root + ".")]
 
@@ -94,7 +93,7 @@ def check(root: Path, package: str) -> list[str]:
             if mine is None:
                 continue
             if theirs is None:
-                if target == package and name.split(".")[1] not in FACE:
+                if target == package and mine < len(LAYERS) - 1:  # the cli may
                     problems.append(f"{path.name}:{line}: {name} imports the package's face")
                 continue
             if theirs > mine:

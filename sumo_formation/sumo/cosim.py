@@ -27,7 +27,7 @@ from ..scenario import Scenario
 from . import detectors as det
 from . import traffic as trf
 from . import SumoError
-from .session import SumoOptions, SumoSession, _stderr_to_file
+from .session import SumoOptions, SumoSession, stderr_to_file as _stderr_to_file
 from .spacing import SpacingRecorder
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
