@@ -77,9 +77,16 @@ def test_interrupted_run_keeps_its_outputs(tmp_path, sig):
     proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "run", str(COSIM),
                              "--out", str(out), "--set", "sumo.warmup_s=10.0",
                              # 1 ms SUMO steps: a run of about a minute to interrupt
-                             "--set", "sumo.step_length_s=0.001"],
+                             "--set", "sumo.step_length_s=0.001",
+                             # streamed: .vehicles.csv.part appears when the formation
+                             # enters, whatever the machine's speed
+                             "--set", "simulation.stream=true"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)
+    deadline = time.monotonic() + 240.0
+    while not (out / ".vehicles.csv.part").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline, "the formation never entered"
+        time.sleep(0.1)
+    time.sleep(6.0)  # well into the formation's steps (about 40 s of them at 1 ms)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err

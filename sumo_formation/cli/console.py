@@ -44,3 +44,11 @@ class Progress:
             self.stream.write("\n")
             self.stream.close()
             self.enabled = False
+
+
+def add_overrides_and_quiet(parser, set_help: str) -> None:
+    """The ``--set KEY=VALUE`` (repeatable) and ``--quiet`` arguments every command that
+    runs something takes."""
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help=set_help)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")

@@ -10,7 +10,8 @@ from pathlib import Path
 
 from ..errors import FormationError
 from .bundled import DEFAULT_SCENARIO, bundled_scenario
-from .console import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress, error
+from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress,
+                      add_overrides_and_quiet, error)
 
 #: What a run writes into its output folder; ``--overwrite`` removes these, nothing else.
 OUTPUT_NAMES = ("vehicles.csv", "triggers.csv", "events.csv", "summary.json", "flow.csv",
@@ -27,10 +28,8 @@ def arguments(run: argparse.ArgumentParser) -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, metavar="DIR",
                      help="output folder, new or empty (default: runs/<scenario name>, or "
                      "runs/<scenario name>-<k> when that holds a run)")
-    run.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="KEY=VALUE", help="override a scenario key (repeatable), "
-                     "e.g. --set trigger.rule=static")
-    run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    add_overrides_and_quiet(run, "override a scenario key (repeatable), e.g. --set "
+                            "trigger.rule=static")
     run.add_argument("--overwrite", action="store_true",
                      help="replace the outputs of an earlier run in --out")
     run.add_argument("--plot", action="store_true",

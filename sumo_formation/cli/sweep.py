@@ -9,7 +9,8 @@ import os
 import sys
 from pathlib import Path
 
-from .console import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress, error
+from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress,
+                      add_overrides_and_quiet, error)
 
 DESCRIPTION = ("Run every case of a study file, each in its own SUMO process, on local "
                "processes or a Dask cluster; rerunning into the same --out resumes. See "
@@ -28,11 +29,9 @@ def sweep_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the cases on a Dask distributed cluster, e.g. "
                    "tcp://127.0.0.1:8786 (DIR must be shared with its workers)")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="KEY=VALUE", help="override a scenario key in every case "
-                   "(repeatable), e.g. --set simulation.duration_s=20")
+    add_overrides_and_quiet(p, "override a scenario key in every case (repeatable), e.g. "
+                            "--set simulation.duration_s=20")
     p.add_argument("--no-plots", action="store_true", help="write the tables only")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return p
 
 

@@ -26,6 +26,13 @@ FIGURES = ("tracking", "velocities", "inputs", "trigger_intervals", "distances",
 
 
 
+def _styled(vehicles, ids):
+    """The vehicles' rows by id, the ids drawn, their colours and line widths."""
+    by = _per_vehicle(vehicles)
+    ids = select_vehicles(list(by), ids)
+    return by, ids, vehicle_colours(ids), dict(zip(ids, line_widths(len(ids))))
+
+
 def _per_vehicle(vehicles: pd.DataFrame) -> dict[str, pd.DataFrame]:
     return {vid: g for vid, g in vehicles.groupby("vehicle", sort=False)}
 
@@ -38,10 +45,7 @@ def tracking_figure(vehicles: pd.DataFrame, summary: dict | None = None,
     Panels (row-major): x_m and ref_x_m, y_m and ref_y_m, err_x_m, err_y_m, against time_s;
     solid the vehicle, dashed its reference (leader plus formation offset).
     """
-    by = _per_vehicle(vehicles)
-    ids = select_vehicles(list(by), ids)
-    col = vehicle_colours(ids)
-    lw = dict(zip(ids, line_widths(len(ids))))
+    by, ids, col, lw = _styled(vehicles, ids)
     fig = new_figure(12, 7.8)
     axs = fig.subplots(2, 2, sharex=True)
     panels = ((axs[0, 0], ("x_m", "ref_x_m"), "x [m]", "longitudinal position"),
@@ -92,10 +96,7 @@ def velocities_figure(vehicles: pd.DataFrame, summary: dict | None = None,
                       ids: Sequence[str] | None = None) -> "Figure":
     """The paper's Fig. 5: longitudinal and lateral velocities (vx_mps, vy_mps), with the
     leader's velocity (black, dashed) when ``summary`` is given."""
-    by = _per_vehicle(vehicles)
-    ids = select_vehicles(list(by), ids)
-    col = vehicle_colours(ids)
-    lw = dict(zip(ids, line_widths(len(ids))))
+    by, ids, col, lw = _styled(vehicles, ids)
     fig = new_figure(12, 4.6)
     axs = fig.subplots(1, 2, sharex=True)
     t = np.unique(vehicles.time_s.to_numpy())

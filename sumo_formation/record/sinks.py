@@ -54,6 +54,33 @@ class _Rows:
         return (self.times[sl],) + tuple(getattr(self, name)[sl] for name in _NAMES)
 
 
+class _StreamedFile:
+    """A ``.NAME.part`` file in the output folder, renamed to NAME when written."""
+
+    name = ""
+
+    def _open(self, out_dir: Path, header) -> None:
+        self.path = out_dir / f".{self.name}.part"
+        self._file = open(self.path, "w", encoding="utf-8", newline="")
+        self._file.write(",".join(header) + "\n")
+        self._file.flush()
+        self.closed = False
+
+    def _close_file(self) -> None:
+        if not self.closed:
+            self._file.close()
+            self.closed = True
+
+    def close(self) -> None:
+        self._close_file()
+
+    def write(self, out: Path) -> None:
+        self.close()
+        if self.path != out / self.name:
+            os.replace(self.path, out / self.name)
+            self.path = out / self.name
+
+
 class MemorySamples(_Rows):
     """Every sample of the run, preallocated: ``times`` and x ... a hold the whole run."""
 
@@ -113,7 +140,7 @@ class MemorySamples(_Rows):
         atomic_write(out / "vehicles.csv", lambda f: self.frame().to_csv(f, index=False))
 
 
-class StreamedSamples(_Rows):
+class StreamedSamples(_Rows, _StreamedFile):
     """Samples written to ``vehicles.csv`` as they come: ``times`` and x ... a hold the
     rows not yet written, ``base`` the sample index of their first row.
 
@@ -122,6 +149,7 @@ class StreamedSamples(_Rows):
     """
 
     streamed = True
+    name = "vehicles.csv"
 
     def __init__(self, ids: tuple[str, ...], metrics, out_dir: Path, flush_rows: int | None):
         self.ids, self.metrics = ids, metrics
@@ -132,11 +160,7 @@ class StreamedSamples(_Rows):
         self.base = 0
         self.rows_written = 0
         self._id_fields = [_field(v) for v in ids]
-        self.path = out_dir / ".vehicles.csv.part"
-        self._file = open(self.path, "w", encoding="utf-8", newline="")
-        self._file.write(",".join(VEHICLE_COLUMNS) + "\n")
-        self._file.flush()
-        self.closed = False
+        self._open(out_dir, VEHICLE_COLUMNS)
 
     def record(self, idx: int, t: float, x, v, ref, err, w, u, a) -> None:
         if idx - self.base >= self.times.shape[0]:
@@ -209,14 +233,7 @@ class StreamedSamples(_Rows):
     def close(self) -> None:
         if not self.closed:
             self.flush()
-            self._file.close()
-            self.closed = True
-
-    def write(self, out: Path) -> None:
-        self.close()
-        if self.path != out / "vehicles.csv":
-            os.replace(self.path, out / "vehicles.csv")
-            self.path = out / "vehicles.csv"
+        self._close_file()
 
 
 class MemoryEvents:
@@ -263,22 +280,19 @@ class MemoryEvents:
         atomic_write(out / "events.csv", lambda f: self.frame().to_csv(f, index=False))
 
 
-class StreamedEvents:
+class StreamedEvents(_StreamedFile):
     """Triggers written to ``events.csv`` as they come (``.events.csv.part`` until
     :meth:`write`), folded into the metrics at once."""
 
     streamed = True
+    name = "events.csv"
 
     def __init__(self, ids: tuple[str, ...], dt: float, metrics, out_dir: Path):
         self.ids, self.dt, self.metrics = ids, dt, metrics
         self._id_fields = [_field(v) for v in ids]
         self._id_axis_fields = [f"{v},{a}" for v in self._id_fields for a in AXES]
-        self.path = out_dir / ".events.csv.part"
-        self._file = open(self.path, "w", encoding="utf-8", newline="")
-        self._file.write(",".join(EVENT_COLUMNS) + "\n")
-        self._file.flush()
+        self._open(out_dir, EVENT_COLUMNS)
         self.count = 0
-        self.closed = False
 
     def add(self, k, i, j, values) -> None:
         if not len(k):
@@ -309,13 +323,3 @@ class StreamedEvents:
         self.flush()
         return pd.read_csv(self.path)
 
-    def close(self) -> None:
-        if not self.closed:
-            self._file.close()
-            self.closed = True
-
-    def write(self, out: Path) -> None:
-        self.close()
-        if self.path != out / "events.csv":
-            os.replace(self.path, out / "events.csv")
-            self.path = out / "events.csv"
