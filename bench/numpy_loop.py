@@ -3,7 +3,7 @@
 One control step at a time, vectorised over vehicles and axes with NumPy, exactly the
 equations and order of ``sumo_formation.simulation.control_step`` (the package's
 reference path): the leader, the law (``controller.evaluate``), the trigger
-(``trigger.trigger_mask``), the delay line, forward Euler for the controller
+(``Trigger.mask``), the delay line, forward Euler for the controller
 (``controller.integrate``), the exact zero-order hold for the plant. It records what
 RunResult records every ``record_every`` steps into preallocated arrays and counts the
 triggers. Nothing here is compiled: this is the loop the compiled kernel is measured
@@ -17,14 +17,14 @@ import numpy as np
 from sumo_formation import controller as ctl
 from sumo_formation import plant as plt_
 from sumo_formation.scenario import Scenario
-from sumo_formation.simulation import Leader, Schedule, build_params
-from sumo_formation.trigger import trigger_mask
+from sumo_formation.leader import Leader, Schedule
+from sumo_formation.simulation import build_params
 
 
 def run_numpy_loop(sc: Scenario) -> dict[str, np.ndarray]:
     """Run a standalone scenario (no fleet copies) step by step; returns the records."""
     sc = sc.expanded()
-    law, thr, plant = build_params(sc)
+    law, trig, plant = build_params(sc)
     leader, schedule = Leader.from_scenario(sc), Schedule.from_scenario(sc)
     n, dt, every = len(sc.vehicles), sc.dt_s, sc.record_every
     # positions relative to each vehicle's first formation slot, as Simulation integrates
@@ -50,7 +50,7 @@ def run_numpy_loop(sc: Scenario) -> dict[str, np.ndarray]:
         if k % every == 0:
             rec["x"][k // every], rec["v"][k // every] = x + origin, v
         out = ctl.evaluate(x, v, x_r, v_r, st, law)
-        mask = trigger_mask(out.w, st.u, k == 0, thr)
+        mask = trig.mask(out.w, st.u, k == 0)
         np.copyto(st.u, out.w, where=mask)
         triggers += mask
         applied = plt_.saturate(delay.push(st.u), plant.q_star)

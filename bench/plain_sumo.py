@@ -64,7 +64,7 @@ def run_plain_sumo(sc: Scenario, out_dir: str | Path) -> dict[str, float]:
         twin = FormationListener(sc, conn, measure=False)
         t0 = float(conn.simulation.getTime())
         if twin.insertion.policy == "clear":
-            twin.actuator.clear(twin._to_clear())
+            twin.actuator.clear(twin.to_clear())
         add_plain_vehicles(twin)
         t_steps = time.perf_counter()
         for _ in range(n_run):
@@ -73,10 +73,10 @@ def run_plain_sumo(sc: Scenario, out_dir: str | Path) -> dict[str, float]:
         present = set(conn.vehicle.getIDList())
     t_closed = time.perf_counter()
     # the post-processing run_cosim does
-    cosim._flow(sumo_dir, layout, t0)
+    cosim.flow_table(sumo_dir, layout, t0)
     det.read_ssm(sess.outputs["ssm"], missing_ok=True)
     det.read_collisions(sess.outputs["collisions"])
-    cosim._traffic(sumo_dir, t0)
+    cosim.traffic_table(sumo_dir, t0)
     det.read_tripinfo(sess.outputs["tripinfo"])
     end = time.perf_counter()
     return {"wall_s": end - start, "steps_s": t_run, "parse_s": end - t_closed,

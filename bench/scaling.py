@@ -134,7 +134,7 @@ def run_formations(copies: int, duration_s: float, work: str | Path, *, extra=()
         "rss_samples": samples, "peak_rss_mb": rss_mb()[1],
         "rss_run_max_mb": max(s[1] for s in samples),
         "plain": plain,
-        "triggers": int(result.trigger_counts.sum()), "rows": result.rows_written,
+        "triggers": int(result.trigger_counts.sum()), "rows": result.samples.rows_written,
         "record_interval_s": sc.record_interval_s, "ssm": ssm, "fcd": fcd,
         "lateral_resolution_m": sc.sumo.lateral_resolution_m,
         "kernel_parallel": listener.sim._kernel.parallel if listener.sim._kernel else None,
@@ -144,7 +144,7 @@ def run_formations(copies: int, duration_s: float, work: str | Path, *, extra=()
 
 def _warm(work: Path) -> None:
     """Load (or compile) the numba functions before anything is timed: the kernel and
-    the streamed recorder's helpers, on a 0.1 s standalone run."""
+    the streamed record's helpers, on a 0.1 s standalone run."""
     from sumo_formation.simulation import Simulation
 
     sc = load(ROOT / "scenarios" / "paper-standalone.toml",
@@ -157,7 +157,7 @@ def _insert_plain(twin: FormationListener, sc) -> None:
     from plain_sumo import add_plain_vehicles
 
     if twin.insertion.policy == "clear":
-        twin.actuator.clear(twin._to_clear())
+        twin.actuator.clear(twin.to_clear())
     add_plain_vehicles(twin)
 
 

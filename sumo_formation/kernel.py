@@ -12,7 +12,7 @@ samples written into the result's buffers, the triggers and barrier onsets hande
 as ``Simulation.step`` does): the same vehicles.csv, triggers.csv, events.csv.
 
 Equations and order are those of ``control_step`` (``controller.evaluate``,
-``trigger_mask``, ``DelayLine.push``, ``controller.integrate``, ``plant.advance``), operand
+``Trigger.mask``, ``DelayLine.push``, ``controller.integrate``, ``plant.advance``), operand
 by operand. The only functions that are not plain IEEE arithmetic are NumPy's: its
 vectorised ``exp`` and ``tanh`` (which differ from the C library's in the last bit of
 about one value in four; in this event-triggered loop such a bit moves a trigger by a

@@ -215,7 +215,7 @@ def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantR
         # the formation's entry geometry only (never attached): which background vehicles
         # the insertion policy removes, where the formation's vehicles start
         twin = FormationListener(sc, conn, measure=False)
-        cleared = twin._to_clear() if twin.insertion.policy == "clear" else []
+        cleared = twin.to_clear() if twin.insertion.policy == "clear" else []
         twin.actuator.clear(cleared)
         platoon = _NativePlatoon(sc, conn, twin, native) if native is not None else None
         if platoon is not None:
@@ -362,13 +362,13 @@ def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: floa
     from ..sumo.session import OUTPUT_FILES
 
     frames = {
-        "flow": cosim._flow(sumo_dir, layout, t0),
-        "conflicts": cosim._shift(det.read_ssm(sumo_dir / OUTPUT_FILES["ssm"], missing_ok=True),
+        "flow": cosim.flow_table(sumo_dir, layout, t0),
+        "conflicts": cosim.shifted(det.read_ssm(sumo_dir / OUTPUT_FILES["ssm"], missing_ok=True),
                                   t0, ("begin_s", "end_s", "min_ttc_time_s", "max_drac_time_s",
                                        "pet_time_s")),
-        "collisions": cosim._shift(det.read_collisions(sumo_dir / OUTPUT_FILES["collisions"]),
+        "collisions": cosim.shifted(det.read_collisions(sumo_dir / OUTPUT_FILES["collisions"]),
                                    t0, ("time_s",)),
-        "traffic": cosim._traffic(sumo_dir, t0),
+        "traffic": cosim.traffic_table(sumo_dir, t0),
     }
     for name, frame in frames.items():
         atomic_write(out / f"{name}.csv", lambda f, fr=frame: fr.to_csv(f, index=False))

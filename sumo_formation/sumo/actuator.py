@@ -208,7 +208,7 @@ class FormationActuator:
         x, y : array_like, shape (n,)
             Network position [m] of each vehicle (front bumper unless ``front_offset_m``).
         angle_deg : array_like, shape (n,)
-            Navigational heading [deg] (90 = +x), see :func:`sumo_formation.road.heading_to_sumo_angle_deg`.
+            Navigational heading [deg] (90 = +x), see :func:`sumo_formation.sumo.road.heading_to_sumo_angle_deg`.
         speed_mps : array_like, shape (n,)
             Speed [m/s], >= 0.
         lane : array_like of int, shape (n,), optional

@@ -27,7 +27,7 @@ from ..scenario import Scenario
 from . import detectors as det
 from . import traffic as trf
 from . import SumoError
-from .session import SumoOptions, SumoSession, stderr_to_file as _stderr_to_file
+from .session import SumoOptions, SumoSession, stderr_to_file
 from .spacing import SpacingRecorder
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
@@ -251,7 +251,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     total = n_warm + n_run
     # SUMO's warnings go to sumo/sumo.log (and, with libsumo, its console to
     # sumo/console.log) rather than over the terminal
-    quiet = contextlib.nullcontext() if gui else _stderr_to_file(sumo_dir / "console.log")
+    quiet = contextlib.nullcontext() if gui else stderr_to_file(sumo_dir / "console.log")
     listener = None
     t_run = None  # when the formation's SUMO steps began
     status, message = "finished", ""
@@ -302,11 +302,11 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     return CoSimResult(
         run=listener.sim.result, sumo_start_s=t0,
         spacing=listener._spacing if sc.streams else listener.spacing(),
-        flow=_flow(sumo_dir, layout, t0), conflicts=_shift(det.read_ssm(
+        flow=flow_table(sumo_dir, layout, t0), conflicts=shifted(det.read_ssm(
             sess.outputs["ssm"], missing_ok=True), t0, ("begin_s", "end_s", "min_ttc_time_s",
                                                         "max_drac_time_s", "pet_time_s")),
-        collisions=_shift(det.read_collisions(sess.outputs["collisions"]), t0, ("time_s",)),
-        traffic=_traffic(sumo_dir, t0), tripinfo=det.read_tripinfo(sess.outputs["tripinfo"]),
+        collisions=shifted(det.read_collisions(sess.outputs["collisions"]), t0, ("time_s",)),
+        traffic=traffic_table(sumo_dir, t0), tripinfo=det.read_tripinfo(sess.outputs["tripinfo"]),
         insertion=listener.insertion.to_dict(), sumo_dir=sumo_dir,
         wall_time_s=time.perf_counter() - start, timing=timing,
         supervisor=None if listener.supervisor is None else
@@ -314,7 +314,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         leader=None if listener.supervisor is None else listener.supervisor.leader_frame(t0))
 
 
-def _shift(frame: pd.DataFrame, t0: float, cols: tuple[str, ...]) -> pd.DataFrame:
+def shifted(frame: pd.DataFrame, t0: float, cols: tuple[str, ...]) -> pd.DataFrame:
     """Add ``time_s`` (from the formation start) and ``sumo_time_s`` as first columns; the
     other time columns are moved to the formation's clock too."""
     frame = frame.copy()
@@ -330,7 +330,7 @@ def _shift(frame: pd.DataFrame, t0: float, cols: tuple[str, ...]) -> pd.DataFram
     return frame
 
 
-def _flow(sumo_dir: Path, layout: pd.DataFrame, t0: float) -> pd.DataFrame:
+def flow_table(sumo_dir: Path, layout: pd.DataFrame, t0: float) -> pd.DataFrame:
     e1 = det.read_e1(sumo_dir / det.E1_FILE)
     pos = dict(zip(layout.station, layout.station_m)) if "station_m" in layout else {}
     out = pd.DataFrame({
@@ -342,7 +342,7 @@ def _flow(sumo_dir: Path, layout: pd.DataFrame, t0: float) -> pd.DataFrame:
     return out[list(FLOW_COLUMNS)]
 
 
-def _traffic(sumo_dir: Path, t0: float) -> pd.DataFrame:
+def traffic_table(sumo_dir: Path, t0: float) -> pd.DataFrame:
     ed = det.read_edgedata(sumo_dir / det.EDGEDATA_FILE)
     get = lambda c: ed[c] if c in ed else np.nan  # noqa: E731
     out = pd.DataFrame({

@@ -182,7 +182,7 @@ class FormationListener(StepListener):
         self.sumo_start_s = float(conn.simulation.getTime())
         self.actuator.define(self.length_m, self.width_m, 70.0, self.scenario.road.route)
         if self.insertion.policy == "clear":
-            self.insertion.cleared = self._to_clear()
+            self.insertion.cleared = self.to_clear()
             self.actuator.clear(self.insertion.cleared)
         self.insertion.sumo_time_s = self.sumo_start_s
         X, Y, ang, v = self.pose()
@@ -204,7 +204,7 @@ class FormationListener(StepListener):
         self.sim.status = "running"
         self._t_start = time.perf_counter()
 
-    def _to_clear(self) -> list[str]:
+    def to_clear(self) -> list[str]:
         """Background vehicles the formation cannot enter beside: those whose footprint
         overlaps a formation vehicle's footprint extended by ``clear_ahead_m`` ahead and,
         behind, by ``clear_behind_m`` plus the distance the background vehicle needs to

@@ -75,7 +75,7 @@ MAX_KINK_RAD = math.pi / 2.0
 # Query points processed at once by the brute-force searches of to_road (memory bound).
 _CHUNK_ELEMENTS = 2_000_000
 # Relative tolerance on the segment fraction u when selecting a segment in to_road.
-_U_TOL = 1e-9
+U_TOL = 1e-9
 
 
 def heading_to_sumo_angle_deg(heading_rad):
@@ -408,7 +408,7 @@ class RoadFrame:
         denom = length + d * b_t
         with np.errstate(divide="ignore", invalid="ignore"):
             u = np.where(denom > 0.0, (r_t - d * a_t) / denom, np.nan)
-        ok = (denom > 0.0) & (u >= -_U_TOL) & (u <= 1.0 + _U_TOL)
+        ok = (denom > 0.0) & (u >= -U_TOL) & (u <= 1.0 + U_TOL)
         # straight extensions before the first and after the last vertex
         u_lo = (r_t - d * a_t) / length
         lo = (seg == 0) & (u_lo < 0.0)

@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .._jit import HAVE_NUMBA, njit
-from .road import _U_TOL, RoadFrame
+from .road import U_TOL, RoadFrame
 
 if not HAVE_NUMBA:  # pragma: no cover - the listener then keeps RoadFrame's NumPy maps
     raise ImportError("sumo_formation.sumo.roadjit needs numba")
@@ -124,7 +124,7 @@ def _to_road(X, Y, s_origin, path_pos, seg_len, points, normal, tangent, a_t, b_
             length = seg_len[seg]
             denom = length + d * b_t[seg]
             u = (r_t - d * a_t[seg]) / denom if denom > 0.0 else np.nan
-            ok = denom > 0.0 and u >= -_U_TOL and u <= 1.0 + _U_TOL
+            ok = denom > 0.0 and u >= -U_TOL and u <= 1.0 + U_TOL
             u_lo = (r_t - d * a_t[seg]) / length
             lo = seg == 0 and u_lo < 0.0
             u_hi = (r_t - d * (a_t[seg] + b_t[seg])) / length
