@@ -153,6 +153,10 @@ class RoadConfig:
     route: tuple[str, ...]  # edges in driving order: the reference path
     reference_lane: int  # SUMO lane index of the paper's y = 0 (0 = rightmost)
     start_m: float  # route position of the paper's x = 0 [m]
+    # width of a lane in the scenario's lateral coordinates [m]: y = -5 is the centre of
+    # the lane right of the reference lane, whatever its real width (mapped lane by lane
+    # onto the network, sumo/lanes.py); 0: the coordinates are metres on the network
+    frame_lane_width_m: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -303,8 +307,14 @@ class Scenario:
         return int(round(self.plant.tau_s / self.dt_s))
 
     def to_dict(self) -> dict[str, Any]:
-        """Every resolved parameter, as plain JSON-able data."""
-        return asdict(self)
+        """Every resolved parameter, as plain JSON-able data (the keys of
+        :data:`QUIET_DEFAULTS` only where they differ from their default)."""
+        out = asdict(self)
+        for (section, key), default in QUIET_DEFAULTS.items():
+            table = out.get(section)
+            if isinstance(table, dict) and table.get(key) == default:
+                del table[key]
+        return out
 
     def expanded(self) -> "Scenario":
         """The scenario with its fleet copies written out as vehicles (copies = 1)."""
@@ -448,6 +458,11 @@ def _multiple(value: float, step: float) -> bool:
 # ---------------------------------------------------------------------------------------
 # Loading
 # ---------------------------------------------------------------------------------------
+
+#: Keys added after the first release that summary.json lists only when they are set
+#: away from their default, so that the record of a scenario that does not use them stays
+#: what it was: (section, key) -> default.
+QUIET_DEFAULTS: dict[tuple[str, str], Any] = {("road", "frame_lane_width_m"): 5.0}
 
 SECTIONS = ("name", "description", "simulation", "vehicles", "leader", "formation",
             "controller", "trigger", "plant", "metrics", "fleet", "road", "sumo", "traffic",
@@ -820,13 +835,14 @@ def _road(file: str, table: Any) -> RoadConfig:
         raise r.fail("route", "must name at least one edge")
     lane = r.integer("reference_lane", 2, minimum=0)
     start = r.number("start_m", 500.0, check=_non_negative)
+    frame_width = r.number("frame_lane_width_m", 5.0, check=_non_negative)
     r.done()
     path = Path(network)
     if not path.is_absolute():
         path = (Path(file).resolve().parent / path) if Path(file).exists() else path
     if not path.is_file():
         raise r.fail("network", f"no such file: {path}")
-    return RoadConfig(str(path.resolve()), route, lane, start)
+    return RoadConfig(str(path.resolve()), route, lane, start, frame_width)
 
 
 def _sumo(file: str, table: Any, dt: float) -> SumoConfig:

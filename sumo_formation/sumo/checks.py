@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ScenarioError
+from .lanes import check_on_road, to_network
 from .road import RoadFrame
 from ..scenario import Scenario
 from ..scenario import load as _load_file
@@ -28,10 +29,10 @@ def check_network(sc: Scenario) -> None:
     file, road, traffic, detectors = sc.source, sc.road, sc.traffic, sc.detectors
 
     try:
-        frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, 0.0)
+        frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, road.start_m)
     except ValueError as exc:
         text = " ".join(str(exc).split())
-        key = "road.reference_lane" if "lane" in text and "edge" not in text else "road.route"
+        key = "road.reference_lane" if text.startswith("reference lane") else "road.route"
         raise ScenarioError(file, key, text) from None
     except Exception as exc:  # an unreadable network
         raise ScenarioError(file, "road.network", f"cannot be read as a SUMO network: "
@@ -47,3 +48,5 @@ def check_network(sc: Scenario) -> None:
     if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
         raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
                             f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")
+    # the lateral coordinates on the real lanes, the whole reference on the road
+    check_on_road(to_network(sc, frame), frame)

@@ -234,14 +234,16 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     progress : callable, optional
         Called with the fraction done.
     """
-    from .listener import FormationListener, check_on_road
+    from . import lanes
+    from .listener import FormationListener
     from .road import RoadFrame
 
     start = time.perf_counter()
     road = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,
                               sc.road.start_m)
-    x0 = np.array([v.position_m for v in sc.expanded().vehicles], dtype=float)
-    check_on_road(sc, x0, road, sc.metrics.footprint_m[0])
+    # on the road or refused, before SUMO starts (the listener maps the scenario again:
+    # a no-op on a mapped one)
+    lanes.check_on_road(lanes.to_network(sc, road), road)
     sumo_dir = Path(out_dir) / "sumo"
     sumo_dir.mkdir(parents=True, exist_ok=True)
     routes, adds, layout = write_inputs(sc, sumo_dir)

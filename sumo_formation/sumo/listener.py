@@ -47,6 +47,7 @@ def _to_road(road, X, Y):
     return roadjit.to_road(road, X, Y) if roadjit is not None else road.to_road(X, Y)
 from ..supervisor import Supervisor, Traffic
 from . import SumoStepError
+from . import lanes
 from .actuator import FormationActuator
 from .spacing import SPACING_COLUMNS, SpacingRecorder  # noqa: F401 - SPACING_COLUMNS re-exported
 
@@ -117,14 +118,18 @@ class FormationListener(StepListener):
         if on_finish not in ("release", "remove", "hold"):
             raise ValueError(f"on_finish must be 'release', 'remove' or 'hold', got {on_finish!r}")
         self.conn = conn
+        self.road = road or RoadFrame.from_net(scenario.road.network, scenario.road.route,
+                                               scenario.road.reference_lane,
+                                               scenario.road.start_m)
+        # the scenario's lateral coordinates in metres of this road (lanes.py), and on it
+        self.lane_map = lanes.lane_map(scenario, self.road)
+        scenario = lanes.to_network(scenario, self.road)
+        lanes.check_on_road(scenario, self.road)
         self.sim = Simulation(scenario, stream_to=stream_to)
         sc = self.sim.scenario
         self.scenario = sc
-        self.road = road or RoadFrame.from_net(sc.road.network, sc.road.route,
-                                               sc.road.reference_lane, sc.road.start_m)
         self.ids = self.sim.ids
         self.length_m, self.width_m = sc.metrics.footprint_m
-        check_on_road(scenario, self.sim.ps.x + self.sim.origin, self.road, self.length_m)
         self.actuator = FormationActuator(conn, self.ids, type_id, route_id)
         delta = float(conn.simulation.getDeltaT())
         self.step_length_s = delta
@@ -376,25 +381,6 @@ class FormationListener(StepListener):
         (gap / closing speed, NaN when not closing), and every other
         formation vehicle ('formation': footprint gap, negative when overlapping)."""
         return self._spacing.frame()
-
-
-def check_on_road(sc: Scenario, x: np.ndarray, road: RoadFrame, length_m: float) -> None:
-    """Every formation vehicle must start on the route (SUMO crashes on a vehicle moved
-    far off its network); raises ScenarioError naming the key that put it off."""
-    from ..errors import ScenarioError
-
-    s = x[:, 0]
-    lo, hi = road.s_min + length_m, road.s_max
-    bad = np.flatnonzero((s < lo) | (s > hi) | (np.abs(x[:, 1]) > 20.0))
-    if bad.size == 0:
-        return
-    i = int(bad[0])
-    n_base = len(sc.vehicles)
-    key = "fleet.copies" if i >= n_base else f"vehicles.{i}.position_m"
-    raise ScenarioError(sc.source, key, f"vehicle {i} starts at route position "
-                        f"{s[i] + sc.road.start_m:.1f} m, lateral {x[i, 1]:.1f} m: off the "
-                        f"route's {road.s_min + sc.road.start_m:.0f}..{road.s_max + sc.road.start_m:.0f} m "
-                        "(see road.start_m and fleet.shift_m)")
 
 
 

@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -130,6 +131,47 @@ def _merge_points(shapes: Sequence[np.ndarray], tol: float) -> tuple[np.ndarray,
                 starts.append(len(kept))
             kept.append(q)
     return np.array(kept, dtype=float).reshape(-1, 2), starts
+
+
+def _centres(widths: np.ndarray, ref_index: int) -> np.ndarray:
+    """``d`` of each lane centre, by SUMO index, from the lane widths, the reference lane
+    at ``d = 0`` [m]."""
+    centres = np.zeros(len(widths))
+    for k in range(ref_index + 1, len(widths)):
+        centres[k] = centres[k - 1] + 0.5 * (widths[k - 1] + widths[k])
+    for k in range(ref_index - 1, -1, -1):
+        centres[k] = centres[k + 1] - 0.5 * (widths[k + 1] + widths[k])
+    return centres
+
+
+@dataclass(frozen=True)
+class EdgeLanes:
+    """The lanes of one route edge in the road frame.
+
+    Attributes
+    ----------
+    edge : str
+    ref_index : int
+        SUMO index, on this edge, of the lane the reference path follows.
+    widths_m, centres_d : ndarray, shape (n_lanes,)
+        Lane widths and the ``d`` of their centres, by SUMO index [m].
+    """
+
+    edge: str
+    ref_index: int
+    widths_m: np.ndarray
+    centres_d: np.ndarray
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Right and left boundary ``d`` of each lane [m]."""
+        return self.centres_d - 0.5 * self.widths_m, self.centres_d + 0.5 * self.widths_m
+
+    def lane_at(self, d: float) -> int | None:
+        """SUMO index of the lane holding ``d`` (boundaries included), None off the road."""
+        lo, hi = self.bounds
+        hit = np.flatnonzero((d >= lo - 1e-9) & (d <= hi + 1e-9))
+        return int(hit[0]) if hit.size else None
 
 
 class RoadFrame:
@@ -227,11 +269,7 @@ class RoadFrame:
 
         self.ref_lane_index = int(ref_lane_index)
         self.lane_widths_m = widths
-        centres = np.zeros(len(widths))
-        for k in range(ref_lane_index + 1, len(widths)):
-            centres[k] = centres[k - 1] + 0.5 * (widths[k - 1] + widths[k])
-        for k in range(ref_lane_index - 1, -1, -1):
-            centres[k] = centres[k + 1] - 0.5 * (widths[k + 1] + widths[k])
+        centres = _centres(widths, ref_lane_index)
         self.lane_centres_d = centres
         self.lane_bounds_d = np.concatenate([centres - 0.5 * widths,
                                              [centres[-1] + 0.5 * widths[-1]]])
@@ -240,6 +278,9 @@ class RoadFrame:
             edge_start_path_m = [0.0] * max(1, len(self.route_edges))
         self.edge_start_path_m = np.asarray(edge_start_path_m, dtype=float)
         self.net_file: str | None = None
+        #: Per route edge, its lanes in the frame (from_net); one table for all otherwise.
+        self.edge_lanes: list[EdgeLanes] = [
+            EdgeLanes("", self.ref_lane_index, self.lane_widths_m, self.lane_centres_d)]
 
     # ------------------------------------------------------------------ construction
 
@@ -247,7 +288,7 @@ class RoadFrame:
     def from_net(cls, net_file: str | os.PathLike, route_edges: Sequence[str],
                  ref_lane_index: int, s_origin_m: float = 0.0, *,
                  merge_tol_m: float = 1e-3,
-                 check_lanes_tol_m: float | None = 1e-3) -> "RoadFrame":
+                 check_lanes_tol_m: float | None = 0.1) -> "RoadFrame":
         """Build the frame from a SUMO network.
 
         The reference path is the shape of lane ``ref_lane_index`` of each route edge,
@@ -270,9 +311,11 @@ class RoadFrame:
             Consecutive shape points closer than this are merged [m].  Default 1e-3
             (netconvert leaves ~1e-5 m overlaps between consecutive edges).
         check_lanes_tol_m : float, optional
-            Every lane's centreline (its shape vertex nearest to its middle) must lie at
-            the ``d`` implied by the lane widths within this tolerance [m], else
-            ``ValueError``; ``None`` skips the check.  Default 1e-3.
+            Every vertex of every lane's shape on the route's edges must lie at the ``d``
+            its edge's lane widths imply (the reference lane at 0) within this
+            tolerance [m], else ``ValueError`` naming the edge; ``None`` skips the
+            check.  Default 0.1 (netconvert and OSM imports leave lanes millimetres to
+            centimetres off their nominal offsets).
 
         Returns
         -------
@@ -290,47 +333,65 @@ class RoadFrame:
                 raise ValueError(f"edge {eid!r} not in {net_file}")
             edges.append(net.getEdge(eid))
         n_lanes = edges[0].getLaneNumber()
-        for edge in edges:
-            if edge.getLaneNumber() != n_lanes:
-                raise ValueError(f"edge {edge.getID()!r} has {edge.getLaneNumber()} lanes, "
-                                 f"{route_edges[0]!r} has {n_lanes}")
         if not 0 <= ref_lane_index < n_lanes:
-            raise ValueError(f"ref_lane_index {ref_lane_index} not in 0..{n_lanes - 1}")
+            raise ValueError(f"reference lane {ref_lane_index} not on edge {route_edges[0]!r}, "
+                             f"which has lanes 0..{n_lanes - 1}")
         widths = [lane.getWidth() for lane in edges[0].getLanes()]
+        # the reference lane, followed from edge to edge through its connections (a lane
+        # added or dropped on the right shifts SUMO's indices)
+        ref_lanes = [edges[0].getLane(ref_lane_index)]
         for edge in edges[1:]:
-            other = [lane.getWidth() for lane in edge.getLanes()]
-            if not np.allclose(other, widths, rtol=0.0, atol=1e-9):
-                raise ValueError(f"lane widths of {edge.getID()!r} {other} differ from "
-                                 f"those of {route_edges[0]!r} {widths}")
+            ref_lanes.append(cls._next_lane(ref_lanes[-1], edge))
 
         shapes = []
         edge_shape_index = []
-        for k, edge in enumerate(edges):
-            lane = edge.getLane(ref_lane_index)
+        for k, lane in enumerate(ref_lanes):
             edge_shape_index.append(len(shapes))
             shapes.append(np.asarray(lane.getShape(), dtype=float))
             if k + 1 < len(edges):
-                target = edges[k + 1].getLane(ref_lane_index)
-                for via in cls._via_lanes(net, lane, target):
+                for via in cls._via_lanes(net, lane, ref_lanes[k + 1]):
                     shapes.append(np.asarray(via.getShape(), dtype=float))
         points, starts = _merge_points(shapes, merge_tol_m)
         frame = cls(points, widths, ref_lane_index, s_origin_m, route_edges=route_edges,
                     merge_tol_m=merge_tol_m)
         frame.edge_start_path_m = frame.path_pos_m[[starts[i] for i in edge_shape_index]]
         frame.net_file = os.fspath(net_file)
-
-        if check_lanes_tol_m is not None:
-            for edge in edges:
-                for lane in edge.getLanes():
-                    shape = np.asarray(lane.getShape(), dtype=float)
-                    mid = shape[len(shape) // 2]
-                    _, d = frame.to_road(mid[0], mid[1])
-                    expected = frame.lane_centres_d[lane.getIndex()]
-                    if abs(float(d) - expected) > check_lanes_tol_m:
-                        raise ValueError(
-                            f"lane {lane.getID()!r} lies at d = {float(d):.6f} m, lane widths "
-                            f"imply {expected:.6f} m (lanes not parallel to the reference?)")
+        frame.edge_lanes = []
+        for edge, ref in zip(edges, ref_lanes):
+            frame.edge_lanes.append(frame._lane_table(edge, ref.getIndex(), check_lanes_tol_m))
         return frame
+
+    def _lane_table(self, edge, ref_index: int, tol: float | None) -> "EdgeLanes":
+        """The lanes of a route edge in the frame: their ``d`` implied by the widths (the
+        reference lane at 0), checked against the lane shapes within ``tol`` [m]."""
+        lanes = edge.getLanes()
+        widths = np.array([lane.getWidth() for lane in lanes], dtype=float)
+        centres = _centres(widths, ref_index)
+        if tol is not None:
+            for lane in lanes:
+                shape = np.asarray(lane.getShape(), dtype=float)
+                _, d = self.to_road(shape[:, 0], shape[:, 1])
+                d = np.atleast_1d(np.asarray(d, dtype=float))
+                expected = centres[lane.getIndex()]
+                worst = float(d[np.argmax(np.abs(d - expected))])
+                if abs(worst - expected) > tol:
+                    raise ValueError(
+                        f"edge {edge.getID()!r}: lane {lane.getID()!r} lies at d = "
+                        f"{worst:.3f} m where its width implies {expected:.3f} m (more than "
+                        f"{tol:g} m off: lanes not parallel to the reference lane)")
+        return EdgeLanes(edge.getID(), ref_index, widths, centres)
+
+    @staticmethod
+    def _next_lane(lane, edge):
+        """The lane of ``edge`` that ``lane`` continues into (its connection; straight on
+        where there are several)."""
+        conns = [c for c in lane.getOutgoing() if c.getToLane().getEdge() is edge]
+        if not conns:
+            raise ValueError(f"edge {edge.getID()!r}: no connection from lane "
+                             f"{lane.getID()!r} (the reference lane) into it; route edges "
+                             "must be consecutive")
+        straight = [c for c in conns if c.getDirection() == "s"] or conns
+        return straight[0].getToLane()
 
     @staticmethod
     def _via_lanes(net, from_lane, to_lane) -> list:
@@ -668,6 +729,10 @@ class RoadFrame:
         p = np.asarray(s, dtype=float) + self.s_origin_m
         return np.clip(np.searchsorted(self.edge_start_path_m, p, side="right") - 1,
                        0, len(self.edge_start_path_m) - 1)
+
+    def lanes_at(self, s: float) -> EdgeLanes:
+        """The lanes of the route edge at road coordinate ``s`` [m]."""
+        return self.edge_lanes[int(self.edge_index_at(s))]
 
     def edge_id_at(self, s):
         """Edge id(s) at road coordinate(s) ``s`` (object array of str)."""

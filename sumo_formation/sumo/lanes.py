@@ -1,0 +1,196 @@
+"""A scenario's lateral coordinates on a real road, and the check that it stays on it.
+
+**The lane mapping.** A scenario's lateral coordinates (the vehicles' y, the formation
+offsets' dy, the leader's y) are, by default, in the paper's frame: lanes
+``road.frame_lane_width_m`` (5 m) wide, y = 0 the centre of the reference lane, y = -5
+the centre of the lane to its right and y = -2.5 the boundary between them, whatever the
+real widths. :func:`to_network` maps them lane by lane onto the network's lanes at the
+formation's start (the edge at ``road.start_m``): within the paper's lane j, y moves
+linearly from the lane's right boundary to its left one, so a slot in the middle of a
+paper lane lands in the middle of the real lane. The controller then works in metres of
+the real road. On lanes as wide as the frame's (the bundled 5 m networks) the map is the
+identity and the scenario is returned unchanged; with ``frame_lane_width_m = 0`` the
+coordinates already are metres on the network.
+
+Offsets are relative to the leader: with lanes of equal width the map is linear and the
+leader's y polynomial and every dy scale by width / frame width; with lanes of different
+widths the leader's y must be constant, and each slot is mapped where it is.
+
+**The on-road check.** :func:`check_on_road` refuses, before SUMO starts, a scenario
+whose vehicles start off the route's lanes, or whose reference (leader plus each phase's
+offsets, over the whole run) leaves them: a lane must exist at that route position (a
+lane drop, an on-ramp's acceleration lane that has not begun) and the route must be long
+enough for the leader.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import ScenarioError
+from ..scenario import FormationStep, LeaderSegment, Scenario, Vehicle
+from .road import RoadFrame
+
+#: Time step of the reference's check over the run [s].
+CHECK_STEP_S = 0.1
+
+
+@dataclass(frozen=True)
+class LaneMap:
+    """The map from the scenario's lateral coordinate y to the road frame's d [m].
+
+    Attributes
+    ----------
+    frame_width_m : float
+        A lane's width in the scenario's coordinates [m].
+    ref_index : int
+        SUMO index of the reference lane (y = 0) on the start edge.
+    centres_d, widths_m : ndarray, shape (n_lanes,)
+        The real lanes on the start edge, by SUMO index [m].
+    edge : str
+        The start edge.
+    """
+
+    frame_width_m: float
+    ref_index: int
+    centres_d: np.ndarray
+    widths_m: np.ndarray
+    edge: str
+
+    @property
+    def identity(self) -> bool:
+        """True when every lane is as wide as the frame's (then y is d, bit for bit)."""
+        return self.frame_width_m == 0.0 or bool(np.all(self.widths_m == self.frame_width_m))
+
+    @property
+    def linear(self) -> bool:
+        """True when every lane has the same width (the map is then d = y * scale)."""
+        return bool(np.all(self.widths_m == self.widths_m[0]))
+
+    @property
+    def scale(self) -> float:
+        return float(self.widths_m[0] / self.frame_width_m) if self.frame_width_m else 1.0
+
+    def d(self, y: float) -> float:
+        """The road frame's d of the scenario's y [m] (outside the outer lanes: their
+        scale, continued)."""
+        if self.identity:
+            return float(y)
+        w = self.frame_width_m
+        j = int(np.clip(math.floor((y + 0.5 * w) / w) + self.ref_index, 0,
+                        len(self.widths_m) - 1))
+        centre_y = (j - self.ref_index) * w
+        return float(self.centres_d[j] + (y - centre_y) * self.widths_m[j] / w)
+
+    def to_dict(self) -> dict[str, Any]:
+        """What summary.json records of the map."""
+        w = self.frame_width_m
+        return {"frame_lane_width_m": w, "edge": self.edge, "reference_lane": self.ref_index,
+                "lanes": [{"index": k, "y_m": (k - self.ref_index) * w,
+                           "d_m": float(self.centres_d[k]), "width_m": float(self.widths_m[k])}
+                          for k in range(len(self.widths_m))]}
+
+
+def lane_map(sc: Scenario, frame: RoadFrame) -> LaneMap:
+    """The lane map of a scenario with ``[road]`` on its frame (the lanes of the edge at
+    the formation's start, ``s = 0``)."""
+    lanes = frame.lanes_at(0.0)
+    return LaneMap(float(sc.road.frame_lane_width_m), lanes.ref_index, lanes.centres_d,
+                   lanes.widths_m, lanes.edge)
+
+
+def to_network(sc: Scenario, frame: RoadFrame) -> Scenario:
+    """The scenario with its lateral coordinates in metres of the road frame
+    (``road.frame_lane_width_m = 0``); the scenario itself where the map is the
+    identity. ScenarioError where lanes of different widths meet a leader whose y moves."""
+    lm = lane_map(sc, frame)
+    if lm.identity:
+        return sc
+    if lm.linear:
+        k = lm.scale
+        leader = tuple(replace(seg, y_m=tuple(c * k for c in seg.y_m)) for seg in sc.leader)
+        formation = tuple(FormationStep(st.t_s, tuple((dx, dy * k) for dx, dy in st.offsets_m))
+                          for st in sc.formation)
+        vehicles = tuple(replace(v, position_m=(v.position_m[0], v.position_m[1] * k),
+                                 velocity_mps=(v.velocity_mps[0], v.velocity_mps[1] * k))
+                         for v in sc.vehicles)
+    else:
+        y0 = {seg.y_m[0] if seg.y_m else 0.0 for seg in sc.leader}
+        moving = any(any(c != 0.0 for c in seg.y_m[1:]) for seg in sc.leader)
+        if moving or len(y0) > 1:
+            raise ScenarioError(sc.source, "road.frame_lane_width_m",
+                                "the lanes of the start edge differ in width, so the lane map "
+                                "is not linear: the leader's y must then be constant (or set "
+                                "frame_lane_width_m = 0 and give metres on the network)")
+        (yl,) = y0
+        dl = lm.d(yl)
+        leader = tuple(replace(seg, y_m=(dl,) + tuple(seg.y_m[1:])) if seg.y_m else seg
+                       for seg in sc.leader)
+        formation = tuple(FormationStep(st.t_s, tuple((dx, lm.d(yl + dy) - dl)
+                                                      for dx, dy in st.offsets_m))
+                          for st in sc.formation)
+        vehicles = tuple(replace(v, position_m=(v.position_m[0], lm.d(v.position_m[1])))
+                         for v in sc.vehicles)
+    road = replace(sc.road, frame_lane_width_m=0.0)
+    return replace(sc, leader=leader, formation=formation, vehicles=vehicles, road=road)
+
+
+def _polyval(c, t: float) -> float:
+    out = 0.0
+    for a in reversed(c):
+        out = out * t + a
+    return out
+
+
+def check_on_road(sc: Scenario, frame: RoadFrame) -> None:
+    """ScenarioError, naming the vehicle or the formation phase, the time and the position,
+    unless every vehicle starts on a lane of the route and the reference of every vehicle
+    (leader plus the offsets in force) stays on a lane that exists there over the whole
+    run. ``sc`` in the road frame's metres (:func:`to_network`)."""
+    ex = sc.expanded()
+    length = sc.metrics.footprint_m[0]
+    lo_s, hi_s = frame.s_min + length, frame.s_max
+    start = sc.road.start_m
+    n_base = len(sc.vehicles)
+
+    def where(s: float, d: float) -> str | None:
+        if not lo_s <= s <= hi_s:
+            return (f"route position {s + start:.1f} m, off the route "
+                    f"({frame.s_min + start + length:.0f}..{frame.s_max + start:.0f} m)")
+        lanes = frame.lanes_at(s)
+        if lanes.lane_at(d) is None:
+            lo, hi = lanes.bounds
+            return (f"route position {s + start:.1f} m, lateral {d:.2f} m: on no lane of "
+                    f"edge {lanes.edge or frame.route_edges[0]!r} "
+                    f"(its lanes span {lo.min():.2f}..{hi.max():.2f} m)")
+        return None
+
+    for i, v in enumerate(ex.vehicles):
+        problem = where(float(v.position_m[0]), float(v.position_m[1]))
+        if problem:
+            key = "fleet.copies" if i >= n_base else f"vehicles.{i}.position_m"
+            raise ScenarioError(sc.source, key, f"vehicle {v.id} starts off the road: at {problem}")
+    starts = [seg.t_start_s for seg in ex.leader]
+    times = sorted(set(np.round(np.arange(0.0, sc.duration_s + 1e-9, CHECK_STEP_S), 9).tolist()
+                       + [st.t_s for st in ex.formation if st.t_s <= sc.duration_s]
+                       + [sc.duration_s]))
+    phase_times = [st.t_s for st in ex.formation]
+    for t in times:
+        seg = ex.leader[max(int(np.searchsorted(starts, t, side="right")) - 1, 0)]
+        lx, ly = _polyval(seg.x_m, t), _polyval(seg.y_m, t)
+        p = max(int(np.searchsorted(phase_times, t, side="right")) - 1, 0)
+        for i, (dx, dy) in enumerate(ex.formation[p].offsets_m):
+            problem = where(lx + dx, ly + dy)
+            if problem:
+                vid = ex.vehicles[i].id
+                off_route = "off the route" in problem
+                key = "road.start_m" if off_route else f"formation.{p}.offsets_m"
+                what = ("the route is too short for the run" if off_route
+                        else "the slot leaves the road")
+                raise ScenarioError(sc.source, key,
+                                    f"{what}: at t = {t:.1f} s the slot of {vid} (formation "
+                                    f"phase {p}, from {ex.formation[p].t_s:g} s) is at {problem}")
