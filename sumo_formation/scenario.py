@@ -168,6 +168,19 @@ class SumoConfig:
     ssm_drac_mps2: float  # SSM threshold on deceleration to avoid a crash [m/s^2]
     ssm_pet_s: float  # SSM threshold on post-encroachment time [s]
     extra_args: tuple[str, ...]  # further SUMO options, appended last
+    #: The user's own SUMO configuration (.sumocfg, resolved); '': none.
+    config: str = ""
+    route_files: tuple[str, ...] = ()  # the user's route files, added to the package's
+    additional_files: tuple[str, ...] = ()  # the user's additional files, added
+    #: SUMO options left to ``config``: set there and not by this scenario's [sumo].
+    deferred: tuple[str, ...] = ()
+    begin_s: float = 0.0  # SUMO's begin time: the config's, else 0 [s]
+
+
+#: SumoConfig fields left out of ``Scenario.to_dict`` (and summary.json) at their
+#: defaults, so a scenario without a user's SUMO setup records what it always did.
+SUMO_OPTIONAL_FIELDS = {"config": "", "route_files": (), "additional_files": (),
+                        "deferred": (), "begin_s": 0.0}
 
 
 @dataclass(frozen=True)
@@ -303,8 +316,14 @@ class Scenario:
         return int(round(self.plant.tau_s / self.dt_s))
 
     def to_dict(self) -> dict[str, Any]:
-        """Every resolved parameter, as plain JSON-able data."""
-        return asdict(self)
+        """Every resolved parameter, as plain JSON-able data (the user's SUMO setup keys
+        of ``[sumo]`` only when set)."""
+        out = asdict(self)
+        if out.get("sumo"):
+            for key, default in SUMO_OPTIONAL_FIELDS.items():
+                if out["sumo"].get(key) == default:
+                    out["sumo"].pop(key, None)
+        return out
 
     def expanded(self) -> "Scenario":
         """The scenario with its fleet copies written out as vehicles (copies = 1)."""
@@ -533,16 +552,22 @@ def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict:
 
 
 #: Keys holding file names; a relative one is relative to the file that sets it.
-PATH_KEYS = (("road", "network"),)
+PATH_KEYS = (("road", "network"), ("sumo", "config"), ("sumo", "route_files"),
+             ("sumo", "additional_files"))
 
 
 def _resolve_paths(raw: dict, folder: Path) -> None:
+    def resolve(value: str) -> str:
+        return value if not value or Path(value).is_absolute() else str((folder / value).resolve())
+
     for section, key in PATH_KEYS:
         table = raw.get(section)
-        if isinstance(table, dict) and isinstance(table.get(key), str):
-            value = Path(table[key])
-            if not value.is_absolute():
-                table[key] = str((folder / value).resolve())
+        if not isinstance(table, dict):
+            continue
+        if isinstance(table.get(key), str):
+            table[key] = resolve(table[key])
+        elif isinstance(table.get(key), list):
+            table[key] = [resolve(v) if isinstance(v, str) else v for v in table[key]]
 
 
 def _deep_merge(into: dict, over: dict) -> None:
@@ -632,9 +657,15 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     sumo_sections = ("road", "sumo", "traffic", "detectors", "insertion", "supervisor")
     road = sumo = traffic = detectors = insertion = supervisor = None
     if "road" in raw:
-        road = _road(file, top.raw("road"))
-        sumo = _sumo(file, top.raw("sumo", {}), dt)
-        traffic = _traffic(file, top.raw("traffic", {}))
+        sumo_table = top.raw("sumo", {})
+        user = _user_config(file, sumo_table)
+        road = _road(file, top.raw("road"), user)
+        sumo = _sumo(file, sumo_table, dt, user)
+        traffic = _traffic(file, top.raw("traffic", {}), user is not None)
+        sim_table = raw.get("simulation")
+        if user is not None and "seed" in user[1] and not (
+                isinstance(sim_table, dict) and "seed" in sim_table):
+            seed = _config_int(file, user, "seed")
         detectors = _detectors(file, top.raw("detectors", {}))
         insertion = _insertion(file, top.raw("insertion", {}))
         supervisor = _supervisor(file, top.raw("supervisor", {}))
@@ -812,9 +843,16 @@ def _boolean(r: _Reader, name: str, default: Any = ...) -> bool:
     return val
 
 
-def _road(file: str, table: Any) -> RoadConfig:
+def _road(file: str, table: Any, user: tuple[Path, dict] | None = None) -> RoadConfig:
     r = _Reader(file, "road", table)
-    network = r.text("network")
+    if user is not None:  # omitted: the config's network; given: it must be the config's
+        cfg_net = _config_network(file, user)
+        network = r.text("network", str(cfg_net))
+        if Path(network).resolve() != cfg_net.resolve():
+            raise ScenarioError(file, "sumo.config", f"{user[0]}: its network {cfg_net} is "
+                                f"not road.network {network}")
+    else:
+        network = r.text("network")
     route = _string_list(r, "route")
     if not route:
         raise r.fail("route", "must name at least one edge")
@@ -829,9 +867,14 @@ def _road(file: str, table: Any) -> RoadConfig:
     return RoadConfig(str(path.resolve()), route, lane, start)
 
 
-def _sumo(file: str, table: Any, dt: float) -> SumoConfig:
+def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = None) -> SumoConfig:
     r = _Reader(file, "sumo", table)
-    step = r.number("step_length_s", 0.1, check=_positive)
+    r.raw("config", "")  # read by _user_config
+    routes = _file_list(r, "route_files")
+    adds = _file_list(r, "additional_files")
+    opts = user[1] if user is not None else {}
+    step_default = _config_float(file, user, "step-length") if "step-length" in opts else 0.1
+    step = r.number("step_length_s", step_default, check=_positive)
     warmup = r.number("warmup_s", 120.0, check=_non_negative)
     lat = r.number("lateral_resolution_m", 0.8, check=_non_negative)
     action = r.text("collision_action", "warn", choices=COLLISION_ACTIONS)
@@ -851,13 +894,130 @@ def _sumo(file: str, table: Any, dt: float) -> SumoConfig:
         raise r.fail("warmup_s", f"must be a multiple of sumo.step_length_s = {step}, got {warmup}")
     if precision > 10:
         raise r.fail("output_precision", f"must be <= 10, got {precision}")
+    if user is None:
+        return SumoConfig(step, warmup, lat, action, junctions, teleport, precision, ttc, drac,
+                          pet, extra, route_files=routes, additional_files=adds)
+    deferred = tuple(opt for key, opt in DEFERRABLE.items()
+                     if key not in table and opt in opts)
+    begin = _config_float(file, user, "begin") if "begin" in opts else 0.0
     return SumoConfig(step, warmup, lat, action, junctions, teleport, precision, ttc, drac,
-                      pet, extra)
+                      pet, extra, config=str(user[0]), route_files=routes,
+                      additional_files=adds, deferred=deferred, begin_s=begin)
 
 
-def _traffic(file: str, table: Any) -> TrafficConfig:
+#: ``[sumo]`` keys whose SUMO option the user's config may set instead: when the scenario
+#: does not set the key, the config's value holds (the option is not given to SUMO).
+#: What the package needs to measure (outputs, SSM device, precision, the collision
+#: gap rule) is always the package's; step length and seed are passed resolved.
+DEFERRABLE = {"lateral_resolution_m": "lateral-resolution",
+              "collision_action": "collision.action",
+              "collision_check_junctions": "collision.check-junctions",
+              "time_to_teleport_s": "time-to-teleport"}
+
+#: Long names of the SUMO options read from a .sumocfg under their short synonyms.
+SUMOCFG_SYNONYMS = {"n": "net-file", "net": "net-file", "r": "route-files",
+                    "routes": "route-files", "a": "additional-files",
+                    "additional": "additional-files", "b": "begin", "e": "end",
+                    "c": "configuration-file"}
+
+
+def read_sumocfg(path: str | Path) -> dict[str, str]:
+    """The options of a SUMO configuration file, ``{long option name: value}``.
+
+    SUMO's sections (``<input>``, ``<time>``, ...) are only grouping; every element with
+    a ``value`` (or ``v``) attribute is an option. Raises OSError or ValueError (not a
+    readable SUMO configuration)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ValueError(f"not well-formed XML ({exc})") from None
+    if root.tag not in ("configuration", "sumoConfiguration"):
+        raise ValueError(f"not a SUMO configuration (root element <{root.tag}>, expected "
+                         "<configuration>)")
+    out: dict[str, str] = {}
+    for el in root.iter():
+        value = el.get("value", el.get("v"))
+        if el is not root and value is not None:
+            out[SUMOCFG_SYNONYMS.get(el.tag, el.tag)] = value
+    return out
+
+
+def sumocfg_files(config: str | Path, value: str) -> list[Path]:
+    """A .sumocfg file-list option (comma or space separated) as paths, a relative one
+    resolved against the config's folder (as SUMO does)."""
+    base = Path(config).resolve().parent
+    items = [v for v in value.replace(",", " ").split() if v]
+    return [(base / v).resolve() if not Path(v).is_absolute() else Path(v) for v in items]
+
+
+def _user_config(file: str, table: Any) -> tuple[Path, dict] | None:
+    """``sumo.config`` read: (resolved path, its options), None when not set."""
+    if not isinstance(table, dict) or table.get("config", "") == "":
+        return None
+    value = table["config"]
+    if not isinstance(value, str):
+        raise ScenarioError(file, "sumo.config", f"must be a file name, got {_show(value)}")
+    path = Path(value)
+    if not path.is_file():
+        raise ScenarioError(file, "sumo.config", f"no such file: {path}")
+    try:
+        opts = read_sumocfg(path)
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(file, "sumo.config", f"{path}: cannot be read as a SUMO "
+                            f"configuration: {exc}") from None
+    for key in ("route-files", "additional-files"):
+        for p in sumocfg_files(path, opts.get(key, "")):
+            if not p.is_file():
+                raise ScenarioError(file, "sumo.config", f"{path}: {key} names {p}: no such file")
+    return path, opts
+
+
+def _config_network(file: str, user: tuple[Path, dict]) -> Path:
+    path, opts = user
+    nets = sumocfg_files(path, opts.get("net-file", ""))
+    if len(nets) != 1:
+        raise ScenarioError(file, "sumo.config", f"{path}: names no network (net-file)")
+    if not nets[0].is_file():
+        raise ScenarioError(file, "sumo.config", f"{path}: its net-file {nets[0]}: no such file")
+    return nets[0]
+
+
+def _config_float(file: str, user: tuple[Path, dict], option: str) -> float:
+    text = user[1][option]
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not math.isfinite(value):
+        raise ScenarioError(file, "sumo.config", f"{user[0]}: {option} must be a number of "
+                            f"seconds, got {text!r}")
+    return value
+
+
+def _config_int(file: str, user: tuple[Path, dict], option: str) -> int:
+    value = _config_float(file, user, option)
+    if value != int(value) or value < 0:
+        raise ScenarioError(file, "sumo.config", f"{user[0]}: {option} must be an integer "
+                            f">= 0, got {user[1][option]!r}")
+    return int(value)
+
+
+def _file_list(r: _Reader, name: str) -> tuple[str, ...]:
+    files = _string_list(r, name, [])
+    for f in files:
+        if not Path(f).is_file():
+            raise r.fail(name, f"no such file: {f}")
+    return files
+
+
+def _traffic(file: str, table: Any, user_config: bool = False) -> TrafficConfig:
     r = _Reader(file, "traffic", table)
-    enabled = _boolean(r, "enabled", True)
+    enabled = _boolean(r, "enabled", not user_config)
+    if enabled and user_config:  # the background is the user's: no second demand on top
+        raise r.fail("enabled", "must be false with sumo.config (the background traffic "
+                     "comes from the config's routes; add more with sumo.route_files)")
     demand = r.number("demand_vph", 1600.0, check=_non_negative)
     lanes = r.raw("lane_demand_vph", [])
     lanes = _vector(lanes, None, 0, lambda p: r.fail("lane_demand_vph", p)) if lanes != [] else ()
