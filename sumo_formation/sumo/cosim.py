@@ -11,26 +11,32 @@ flushes its outputs; parse them. Every CSV's ``time_s`` counts from the formatio
 from __future__ import annotations
 
 import contextlib
-import json
-import math
+import os
 import time
-from dataclasses import dataclass
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import pandas as pd
 
+from ..errors import ScenarioError
 from ..fileio import atomic_write
-from ..record import RunResult
-from ..scenario import Scenario
+from ..scenario import Scenario, read_sumocfg, sumocfg_files
 from . import detectors as det
 from . import traffic as trf
 from . import SumoError
-from .session import SumoOptions, SumoSession, stderr_to_file
-from .spacing import SpacingRecorder
+from .result import CoSimResult  # noqa: F401 - the record of run_cosim, re-exported
+from .session import SumoOptions, SumoSession, _fmt, stderr_to_file
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
+#: The run folder's replayable SUMO configuration (in ``OUT/sumo/``) and the prefix of
+#: the outputs a replay writes (SUMO's ``--output-prefix``: the run's stay as they are).
+REPLAY_FILE, REPLAY_PREFIX = "run.sumocfg", "replay."
+#: SUMO options of a run that the replay repeats (besides its input files).
+REPLAY_OPTIONS = ("begin", "end", "step-length", "seed", "lateral-resolution",
+                  "collision.action", "collision.check-junctions", "collision.mingap-factor",
+                  "time-to-teleport")
 FLOW_COLUMNS = ("time_s", "sumo_time_s", "station", "station_m", "lane", "begin_s", "end_s",
                 "flow_vph", "speed_mps", "occupancy_pct")
 TRAFFIC_COLUMNS = ("time_s", "sumo_time_s", "edge", "begin_s", "end_s", "speed_mps",
@@ -38,157 +44,16 @@ TRAFFIC_COLUMNS = ("time_s", "sumo_time_s", "edge", "begin_s", "end_s", "speed_m
                    "sampled_s")
 
 
-@dataclass
-class CoSimResult:
-    """A co-simulation's record: the controller's RunResult and SUMO's measurements."""
-
-    run: RunResult
-    sumo_start_s: float
-    spacing: "pd.DataFrame | SpacingRecorder"  # a streamed run's recorder (spacing.py)
-    flow: pd.DataFrame
-    conflicts: pd.DataFrame
-    collisions: pd.DataFrame
-    traffic: pd.DataFrame
-    tripinfo: pd.DataFrame
-    insertion: dict
-    sumo_dir: Path
-    wall_time_s: float
-    supervisor: pd.DataFrame | None = None
-    leader: pd.DataFrame | None = None
-    #: Wall times [s]: start to the formation's entry (inputs, SUMO start, warm-up), the
-    #: SUMO steps with the formation, and the listener's share of those (the coupling).
-    timing: dict | None = None
-
-    def sumo_summary(self) -> dict:
-        ids = set(self.run.ids)
-        col = self.collisions
-        bg = self.tripinfo[~self.tripinfo.id.isin(ids)]
-        ttc = self.conflicts.min_ttc_s if "min_ttc_s" in self.conflicts else pd.Series(dtype=float)
-        sup = self.supervisor
-        return {
-            "sumo_start_s": self.sumo_start_s,
-            "insertion": self.insertion,
-            "supervisor": None if sup is None else {
-                "interventions": int(len(sup)),
-                "lane_waits": int((sup.kind == "lane_wait").sum()),
-                "lane_wait_s": float(sup[sup.kind == "lane_wait"].duration_s.sum()),
-                "governed_s": float(sup[sup.kind == "govern"].duration_s.sum()),
-                "final_lag_m": float(self.leader.lag_m.iloc[-1]) if len(self.leader) else 0.0,
-                "switch": self.switch_completion(),
-            },
-            "collisions": {
-                "total": int(len(col)),
-                "involving_formation": int((col.collider.isin(ids) | col.victim.isin(ids)).sum())
-                if len(col) else 0,
-                "list": [{k: (None if isinstance(v, float) and math.isnan(v) else v)
-                          for k, v in r.items()} for r in col.to_dict("records")[:200]],
-            },
-            "conflicts": {"total": int(len(self.conflicts)),
-                          "min_ttc_s": float(ttc.min()) if ttc.notna().any() else None,
-                          "min_footprint_ttc_s": (self.spacing.min_ttc_s
-                                                  if isinstance(self.spacing, SpacingRecorder)
-                                                  else _min_or_none(self.spacing.ttc_s))},
-            "background": {
-                "vehicles": int(len(bg)),
-                "finished": int(bg.finished.sum()) if len(bg) else 0,
-                "mean_time_loss_s": float(bg.time_loss_s.mean()) if len(bg) else None,
-                "total_time_loss_s": float(bg.time_loss_s.sum()) if len(bg) else 0.0,
-                "mean_speed_mps": float((bg.route_length_m / bg.duration_s).replace(
-                    [np.inf, -np.inf], np.nan).mean()) if len(bg) else None,
-            },
-        }
-
-    def switch_completion(self, band_m: float | None = None, chunk_rows: int = 200_000
-                          ) -> list[dict]:
-        """Per formation phase: the time after its start from which every vehicle stays
-        within ``band_m`` of its nominal slot behind the governed leader (None: never).
-
-        Over the recorded samples in order, in chunks (a streamed record is read back
-        from vehicles.csv a chunk at a time)."""
-        run, sc = self.run, self.run.scenario
-        band = sc.metrics.settle_band_m if band_m is None else band_m
-        lead = self.leader
-        if lead is None or not len(lead):
-            return []
-        from ..leader import Leader
-
-        leader = Leader.from_scenario(sc)
-        lead_t, lead_lag = lead.time_s.to_numpy(), lead.lag_m.to_numpy()
-        starts = [f.t_s for f in sc.formation]
-        out = [{"phase_start_s": t0, "band_m": band, "completed_after_s": None}
-               for t0 in starts]
-        seen = [False] * len(starts)
-        pending = [False] * len(starts)  # the last sample seen was outside the band
-        never = [True] * len(starts)  # no sample outside the band yet
-        for times, x in run.sample_chunks(chunk_rows):
-            lag = np.interp(times, lead_t, lead_lag)
-            for p, t0 in enumerate(starts):
-                t1 = starts[p + 1] if p + 1 < len(starts) else np.inf
-                sel = np.flatnonzero((times >= t0) & (times < t1))
-                if sel.size == 0:
-                    continue
-                seen[p] = True
-                pos = np.array([leader.at(t)[0] for t in times[sel]])  # (k, 2)
-                pos[:, 0] -= lag[sel]
-                slot = pos[:, None, :] + np.array(sc.formation[p].offsets_m)[None]
-                err = np.abs(x[sel] - slot).max(axis=(1, 2))
-                bad = np.flatnonzero(err > band)
-                if bad.size:
-                    never[p] = False
-                    if bad[-1] < sel.size - 1:  # back inside within this chunk
-                        out[p]["completed_after_s"] = round(float(times[sel][bad[-1] + 1] - t0), 9)
-                        pending[p] = False
-                    else:
-                        out[p]["completed_after_s"] = None
-                        pending[p] = True
-                elif pending[p]:  # the first sample of this chunk is back inside
-                    out[p]["completed_after_s"] = round(float(times[sel][0] - t0), 9)
-                    pending[p] = False
-        for p in range(len(starts)):
-            if seen[p] and never[p]:
-                out[p]["completed_after_s"] = 0.0
-        return out
-
-    def write(self, out_dir: str | Path) -> Path:
-        out = self.run.write(out_dir)
-        frames = [("flow", self.flow), ("conflicts", self.conflicts),
-                  ("collisions", self.collisions), ("traffic", self.traffic)]
-        if isinstance(self.spacing, SpacingRecorder):  # streamed: moved into place
-            self.spacing.finish(out / "spacing.csv")
-        else:
-            frames.insert(0, ("spacing", self.spacing))
-        if self.supervisor is not None:
-            frames += [("supervisor", self.supervisor), ("leader", self.leader)]
-        for name, frame in frames:
-            atomic_write(out / f"{name}.csv", lambda f, fr=frame: fr.to_csv(f, index=False))
-        summary = json.loads((out / "summary.json").read_text())
-        summary["sumo"] = self.sumo_summary()
-        summary["wall_time_s"] = round(self.wall_time_s, 3)
-        summary["timing"] = self.timing
-        atomic_write(out / "summary.json",
-                     lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False,
-                                                  default=_json_default) + "\n"))
-        return out
-
-
-def _min_or_none(series: pd.Series) -> float | None:
-    series = series.dropna()
-    return float(series.min()) if len(series) else None
-
-
-def _json_default(obj):
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return None if math.isnan(obj) else float(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
-
-
 def sumo_options(sc: Scenario) -> SumoOptions:
-    """SUMO settings of a scenario."""
+    """SUMO settings of a scenario. With a user's ``sumo.config``: its begin, an end
+    just past the run's last step (SUMO must not end the run early), and the options
+    the scenario leaves to the config (``SumoConfig.deferred``) not given at all."""
     su = sc.sumo
+    extra = {}
+    if su.config:
+        n = steps(sc)[0] + steps(sc)[1] + 10
+        extra = {"begin_s": su.begin_s, "end_s": su.begin_s + n * su.step_length_s,
+                 "deferred": su.deferred}
     return SumoOptions(
         step_length_s=su.step_length_s, seed=sc.seed,
         lateral_resolution_m=su.lateral_resolution_m or None,
@@ -196,12 +61,59 @@ def sumo_options(sc: Scenario) -> SumoOptions:
         collision_check_junctions=su.collision_check_junctions,
         time_to_teleport_s=su.time_to_teleport_s, output_precision=su.output_precision,
         ssm_ttc_s=su.ssm_ttc_s, ssm_drac_mps2=su.ssm_drac_mps2, ssm_pet_s=su.ssm_pet_s,
-        extra_args=su.extra_args)
+        extra_args=su.extra_args, **extra)
+
+
+def steps(sc: Scenario) -> tuple[int, int]:
+    """SUMO steps of a run: the warm-up's and the formation's."""
+    step = sc.sumo.step_length_s
+    return int(round(sc.sumo.warmup_s / step)), int(round(sc.duration_s / step)) + 1
+
+
+def user_files(sc: Scenario) -> tuple[list[Path], list[Path]]:
+    """The user's route and additional files: the config's first (as SUMO reads them),
+    then ``sumo.route_files`` / ``sumo.additional_files``."""
+    su = sc.sumo
+    opts = read_sumocfg(su.config) if su.config else {}
+    routes = sumocfg_files(su.config, opts.get("route-files", "")) if su.config else []
+    adds = sumocfg_files(su.config, opts.get("additional-files", "")) if su.config else []
+    return (routes + [Path(p) for p in su.route_files],
+            adds + [Path(p) for p in su.additional_files])
+
+
+def _ids(path: Path) -> set[str]:
+    return {el.get("id") for el in ET.parse(path).getroot().iter() if el.get("id")}
+
+
+def check_user_ids(sc: Scenario, ours: list[Path], theirs: list[Path]) -> None:
+    """A user's file must not define an id of the package's own inputs (vType, route,
+    detector) nor of a formation vehicle: SUMO would refuse the run, or mix the two."""
+    own = set().union(*(_ids(p) for p in ours)) | {v.id for v in sc.expanded().vehicles}
+    for p in theirs:
+        try:
+            clash = sorted(_ids(p) & own)
+        except (OSError, ET.ParseError) as exc:
+            raise ScenarioError(sc.source, _key_of(sc, p), f"{p}: cannot be read: {exc}") from None
+        if clash:
+            raise ScenarioError(sc.source, _key_of(sc, p), f"{p}: id {clash[0]!r} is one of the "
+                                "formation's own (its vehicles, vType, route, detectors); "
+                                "rename it")
+
+
+def _key_of(sc: Scenario, path: Path) -> str:
+    su = sc.sumo
+    if str(path) in su.route_files:
+        return "sumo.route_files"
+    if str(path) in su.additional_files:
+        return "sumo.additional_files"
+    return "sumo.config"
 
 
 def write_inputs(sc: Scenario, sumo_dir: Path) -> tuple[Path, Path, pd.DataFrame]:
     """The route file (background flows, formation vType and route) and the detector
-    file (E1 loops on every lane at each station, edge data) for a scenario."""
+    file (E1 loops on every lane at each station, edge data) for a scenario. With a
+    user's SUMO setup the background is theirs: no background vTypes are written (their
+    ids could be the user's)."""
     tr, road = sc.traffic, sc.road
     n_lanes = len(det.read_route_lanes(road.network, road.route[:1]))
     flows: tuple = ()
@@ -209,14 +121,68 @@ def write_inputs(sc: Scenario, sumo_dir: Path) -> tuple[Path, Path, pd.DataFrame
         kw = {"depart_speed": tr.depart_speed}
         flows = (trf.per_lane_flows(list(tr.lane_demand_vph), **kw) if tr.lane_demand_vph
                  else trf.per_lane_flows(tr.demand_vph / n_lanes, n_lanes, **kw))
-    vtypes = trf.default_background_vtypes(tr.car_share, tr.car_following,
-                                           tr.lane_change or None, tr.min_gap_lat_m)
+    vtypes = (trf.default_background_vtypes(tr.car_share, tr.car_following,
+                                            tr.lane_change or None, tr.min_gap_lat_m)
+              if not sc.sumo.config else ())
     end = sc.sumo.warmup_s + sc.duration_s + 10 * sc.sumo.step_length_s
     routes = trf.write_routes(sumo_dir / ROUTES_FILE, road.route, flows, vtypes, begin_s=0.0,
                               end_s=end)
     layout = det.write_detectors(sumo_dir / DETECTORS_FILE, road.network, road.route,
                                  sc.detectors.stations_m, sumo_dir, sc.detectors.period_s)
     return routes, sumo_dir / DETECTORS_FILE, layout
+
+
+def write_replay(sc: Scenario, sess: SumoSession, path: Path) -> Path:
+    """``run.sumocfg``: the run's background traffic for ``sumo -c`` / ``sumo-gui -c`` (the
+    formation, driven by the controller, is not in it). The user's config's options
+    first, then the run's network, route and additional files (paths relative to this
+    file) and options (:data:`REPLAY_OPTIONS`, ``extra_args``; the end is the run's last
+    step); outputs get the prefix :data:`REPLAY_PREFIX`, so a replay in the run folder
+    writes ``replay.e1.xml`` and leaves the run's own files alone."""
+    base = path.parent.resolve()
+
+    def rel(p: str | os.PathLike) -> str:
+        return Path(os.path.relpath(Path(p).resolve(), base)).as_posix()
+
+    opts: dict[str, str] = {}
+    if sc.sumo.config:  # the user's options, their file names made relative to here
+        cfg = Path(sc.sumo.config)
+        for key, value in read_sumocfg(cfg).items():
+            if key in ("net-file", "route-files", "additional-files", "configuration-file"):
+                continue
+            if key.endswith(("-file", "-files", "-output", ".file", "output-file")) and value:
+                value = ",".join(rel(p) for p in sumocfg_files(cfg, value))
+            opts[key] = value
+    args = sess.options.to_args(sess.out_dir)
+    pairs = dict(zip(args[0::2], args[1::2]))
+    for key in REPLAY_OPTIONS:
+        if "--" + key in pairs:
+            opts[key] = pairs["--" + key]
+    extra = list(sess.options.extra_args)
+    for i, tok in enumerate(extra):
+        if tok.startswith("--") and i + 1 < len(extra) and not extra[i + 1].startswith("--"):
+            opts[tok[2:]] = extra[i + 1]
+    n_warm, n_run = steps(sc)
+    opts["end"] = _fmt(round(sess.options.begin_s + (n_warm + n_run) * sess.step_length_s, 9))
+    opts["output-prefix"] = REPLAY_PREFIX + opts.get("output-prefix", "")
+    root = ET.Element("configuration")
+    root.text = "\n    "
+    section = ET.SubElement(root, "input")
+    ET.SubElement(section, "net-file", value=rel(sess.net_file))
+    if sess.route_files:
+        ET.SubElement(section, "route-files", value=",".join(rel(p) for p in sess.route_files))
+    if sess.additional_files:
+        ET.SubElement(section, "additional-files",
+                      value=",".join(rel(p) for p in sess.additional_files))
+    other = ET.SubElement(root, "options")
+    for key, value in opts.items():
+        ET.SubElement(other, key, value=value)
+    ET.indent(root)
+    text = ("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
+            f"<!-- {sc.name}: the background traffic of this run (sumo_formation); "
+            f"replay with: sumo -c {path.name} -->\n" + ET.tostring(root, encoding="unicode") + "\n")
+    atomic_write(path, lambda f: f.write(text))
+    return path
 
 
 def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
@@ -245,17 +211,22 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     sumo_dir = Path(out_dir) / "sumo"
     sumo_dir.mkdir(parents=True, exist_ok=True)
     routes, adds, layout = write_inputs(sc, sumo_dir)
+    their_routes, their_adds = user_files(sc)
+    check_user_ids(sc, [routes, adds], their_routes + their_adds)
     options = sumo_options(sc)
-    n_warm = int(round(sc.sumo.warmup_s / sc.sumo.step_length_s))
-    n_run = int(round(sc.duration_s / sc.sumo.step_length_s)) + 1
+    n_warm, n_run = steps(sc)
     total = n_warm + n_run
+    # SUMO's command line replaces a config's list options: the merged lists, theirs first
+    session = SumoSession(sc.road.network, their_routes + [routes], their_adds + [adds],
+                          options, sumo_dir, gui=gui, config_file=sc.sumo.config or None)
+    write_replay(sc, session, sumo_dir / REPLAY_FILE)
     # SUMO's warnings go to sumo/sumo.log (and, with libsumo, its console to
     # sumo/console.log) rather than over the terminal
     quiet = contextlib.nullcontext() if gui else stderr_to_file(sumo_dir / "console.log")
     listener = None
     t_run = None  # when the formation's SUMO steps began
     status, message = "finished", ""
-    with quiet, SumoSession(sc.road.network, [routes], [adds], options, sumo_dir, gui=gui) as sess:
+    with quiet, session as sess:
         try:
             for k in range(n_warm):
                 sess.step()

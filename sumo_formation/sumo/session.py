@@ -203,6 +203,9 @@ class SumoOptions:
         Further SUMO arguments, appended last; a long option (``--name``) given here
         replaces the same option set from the fields above (SUMO itself refuses an
         option given twice).
+    deferred : tuple of str
+        Long option names (without ``--``) left out of :meth:`to_args`: with a user's
+        ``.sumocfg`` (``SumoSession(config_file=...)``) these keep the config's value.
     """
 
     step_length_s: float = 0.1
@@ -230,6 +233,7 @@ class SumoOptions:
     tripinfo_output: bool = True
     no_warnings: bool = False
     extra_args: tuple[str, ...] = field(default_factory=tuple)
+    deferred: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         problems = []
@@ -269,6 +273,7 @@ class SumoOptions:
             raise ValueError("SumoOptions: " + "; ".join(problems))
         object.__setattr__(self, "extra_args", tuple(str(a) for a in self.extra_args))
         object.__setattr__(self, "ssm_measures", tuple(self.ssm_measures))
+        object.__setattr__(self, "deferred", tuple(self.deferred))
 
     def ssm_thresholds(self) -> tuple[float, ...]:
         """Thresholds matching :attr:`ssm_measures`, in the same order."""
@@ -326,6 +331,7 @@ class SumoOptions:
         # SUMO rejects an option given twice ("A value for the option ... was already
         # set"): an option in extra_args replaces the one set above
         override = {t for t in self.extra_args if t.startswith("--")}
+        override |= {"--" + name for name in self.deferred}
         pairs = [(a[i], a[i + 1]) for i in range(0, len(a), 2)]
         return [t for k, v in pairs if k not in override for t in (k, v)] + list(self.extra_args)
 
@@ -506,6 +512,11 @@ class SumoSession:
     track_vehicles : bool
         Subscribe every vehicle on departure so :meth:`vehicle_states` returns the state
         of all vehicles with one SUMO call per step.
+    config_file : path-like, optional
+        A user's SUMO configuration, given first (``-c``): every option it sets holds
+        unless given here too. SUMO's command line *replaces* a list option of the
+        config (``--route-files``, ``--additional-files``): the caller passes the merged
+        lists (the config's first).
 
     Raises
     ------
@@ -522,7 +533,8 @@ class SumoSession:
     def __init__(self, net_file: str | os.PathLike, route_files: Sequence[str | os.PathLike] = (),
                  additional_files: Sequence[str | os.PathLike] = (),
                  options: SumoOptions | None = None, out_dir: str | os.PathLike = ".",
-                 gui: bool = False, backend: str | None = None, track_vehicles: bool = False):
+                 gui: bool = False, backend: str | None = None, track_vehicles: bool = False,
+                 config_file: str | os.PathLike | None = None):
         if isinstance(route_files, (str, os.PathLike)):
             route_files = [route_files]
         if isinstance(additional_files, (str, os.PathLike)):
@@ -539,6 +551,7 @@ class SumoSession:
         if self.gui and self.backend != "traci":
             raise ValueError("gui=True needs backend='traci' (sumo-gui is a separate process)")
         self.track_vehicles = bool(track_vehicles)
+        self.config_file = Path(config_file) if config_file else None
         self.conn: Any = None
         self.command: list[str] = []
         self._proc: subprocess.Popen | None = None
@@ -583,6 +596,9 @@ class SumoSession:
         self.close()
 
     def _check_inputs(self) -> None:
+        if self.config_file is not None and not self.config_file.is_file():
+            raise SumoStartError(f"SUMO failed to start: config file '{self.config_file}' "
+                                 "does not exist")
         if not self.net_file.is_file():
             raise SumoStartError(f"SUMO failed to start: net file '{self.net_file}' does not exist")
         for kind, files in (("route", self.route_files), ("additional", self.additional_files)):
@@ -605,7 +621,8 @@ class SumoSession:
                                  f"'{self.out_dir}': {exc.strerror or exc}") from exc
 
     def _args(self) -> list[str]:
-        a = ["--net-file", str(self.net_file.resolve())]
+        a = ["-c", str(self.config_file.resolve())] if self.config_file else []
+        a += ["--net-file", str(self.net_file.resolve())]
         if self.route_files:
             a += ["--route-files", ",".join(str(p.resolve()) for p in self.route_files)]
         if self.additional_files:
