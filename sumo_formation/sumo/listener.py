@@ -22,6 +22,7 @@ here, both plain Python; every write to SUMO goes through the actuator.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -363,11 +364,28 @@ class FormationListener(StepListener):
                           snap["s"], snap["d"], snap["v"], snap["length"], snap["width"])
 
     def write(self, out_dir: str | Path) -> Path:
-        """The formation's files into ``out_dir``: vehicles.csv, triggers.csv, events.csv,
-        summary.json (``result.write``) and spacing.csv (moved into place when streamed)."""
-        out = self.sim.result.write(out_dir)
-        self._spacing.finish(out / "spacing.csv")
-        return out
+        """The formation's files into ``out_dir``, as ``sumo-formation run`` writes them:
+        vehicles.csv, triggers.csv, events.csv, spacing.csv, supervisor.csv and
+        leader.csv (with the supervisor), summary.json with its ``sumo`` section.
+
+        SUMO's own outputs (flow, conflicts, collisions, traffic, tripinfo) are the
+        simulation's owner's, not the listener's: not written, ``null`` in the summary
+        (``collisions``, ``background``, ``conflicts.total``)."""
+        from .result import CoSimResult
+
+        t0 = self.sumo_start_s
+        sup = self.supervisor
+        wall = time.perf_counter() - self._t_start if self.inserted else 0.0
+        record = CoSimResult(
+            run=self.sim.result, sumo_start_s=t0,
+            spacing=self._spacing,  # written by finish(), flushed before the summary
+            flow=None, conflicts=None, collisions=None, traffic=None, tripinfo=None,
+            insertion=self.insertion.to_dict(), sumo_dir=None, wall_time_s=wall,
+            timing={"listener_s": round(self.wall_s, 3)},
+            supervisor=None if sup is None else sup.interventions(
+                self.scenario.duration_s, t0),
+            leader=None if sup is None else sup.leader_frame(t0))
+        return record.write(out_dir)
 
     def spacing(self) -> pd.DataFrame:
         """Per formation vehicle and SUMO step: the nearest vehicle ahead ('lead') and
@@ -417,8 +435,45 @@ def attach(scenario: Scenario | str, conn: Any, *, start_s: float | None = None,
         Registered with ``conn.addStepListener``; ``.active`` turns False at the end.
     """
     sc = load(scenario, list(overrides)) if not isinstance(scenario, Scenario) else scenario
+    warn_setup(conn)
     listener = FormationListener(sc, conn, start_s=start_s, **kwargs)
     if start_s is None:
         listener.attach()
     conn.addStepListener(listener)
     return listener
+
+
+def setup_problems(conn: Any) -> list[str]:
+    """What a running simulation lacks for the formation to be measured right (empty:
+    nothing). Reads SUMO's options through ``simulation.getOption``."""
+    def option(name: str) -> str | None:
+        try:
+            return str(conn.simulation.getOption(name))
+        except Exception:  # an older SUMO without getOption: nothing to say
+            return None
+
+    problems = []
+    lat = option("lateral-resolution")
+    if lat is not None and not _positive(lat):
+        problems.append("no sublane model (--lateral-resolution not set): SUMO's lane-based "
+                        "collision check reports collisions between formation vehicles side "
+                        "by side that never touch, and background vehicles see a formation "
+                        "vehicle on one lane only; start SUMO with --lateral-resolution 0.8")
+    return problems
+
+
+def _positive(text: str) -> bool:
+    try:
+        return float(text) > 0
+    except ValueError:
+        return False
+
+
+def warn_setup(conn: Any) -> None:
+    """One warning (``warnings.warn``, once per problem) naming what the running
+    simulation lacks (:func:`setup_problems`)."""
+    problems = setup_problems(conn)
+    if problems:
+        warnings.warn("sumo_formation.attach: the simulation lacks what the formation needs "
+                      "to be measured right: " + "; ".join(problems), RuntimeWarning,
+                      stacklevel=3)
