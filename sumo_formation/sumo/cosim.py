@@ -36,7 +36,7 @@ REPLAY_FILE, REPLAY_PREFIX = "run.sumocfg", "replay."
 #: SUMO options of a run that the replay repeats (besides its input files).
 REPLAY_OPTIONS = ("begin", "end", "step-length", "seed", "lateral-resolution",
                   "collision.action", "collision.check-junctions", "collision.mingap-factor",
-                  "time-to-teleport")
+                  "time-to-teleport", "precision")
 FLOW_COLUMNS = ("time_s", "sumo_time_s", "station", "station_m", "lane", "begin_s", "end_s",
                 "flow_vph", "speed_mps", "occupancy_pct")
 TRAFFIC_COLUMNS = ("time_s", "sumo_time_s", "edge", "begin_s", "end_s", "speed_mps",
