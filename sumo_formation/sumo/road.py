@@ -278,12 +278,12 @@ class RoadFrame:
         -------
         RoadFrame
         """
-        import sumolib  # only the net reader; no SUMO runtime
+        from .netread import load_net  # the route's part of the net, cached; no SUMO runtime
 
         route_edges = list(route_edges)
         if not route_edges:
             raise ValueError("route_edges is empty")
-        net = sumolib.net.readNet(os.fspath(net_file), withInternal=True)
+        net = load_net(net_file, route_edges)
         edges = []
         for eid in route_edges:
             if not net.hasEdge(eid):
