@@ -113,7 +113,7 @@ def test_road_module_uses_no_sumo_runtime():
         elif isinstance(node, ast.ImportFrom) and node.module:
             imported.add(node.module.split(".")[0])
     assert not imported & {"traci", "libsumo", "sumo"}
-    assert "sumolib" in imported
+    assert "netread" in imported  # the network through sumo/netread.py (no sumolib needed)
 
 
 # --------------------------------------------------------------------------- round trips

@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ScenarioError
+from .netread import NetReadError
 from .road import RoadFrame
 from ..scenario import Scenario
 from ..scenario import load as _load_file
@@ -29,6 +30,8 @@ def check_network(sc: Scenario) -> None:
 
     try:
         frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, 0.0)
+    except NetReadError as exc:  # a ValueError, but of the file, not of the route
+        raise ScenarioError(file, "road.network", " ".join(str(exc).split())) from None
     except ValueError as exc:
         text = " ".join(str(exc).split())
         key = "road.reference_lane" if "lane" in text and "edge" not in text else "road.route"

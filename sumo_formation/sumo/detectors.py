@@ -54,7 +54,7 @@ def read_route_lanes(net_file: str | os.PathLike, route_edges: Sequence[str]) ->
     Parameters
     ----------
     net_file : path-like
-        SUMO ``.net.xml``.
+        SUMO ``.net.xml`` or ``.net.xml.gz`` (read through :func:`~.netread.load_net`).
     route_edges : sequence of str
         Edge ids in driving order.
 
@@ -70,15 +70,12 @@ def read_route_lanes(net_file: str | os.PathLike, route_edges: Sequence[str]) ->
     ValueError
         If a route edge is not in the network.
     """
-    wanted = set(route_edges)
-    lanes: dict[str, list[tuple[str, int, float]]] = {e: [] for e in route_edges}
-    for _, el in ET.iterparse(str(net_file), events=("end",)):
-        if el.tag == "edge":
-            eid = el.get("id")
-            if eid in wanted and el.get("function", "normal") != "internal":
-                lanes[eid] = [(ln.get("id"), int(ln.get("index")), float(ln.get("length")))
-                              for ln in el.iter("lane")]
-            el.clear()
+    from .netread import load_net  # plain or gzipped, read once per process
+
+    net = load_net(net_file, route_edges)
+    lanes: dict[str, list[tuple[str, int, float]]] = {
+        e: [(ln.getID(), ln.getIndex(), ln.getLength()) for ln in net.getEdge(e).getLanes()]
+        if net.hasEdge(e) and not net.getEdge(e).isSpecial() else [] for e in route_edges}
     missing = [e for e in route_edges if not lanes[e]]
     if missing:
         raise ValueError(f"{net_file}: route edges not in the network: {missing}")

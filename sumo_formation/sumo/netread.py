@@ -40,11 +40,13 @@ from typing import IO, Iterable, Sequence
 import numpy as np
 
 __all__ = ["NetReadError", "SubNet", "Location", "open_net", "read_net", "load_net",
-           "clear_cache", "cache_stats", "is_gzip"]
+           "clear_cache", "cache_stats", "is_gzip", "GZIP_ERRORS"]
 
 _GZIP_MAGIC = b"\x1f\x8b"
 #: Networks kept by :func:`load_net` (least recently used dropped first).
 CACHE_SIZE = 8
+#: What reading a broken gzip raises (truncated: EOFError).
+GZIP_ERRORS = (EOFError, gzip.BadGzipFile, zlib.error)
 # The other children of <net>, dropped once read.
 _OTHER_TOP = frozenset(("junction", "tlLogic", "type", "roundabout", "prohibition",
                         "crossing", "walkingArea"))
@@ -368,7 +370,7 @@ def read_net(path: str | os.PathLike, route_edges: Iterable[str]) -> SubNet:
         raise
     except ET.ParseError as exc:
         raise NetReadError(f"{path}: not a readable SUMO network (XML: {exc})") from None
-    except (EOFError, gzip.BadGzipFile, zlib.error) as exc:
+    except GZIP_ERRORS as exc:
         raise NetReadError(f"{path}: not a readable SUMO network (gzip: {exc or 'truncated'})"
                            ) from None
     if root is None:
@@ -422,11 +424,18 @@ def _key(path: str | os.PathLike, route: tuple[str, ...]) -> tuple:
 
 def load_net(path: str | os.PathLike, route_edges: Iterable[str]) -> SubNet:
     """:func:`read_net`, cached: one read per (resolved path, mtime, size, route) per
-    process (the same :class:`SubNet` object is returned; do not modify it)."""
+    process (the same :class:`SubNet` object is returned; do not modify it). A net
+    already read for a route holding every edge of ``route_edges`` answers too (it holds
+    all this route needs: a SubNet is a view of the file, not of one route)."""
     route = tuple(route_edges)
     key = _key(path, route)
     with _lock:
         hit = _cache.pop(key, None)
+        if hit is None:  # a net read for a longer route holds everything of this one
+            wanted = set(route)
+            key = next((k for k in reversed(_cache) if k[:3] == key[:3]
+                        and wanted <= set(k[3])), key)
+            hit = _cache.pop(key, None)
         if hit is not None:
             _cache[key] = hit  # most recently used last
             _stats["hits"] += 1

@@ -454,15 +454,17 @@ def _xml_root_tag(path: Path, kind: str) -> str:
     """
     import xml.parsers.expat
 
+    from .netread import GZIP_ERRORS, open_net  # plain or gzipped (by its magic bytes)
+
     root: list[str] = []
     parser = xml.parsers.expat.ParserCreate()
     parser.StartElementHandler = lambda name, attrs: root.append(name) if not root else None
     try:
-        with open(path, "rb") as fh:
+        with open_net(path) as fh:
             while chunk := fh.read(1 << 20):
                 parser.Parse(chunk, False)
             parser.Parse(b"", True)
-    except xml.parsers.expat.ExpatError as exc:
+    except (xml.parsers.expat.ExpatError, *GZIP_ERRORS) as exc:
         raise SumoStartError(f"SUMO failed to start: {kind} file '{path}' is not well-formed "
                              f"XML ({exc})") from exc
     return root[0] if root else ""
