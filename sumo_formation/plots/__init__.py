@@ -64,7 +64,7 @@ Modules
 -------
 ``readers``
     the run folder read back: :class:`RunData`, :class:`SumoData`, :func:`fcd_road`,
-    :func:`road_frame` (no matplotlib);
+    :func:`road_frame`, :func:`road_lines` (the run's lanes, top-down; no matplotlib);
 ``style``
     what the figures share: the Agg canvas, colours, legends, :func:`plotted_lines`;
 ``run``
@@ -88,8 +88,9 @@ functions that draw.
 from __future__ import annotations
 
 from .animation import animate, frame_times
-from .readers import (MAX_VEHICLES, RunData, SumoData, fcd_road, is_sumo_run, read_run,
-                      road_frame, select_vehicles, vtype_sizes)
+from .readers import (MAX_VEHICLES, RoadLines, RunData, SumoData, fcd_road, is_sumo_run,
+                      paper_road, read_run, road_frame, road_lines, select_vehicles,
+                      vtype_sizes)
 from .run import (FIGURES, distances_figure, figures, inputs_figure, leader_velocity,
                   tracking_figure, trigger_intervals, trigger_intervals_figure,
                   velocities_figure)
@@ -103,12 +104,13 @@ from .write import plot_run, save_figure
 
 __all__ = [
     "AXIS_NAMES", "DPI", "FIGURES", "LANE_CENTRES_M", "LANE_LINES_M", "MAX_VEHICLES",
-    "SUMO_FIGURES", "TABLE_COLUMNS", "RunData", "SumoData", "animate", "collision_points",
-    "distances_figure", "ecdf", "fcd_road", "figures", "flow_figure", "frame_times",
-    "inputs_figure", "is_sumo_run", "leader_velocity", "plot_run", "plotted_lines",
-    "read_run", "road_frame", "save_figure", "select_vehicles", "snapshots_figure",
-    "spacetime_figure", "station_aggregates", "sumo_figures", "supervisor_figure",
-    "tracking_figure", "trigger_intervals", "trigger_intervals_figure", "trigger_table",
+    "RoadLines", "RunData", "SUMO_FIGURES", "SumoData", "TABLE_COLUMNS", "animate",
+    "collision_points", "distances_figure", "ecdf", "fcd_road", "figures",
+    "flow_figure", "frame_times", "inputs_figure", "is_sumo_run", "leader_velocity",
+    "paper_road", "plot_run", "plotted_lines", "read_run", "road_frame", "road_lines",
+    "save_figure", "select_vehicles", "snapshots_figure", "spacetime_figure",
+    "station_aggregates", "sumo_figures", "supervisor_figure", "tracking_figure",
+    "trigger_intervals", "trigger_intervals_figure", "trigger_table",
     "trigger_table_markdown", "ttc_figure", "ttc_samples", "velocities_figure",
     "vtype_sizes", "write_trigger_table",
 ]

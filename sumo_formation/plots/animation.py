@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ..fileio import atomic_save
-from .readers import RunData, fcd_road, read_run, select_vehicles
+from .readers import RunData, fcd_road, read_run, road_lines, select_vehicles
 from .style import new_figure
 from .topdown import Background, RoadView, auto_window_m, nearest_samples, road_height_m, tracks
 
@@ -28,7 +28,8 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
             background_footprint: tuple[float, float] | None = None,
             sumo_background: bool = True, start_s: float | None = None,
             end_s: float | None = None) -> int:
-    """Top-down GIF of the formation on the paper's four-lane road (cf. the paper's Fig. 3).
+    """Top-down GIF of the formation on its road (cf. the paper's Fig. 3): a SUMO run's
+    lanes from its network (:func:`road_lines`), else the paper's four-lane road.
 
     Each frame shows the recorded sample nearest to ``k * every_s``: the vehicles as
     filled footprint rectangles (``metrics.footprint_m``) in their figure colours, their
@@ -76,10 +77,11 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
                              & (fcd.time_s <= times[-1] + 1e-9)]
     bg = Background(background, every_s)
 
+    road = road_lines(d.summary if d.is_sumo else None)
     window_m = window_m or auto_window_m(tr["x_m"])
     # margins in inches around an axes box with the road's aspect, 1 m = 1 m
     width_in, left, right, below, above = 8.0, 0.5, 0.1, 0.42, 0.28
-    ax_h = (width_in - left - right) * road_height_m() / window_m
+    ax_h = (width_in - left - right) * road_height_m(road) / window_m
     height_in = ax_h + below + above
     fig = new_figure(width_in, height_in, dpi=dpi)
     fig.set_layout_engine(None)
@@ -87,7 +89,7 @@ def animate(run_dir: "str | Path | RunData", out_path: str | Path, fps: float = 
                        ax_h / height_in))
     view = RoadView(ax, ids, (float(np.nanmin(tr["x_m"])), float(np.nanmax(tr["x_m"]))),
                      window_m, d.footprint, background_footprint or d.footprint,
-                     anchor=d.anchor)
+                     anchor=d.anchor, road=road)
     ax.set_xlabel("x [m]", fontsize=8, labelpad=1)
     ax.set_ylabel("y [m]", fontsize=8, labelpad=1)
     clock = ax.text(0.005, 1.03, "", transform=ax.transAxes, fontsize=9, ha="left", va="bottom")

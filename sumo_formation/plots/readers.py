@@ -183,6 +183,102 @@ def road_frame(summary: dict):
 
 
 
+@dataclass(frozen=True)
+class RoadLines:
+    """A road drawn top-down in the paper frame (x = s, y = d) [m]: ``borders`` (the road's
+    two outer edges, solid), ``lane_lines`` (between two lanes, dashed), ``surfaces``
+    (one closed polygon per lane), each an (k, 2) array of (x, y); ``centres``: the lane
+    centres, leftmost first (the y ticks). ``straight``: when every line is a line of
+    constant y over the whole route, their y from the top down (then drawn as the
+    paper's road is: horizontal lines across the whole view), else None."""
+
+    borders: tuple[np.ndarray, ...]
+    lane_lines: tuple[np.ndarray, ...]
+    surfaces: tuple[np.ndarray, ...]
+    centres: tuple[float, ...]
+    straight: tuple[float, ...] | None = None
+
+    @classmethod
+    def horizontal(cls, lines: Sequence[float], centres: Sequence[float]) -> "RoadLines":
+        """Straight lanes of constant y (``lines`` from the top down), over any x."""
+        ys = tuple(float(v) for v in lines)
+        span = np.array([-1e9, 1e9])
+        line = lambda y: np.column_stack([span, [y, y]])  # noqa: E731
+        return cls((line(ys[0]), line(ys[-1])), tuple(line(y) for y in ys[1:-1]),
+                   tuple(np.array([[span[0], lo], [span[1], lo], [span[1], hi], [span[0], hi]])
+                         for hi, lo in zip(ys[:-1], ys[1:])),
+                   tuple(float(c) for c in centres), ys)
+
+    @property
+    def top(self) -> float:
+        return float(max(np.max(b[:, 1]) for b in self.borders + self.lane_lines))
+
+    @property
+    def bottom(self) -> float:
+        return float(min(np.min(b[:, 1]) for b in self.borders + self.lane_lines))
+
+    @property
+    def height_m(self) -> float:
+        """Height of a top-down view: the road and 2 m either side [m]."""
+        return self.top - self.bottom + 4.0
+
+
+def paper_road() -> RoadLines:
+    """The paper's fixed road: four 5 m lanes (:data:`~.style.LANE_LINES_M`)."""
+    from .style import LANE_CENTRES_M, LANE_LINES_M
+
+    return RoadLines.horizontal(LANE_LINES_M, LANE_CENTRES_M)
+
+
+#: A line whose y varies less than this over the route is drawn as a line of constant y [m].
+STRAIGHT_TOL_M = 1e-3
+
+
+def road_lines(summary: dict | None) -> RoadLines:
+    """The run's road, top-down in the paper frame: every lane's two boundaries from its
+    shape in the network (each vertex mapped with :meth:`RoadFrame.to_road`, the boundary
+    half the lane's width either side of it, so on curves too), per route edge. A
+    standalone run (no ``[road]``) or no summary: the paper's road (:func:`paper_road`).
+
+    A boundary whose y stays within :data:`STRAIGHT_TOL_M` of its mean over the whole
+    route is taken as straight, at that mean rounded to 0.1 mm (the bundled networks:
+    their lanes are exactly the paper's, so their figures are the paper road's)."""
+    if not summary or not (summary.get("scenario") or {}).get("road"):
+        return paper_road()
+    from ..sumo.netread import load_net
+
+    frame = road_frame(summary)
+    net = load_net(frame.net_file, frame.route_edges)
+    borders, lane_lines, surfaces = [], [], []
+    for eid in frame.route_edges:
+        lanes = sorted(net.getEdge(eid).getLanes(), key=lambda ln: ln.getIndex())
+        bounds = []
+        for ln in lanes:
+            shape = np.asarray(ln.getShape(), dtype=float)
+            s, d = frame.to_road(shape[:, 0], shape[:, 1])
+            half = 0.5 * ln.getWidth()
+            right = np.column_stack([s, d - half])
+            left = np.column_stack([s, d + half])
+            bounds.append((right, left))
+            surfaces.append(np.concatenate([right, left[::-1]]))
+        borders += [bounds[0][0], bounds[-1][1]]
+        lane_lines += [left for (_, left) in bounds[:-1]]
+    centres = tuple(float(c) for c in frame.lane_centres_d[::-1])
+    road = RoadLines(tuple(borders), tuple(lane_lines), tuple(surfaces), centres)
+    lines = road.borders + road.lane_lines
+    if all(np.ptp(b[:, 1]) < 2 * STRAIGHT_TOL_M for b in lines):
+        levels = sorted({round(float(np.mean(b[:, 1])), 4) for b in lines}, reverse=True)
+        covered = all(
+            np.min([b[0, 0] for b in lines if abs(round(float(np.mean(b[:, 1])), 4) - y) < 1e-9])
+            <= frame.s_min + STRAIGHT_TOL_M
+            and np.max([b[-1, 0] for b in lines
+                        if abs(round(float(np.mean(b[:, 1])), 4) - y) < 1e-9])
+            >= frame.s_max - STRAIGHT_TOL_M for y in levels)
+        if covered and len(levels) == frame.n_lanes + 1:
+            return RoadLines.horizontal(levels, centres)
+    return road
+
+
 def vtype_sizes(routes_file: str | Path) -> dict[str, tuple[float, float]]:
     """Length and width of every vType of a SUMO route file [m] (SUMO's defaults, 5 m and
     1.8 m, where an attribute is missing)."""

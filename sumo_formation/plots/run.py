@@ -14,8 +14,8 @@ import numpy as np
 import pandas as pd
 
 from ..record import footprint_gap
-from .readers import RunData, read_run, select_vehicles
-from .style import (AXIS_NAMES, LANE_CENTRES_M, legend, line_widths, mark_phases, new_figure,
+from .readers import RunData, read_run, road_lines, select_vehicles
+from .style import (AXIS_NAMES, legend, line_widths, mark_phases, new_figure,
                     vehicle_colours)
 from .topdown import snapshots_figure
 
@@ -64,7 +64,7 @@ def tracking_figure(vehicles: pd.DataFrame, summary: dict | None = None,
         ax.set_ylabel(ylabel)
         ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3)
-    axs[0, 1].set_yticks(LANE_CENTRES_M)
+    axs[0, 1].set_yticks(road_lines(summary if summary and "sumo" in summary else None).centres)
     for ax in axs[1]:
         ax.set_xlabel("time [s]")
         ax.axhline(0.0, color="0.4", lw=0.6, zorder=0)
@@ -308,6 +308,7 @@ def figures(run: "str | Path | RunData", vehicles: Sequence[str] | None = None,
         "trigger_intervals": trigger_intervals_figure(d.events, ids, s),
         "distances": distances_figure(d.vehicles, d.footprint, safe_distance_m, s, ids),
         "snapshots": snapshots_figure(d.vehicles, d.footprint, ids=ids, anchor=d.anchor,
-                                      background=background),
+                                      background=background,
+                                      road=road_lines(s if d.is_sumo else None)),
     }
 

@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 import pandas as pd
 
-from .readers import MAX_VEHICLES, select_vehicles
-from .style import LANE_CENTRES_M, LANE_LINES_M, new_figure, vehicle_colours
+from .readers import MAX_VEHICLES, RoadLines, paper_road, select_vehicles
+from .style import new_figure, vehicle_colours
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -61,29 +61,43 @@ def auto_window_m(x: np.ndarray) -> float:
 
 
 class RoadView:
-    """The paper's four-lane road on one Axes, with the formation's vehicles (filled,
+    """A road (``road``: :func:`~.readers.road_lines`; default the paper's four-lane road)
+    on one Axes, with the formation's vehicles (filled,
     ``gid`` "vehicles"), their reference slots (dashed outlines, "references") and
     background vehicles (grey, "background") as PolyCollections updated in place.
     ``anchor``: where a position sits on its footprint (:func:`footprint_boxes`)."""
 
     def __init__(self, ax, ids: Sequence[str], x_range: tuple[float, float], window_m: float,
                  footprint: tuple[float, float], bg_footprint: tuple[float, float],
-                 fontsize: float = 7, anchor: str = "centre"):
+                 fontsize: float = 7, anchor: str = "centre", road: RoadLines | None = None):
         from matplotlib.collections import LineCollection, PolyCollection
 
         self.ax, self.window_m, self.anchor = ax, window_m, anchor
         self.footprint, self.bg_footprint = footprint, bg_footprint
+        road = road or paper_road()
         col = vehicle_colours(ids)
-        top, bottom = max(LANE_LINES_M), min(LANE_LINES_M)
+        top, bottom = road.top, road.bottom
         x_lo, x_hi = x_range[0] - window_m, x_range[1] + window_m
         ax.set_facecolor("#5a8f3c")  # verge
-        ax.axhspan(bottom, top, color="0.35", zorder=0)
-        ax.hlines([top, bottom], x_lo, x_hi, color="white", lw=1.5, zorder=1)
         # dashed lane lines in data space (3 m every 12 m), so that they scroll with the view
         marks = np.arange(math.floor(x_lo / 12) * 12, x_hi, 12.0)
-        ax.add_collection(LineCollection(
-            [((m, yl), (m + 3.0, yl)) for yl in LANE_LINES_M[1:-1] for m in marks],
-            colors="white", linewidths=1.2, zorder=1))
+        if road.straight is not None:  # lines of constant y: across the whole view
+            ax.axhspan(bottom, top, color="0.35", zorder=0)
+            ax.hlines([top, bottom], x_lo, x_hi, color="white", lw=1.5, zorder=1)
+            ax.add_collection(LineCollection(
+                [((m, yl), (m + 3.0, yl)) for yl in road.straight[1:-1] for m in marks],
+                colors="white", linewidths=1.2, zorder=1))
+        else:  # the network's lanes as they lie in the road frame
+            ax.add_collection(PolyCollection(list(road.surfaces), closed=True,
+                                             facecolors="0.35", edgecolors="none", zorder=0))
+            ax.add_collection(LineCollection(list(road.borders), colors="white",
+                                             linewidths=1.5, zorder=1))
+            ax.add_collection(LineCollection(
+                [np.column_stack([xs, np.interp(xs, line[:, 0], line[:, 1])])
+                 for line in road.lane_lines for m in marks
+                 if line[0, 0] <= m and m + 3.0 <= line[-1, 0]
+                 for xs in [np.linspace(m, m + 3.0, 4)]],
+                colors="white", linewidths=1.2, zorder=1))
         faces = [col[i] for i in ids]
         self.refs = PolyCollection([], closed=True, facecolors="none", linewidths=1.0,
                                    linestyles="--", edgecolors=faces, zorder=2, gid="references")
@@ -97,7 +111,7 @@ class RoadView:
                                color="white", zorder=5)
                        for vid in ids] if len(ids) <= MAX_VEHICLES else []
         ax.set_ylim(bottom - 2.0, top + 2.0)
-        ax.set_yticks(LANE_CENTRES_M)
+        ax.set_yticks(road.centres)
         ax.tick_params(labelsize=fontsize)
 
     def show(self, x, y, rx, ry, bg: tuple[np.ndarray, ...] | None = None) -> None:
@@ -119,8 +133,9 @@ class RoadView:
 
 
 
-def road_height_m() -> float:
-    return max(LANE_LINES_M) - min(LANE_LINES_M) + 4.0
+def road_height_m(road: RoadLines | None = None) -> float:
+    """Height of a top-down view of ``road`` (default: the paper's) [m]."""
+    return (road or paper_road()).height_m
 
 
 
@@ -155,7 +170,8 @@ class Background:
 def snapshots_figure(vehicles: pd.DataFrame, footprint: tuple[float, float],
                      times: Sequence[float] | None = None, ids: Sequence[str] | None = None,
                      window_m: float | None = None, anchor: str = "centre",
-                     background: pd.DataFrame | None = None) -> "Figure":
+                     background: pd.DataFrame | None = None,
+                     road: RoadLines | None = None) -> "Figure":
     """Top-down views of the formation at a few times (two columns, in reading order),
     like the stills of the paper's Fig. 3 (its 3D video): vehicles filled, their
     reference slots dashed, each view centred on the formation's mean x.
@@ -164,7 +180,8 @@ def snapshots_figure(vehicles: pd.DataFrame, footprint: tuple[float, float],
     paper). Each view shows the sample nearest to its time. ``anchor``: ``"centre"`` (the
     position is the footprint's centre) or ``"front"`` (its front-bumper centre, as in a
     SUMO run; :attr:`RunData.anchor`). ``background``: other vehicles drawn in grey, as
-    :func:`animate` takes them (a SUMO run's traffic, :func:`fcd_road`).
+    :func:`animate` takes them (a SUMO run's traffic, :func:`fcd_road`). ``road``: the
+    road drawn (:func:`~.readers.road_lines` of the run; default the paper's).
     """
     ids = select_vehicles(list(pd.unique(vehicles.vehicle)), ids)
     t_all, tr = tracks(vehicles, ids)
@@ -174,7 +191,7 @@ def snapshots_figure(vehicles: pd.DataFrame, footprint: tuple[float, float],
     window_m = window_m or auto_window_m(tr["x_m"])
     cols = 2 if len(idx) > 1 else 1
     rows = -(-len(idx) // cols)
-    ax_h = 5.6 * road_height_m() / window_m  # 1 m = 1 m on ~5.6 in wide panels
+    ax_h = 5.6 * road_height_m(road) / window_m  # 1 m = 1 m on ~5.6 in wide panels
     fig = new_figure(6.0 * cols, rows * (ax_h + 0.55) + 0.4)
     axs = np.atleast_1d(fig.subplots(rows, cols)).ravel()
     for ax in axs[len(idx):]:
@@ -182,7 +199,8 @@ def snapshots_figure(vehicles: pd.DataFrame, footprint: tuple[float, float],
     rng = (float(np.nanmin(tr["x_m"])), float(np.nanmax(tr["x_m"])))
     bg = Background(background)
     for ax, k in zip(axs, idx):
-        view = RoadView(ax, ids, rng, window_m, footprint, footprint, anchor=anchor)
+        view = RoadView(ax, ids, rng, window_m, footprint, footprint, anchor=anchor,
+                        road=road)
         view.show(tr["x_m"][k], tr["y_m"][k], tr["ref_x_m"][k], tr["ref_y_m"][k],
                   bg.at(float(t_all[k])))
         ax.set_aspect("equal")
