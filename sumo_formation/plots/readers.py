@@ -234,7 +234,7 @@ def paper_road() -> RoadLines:
 STRAIGHT_TOL_M = 1e-3
 
 
-def road_lines(summary: dict | None) -> RoadLines:
+def road_lines(summary: dict | None, straighten: bool = True) -> RoadLines:
     """The run's road, top-down in the paper frame: every lane's two boundaries from its
     shape in the network (each vertex mapped with :meth:`RoadFrame.to_road`, the boundary
     half the lane's width either side of it, so on curves too), per route edge. A
@@ -242,7 +242,8 @@ def road_lines(summary: dict | None) -> RoadLines:
 
     A boundary whose y stays within :data:`STRAIGHT_TOL_M` of its mean over the whole
     route is taken as straight, at that mean rounded to 0.1 mm (the bundled networks:
-    their lanes are exactly the paper's, so their figures are the paper road's)."""
+    their lanes are exactly the paper's, so their figures are the paper road's);
+    ``straighten=False`` keeps the lines as mapped."""
     if not summary or not (summary.get("scenario") or {}).get("road"):
         return paper_road()
     from ..sumo.netread import load_net
@@ -266,7 +267,7 @@ def road_lines(summary: dict | None) -> RoadLines:
     centres = tuple(float(c) for c in frame.lane_centres_d[::-1])
     road = RoadLines(tuple(borders), tuple(lane_lines), tuple(surfaces), centres)
     lines = road.borders + road.lane_lines
-    if all(np.ptp(b[:, 1]) < 2 * STRAIGHT_TOL_M for b in lines):
+    if straighten and all(np.ptp(b[:, 1]) < 2 * STRAIGHT_TOL_M for b in lines):
         levels = sorted({round(float(np.mean(b[:, 1])), 4) for b in lines}, reverse=True)
         covered = all(
             np.min([b[0, 0] for b in lines if abs(round(float(np.mean(b[:, 1])), 4) - y) < 1e-9])
