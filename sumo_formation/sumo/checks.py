@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..errors import ScenarioError
 from .lanes import check_on_road, to_network
+from .netread import NetReadError
 from .road import RoadFrame
 from ..scenario import Scenario
 from ..scenario import load as _load_file
@@ -30,6 +31,8 @@ def check_network(sc: Scenario) -> None:
 
     try:
         frame = RoadFrame.from_net(road.network, road.route, road.reference_lane, road.start_m)
+    except NetReadError as exc:  # a ValueError, but of the file, not of the route
+        raise ScenarioError(file, "road.network", " ".join(str(exc).split())) from None
     except ValueError as exc:
         text = " ".join(str(exc).split())
         key = "road.reference_lane" if text.startswith("reference lane") else "road.route"
