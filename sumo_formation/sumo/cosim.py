@@ -82,7 +82,11 @@ def user_files(sc: Scenario) -> tuple[list[Path], list[Path]]:
 
 
 def _ids(path: Path) -> set[str]:
-    return {el.get("id") for el in ET.parse(path).getroot().iter() if el.get("id")}
+    """Every id a SUMO input file defines (plain or gzipped, as SUMO reads both)."""
+    from .netread import open_net
+
+    with open_net(path) as f:
+        return {el.get("id") for _, el in ET.iterparse(f) if el.get("id")}
 
 
 def check_user_ids(sc: Scenario, ours: list[Path], theirs: list[Path]) -> None:
@@ -92,7 +96,7 @@ def check_user_ids(sc: Scenario, ours: list[Path], theirs: list[Path]) -> None:
     for p in theirs:
         try:
             clash = sorted(_ids(p) & own)
-        except (OSError, ET.ParseError) as exc:
+        except (OSError, ET.ParseError, EOFError, ValueError) as exc:
             raise ScenarioError(sc.source, _key_of(sc, p), f"{p}: cannot be read: {exc}") from None
         if clash:
             raise ScenarioError(sc.source, _key_of(sc, p), f"{p}: id {clash[0]!r} is one of the "
