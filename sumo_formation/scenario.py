@@ -548,6 +548,10 @@ def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        if text.lstrip().startswith("<") and "<configuration" in text[:4000]:
+            raise ScenarioError(file, "(file)", "a SUMO configuration, not a scenario: name it "
+                                "in a scenario's [sumo] config = \"...\" (see "
+                                "scenarios/hamburg.toml)") from None
         raise ScenarioError(file, "(syntax)", f"not valid TOML: {exc}") from None
     _resolve_paths(raw, path.parent)
     base = raw.pop("extends", None)

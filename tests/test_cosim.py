@@ -194,7 +194,10 @@ def test_speed_sumo_holds_is_the_plants(tmp_path):
 
 def test_background_only_flows_match_the_demand(tmp_path):
     """Free flow: E1 counts at every station within 10 % of the demand."""
-    sc = load(COSIM, ["traffic.demand_vph=1200.0", "detectors.period_s=60.0",
+    from sumo_formation.scenario import load as load_config  # no formation runs: no
+    # on-road check of its (600 s) reference
+
+    sc = load_config(COSIM, ["traffic.demand_vph=1200.0", "detectors.period_s=60.0",
                       "sumo.step_length_s=0.5", "simulation.duration_s=600.0",
                       "detectors.stations_m=[300.0, 1500.0, 3000.0]"])
     routes, adds, _ = write_inputs(sc, tmp_path)

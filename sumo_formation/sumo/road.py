@@ -56,7 +56,8 @@ resolution).  Driving vehicles through ``traci.vehicle.moveToXY`` with positions
 :meth:`to_xy` and angles from :meth:`vehicle_angle_deg`, SUMO reports back the same
 position (< 1e-12 m through :meth:`to_road`), lane and angle.
 
-Only :mod:`sumolib` is used (to read the net); no SUMO runtime (libsumo/traci).
+The net is read by :mod:`sumo_formation.sumo.netread` (plain or gzipped, only the route's
+part, cached per process); no SUMO runtime (libsumo/traci).
 """
 
 from __future__ import annotations
@@ -291,8 +292,10 @@ class RoadFrame:
                  check_lanes_tol_m: float | None = 0.1) -> "RoadFrame":
         """Build the frame from a SUMO network.
 
-        The reference path is the shape of lane ``ref_lane_index`` of each route edge,
-        concatenated in route order; when the net has internal lanes, the internal
+        The reference path is the shape of lane ``ref_lane_index`` of the first route
+        edge, followed from edge to edge through its connections (a lane added or dropped
+        on the right shifts SUMO's indices), concatenated in route order; each edge keeps
+        its own lane table (:attr:`edge_lanes`); when the net has internal lanes, the internal
         (junction) lanes of the connections between consecutive route edges are
         inserted, so the path is continuous either way.
 

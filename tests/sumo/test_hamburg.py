@@ -96,3 +96,15 @@ def test_attach_to_the_hamburg_scenario_at_its_own_step(tmp_path, step):
         assert {"vehicles.csv", "summary.json", "supervisor.csv"} <= {p.name for p in out.iterdir()}
     finally:
         libsumo.close()
+
+
+def test_a_sumocfg_given_as_the_scenario_says_where_it_goes(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "run", str(CONFIG),
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "a SUMO configuration, not a scenario" in proc.stderr
+    assert "[sumo] config" in proc.stderr
+    assert not (tmp_path / "o").exists()
