@@ -224,7 +224,8 @@ def test_attach_to_a_users_simulation(tmp_path):
     try:
         for _ in range(300):
             libsumo.simulationStep()
-        formation = attach(COSIM, libsumo, overrides=["simulation.duration_s=5.0"])
+        with pytest.warns(RuntimeWarning, match="sublane"):  # started without it
+            formation = attach(COSIM, libsumo, overrides=["simulation.duration_s=5.0"])
         assert set(IDS) <= set(libsumo.vehicle.getIDList())
         while formation.active:
             libsumo.simulationStep()
