@@ -74,3 +74,32 @@ def test_no_progress_bar_when_not_a_terminal(tmp_path):
     quiet = cli("run", str(PAPER), "--out", str(tmp_path / "q"), "--quiet",
                 "--set", "simulation.duration_s=0.5")
     assert quiet.stdout == "" and quiet.stderr == ""
+
+
+def test_overwrite_refuses_a_folder_holding_what_no_run_wrote(tmp_path, capsys):
+    """--overwrite replaces a run's outputs; a folder holding the user's own files (or a
+    sumo/ folder that is not a run's) is refused, naming one, and left untouched."""
+    from sumo_formation import cli
+
+    for name in ("notes.txt", "sumo/their.net.xml", "figures/draft.svg"):
+        out = tmp_path / name.replace("/", "_")
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text("mine\n")
+        code = cli.main(["run", str(PAPER), "--out", str(out), "--quiet",
+                         "--overwrite", "--set", "simulation.duration_s=0.1"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1, err
+        assert name.split("/")[0] in err[0] and "no run of sumo-formation wrote" in err[0]
+        assert (out / name).read_text() == "mine\n"
+
+
+def test_a_scenario_name_never_leaves_runs(tmp_path, monkeypatch):
+    from sumo_formation import cli
+
+    monkeypatch.chdir(tmp_path)
+    for name, folder in (("../escaped", "_escaped"), ("/abs/x", "_abs_x"), ("ok-name", "ok-name")):
+        code = cli.main(["run", str(PAPER), "--quiet", "--set", f'name="{name}"',
+                         "--set", "simulation.duration_s=0.1"])
+        assert code == 0
+        assert (tmp_path / "runs" / folder / "summary.json").is_file()
+    assert not (tmp_path / "escaped").exists() and not (tmp_path.parent / "escaped").exists()

@@ -4,6 +4,7 @@ its outputs."""
 from __future__ import annotations
 
 import argparse
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -39,6 +40,38 @@ def arguments(run: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return run
 
 
+def folder_name(name: str) -> str:
+    """A scenario's name as a folder name under runs/: itself when it is a plain name
+    (letters, digits, '.', '_', '-', not starting with '.'), else with every other
+    character replaced by '_' (never a path that leaves runs/)."""
+    if re.fullmatch(r"[A-Za-z0-9_-][A-Za-z0-9._-]*", name):
+        return name
+    plain = re.sub(r"[^A-Za-z0-9._-]", "_", name).lstrip(".")
+    return plain or "run"
+
+
+def foreign_entry(out: Path) -> str | None:
+    """What in ``out`` a run of this package did not write, None when it holds nothing
+    else: an entry of another name, a ``sumo/`` folder without the inputs a co-simulation
+    writes first, a ``figures/`` folder holding anything but figures and tables."""
+    for p in sorted(out.iterdir()):
+        if p.name not in OUTPUT_NAMES and not (p.name.startswith(".") and p.name.endswith(".tmp")):
+            return p.name
+    sumo = out / "sumo"
+    if sumo.exists() and not (sumo.is_dir() and any((sumo / n).is_file() for n in
+                                                   ("run.sumocfg", "routes.rou.xml",
+                                                    "detectors.add.xml"))):
+        return "sumo"
+    figures = out / "figures"
+    if figures.exists():
+        if not figures.is_dir():
+            return "figures"
+        for f in sorted(figures.iterdir()):
+            if not (f.is_file() and f.suffix in (".png", ".gif", ".mp4", ".md", ".csv")):
+                return f"figures/{f.name}"
+    return None
+
+
 def clear_outputs(out: Path) -> None:
     """Remove an earlier run's outputs from ``out`` so that runs never mix."""
     for name in OUTPUT_NAMES:
@@ -60,10 +93,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.out:
         out = Path(args.out)
     else:  # the default folder: runs/<name>, or the first free runs/<name>-<k>
-        out = Path("runs") / sc.name
+        name = folder_name(sc.name)
+        out = Path("runs") / name
         k = 1
         while out.is_dir() and any(out.iterdir()) and not args.overwrite:
-            out = Path("runs") / f"{sc.name}-{k}"
+            out = Path("runs") / f"{name}-{k}"
             k += 1
     if out.exists() and not out.is_dir():
         error(f"--out {out}: exists and is not a folder")
@@ -72,6 +106,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         if not args.overwrite:
             error(f"--out {out}: not empty (another run's outputs?); "
                   "choose another folder or pass --overwrite")
+            return EXIT_USAGE
+        other = foreign_entry(out)
+        if other is not None:
+            error(f"--out {out}: --overwrite replaces a run's outputs only, and this folder "
+                  f"holds '{other}', which no run of sumo-formation wrote; choose another folder")
             return EXIT_USAGE
         clear_outputs(out)
     created = not out.exists()
