@@ -321,17 +321,12 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         """Every resolved parameter, as plain JSON-able data (the keys of
-        :data:`QUIET_DEFAULTS` and the user's SUMO setup keys of ``[sumo]`` only where
-        they differ from their default)."""
+        :data:`QUIET_DEFAULTS` only where they differ from their default)."""
         out = asdict(self)
         for (section, key), default in QUIET_DEFAULTS.items():
             table = out.get(section)
             if isinstance(table, dict) and table.get(key) == default:
                 del table[key]
-        if out.get("sumo"):
-            for key, default in SUMO_OPTIONAL_FIELDS.items():
-                if out["sumo"].get(key) == default:
-                    out["sumo"].pop(key, None)
         return out
 
     def expanded(self) -> "Scenario":
@@ -480,7 +475,10 @@ def _multiple(value: float, step: float) -> bool:
 #: Keys added after the first release that summary.json lists only when they are set
 #: away from their default, so that the record of a scenario that does not use them stays
 #: what it was: (section, key) -> default.
-QUIET_DEFAULTS: dict[tuple[str, str], Any] = {("road", "frame_lane_width_m"): 5.0}
+QUIET_DEFAULTS: dict[tuple[str, str], Any] = {
+    ("road", "frame_lane_width_m"): 5.0,
+    **{("sumo", key): default for key, default in SUMO_OPTIONAL_FIELDS.items()},
+}
 
 SECTIONS = ("name", "description", "simulation", "vehicles", "leader", "formation",
             "controller", "trigger", "plant", "metrics", "fleet", "road", "sumo", "traffic",

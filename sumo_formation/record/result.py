@@ -102,8 +102,9 @@ class RunResult:
         return self.samples.streamed
 
     def __getattr__(self, name: str):
-        if name in _SAMPLE_FIELDS:  # the sink's arrays
-            return getattr(self.__dict__["samples"], name)
+        samples = self.__dict__.get("samples")
+        if name in _SAMPLE_FIELDS and samples is not None:  # the sink's arrays
+            return getattr(samples, name)
         raise AttributeError(name)
 
     @property

@@ -286,6 +286,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         traffic=traffic_table(sumo_dir, t0), tripinfo=det.read_tripinfo(sess.outputs["tripinfo"]),
         insertion=listener.insertion.to_dict(), sumo_dir=sumo_dir,
         wall_time_s=time.perf_counter() - start, timing=timing,
+        lane_mapping=listener.lane_map.to_dict(),
         supervisor=None if listener.supervisor is None else
         listener.supervisor.interventions(sc.duration_s, t0),
         leader=None if listener.supervisor is None else listener.supervisor.leader_frame(t0))

@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
-from ..scenario import FormationStep, LeaderSegment, Scenario, Vehicle
+from ..leader import Leader, Schedule
+from ..scenario import FormationStep, Scenario
 from .road import RoadFrame
 
 #: Time step of the reference's check over the run [s].
@@ -75,19 +76,30 @@ class LaneMap:
     def scale(self) -> float:
         return float(self.widths_m[0] / self.frame_width_m) if self.frame_width_m else 1.0
 
+    def _lane(self, y: float) -> int:
+        """SUMO index of the paper lane holding y (the outer lanes continued)."""
+        w = self.frame_width_m
+        return int(np.clip(math.floor((y + 0.5 * w) / w) + self.ref_index, 0,
+                           len(self.widths_m) - 1))
+
     def d(self, y: float) -> float:
         """The road frame's d of the scenario's y [m] (outside the outer lanes: their
         scale, continued)."""
         if self.identity:
             return float(y)
-        w = self.frame_width_m
-        j = int(np.clip(math.floor((y + 0.5 * w) / w) + self.ref_index, 0,
-                        len(self.widths_m) - 1))
-        centre_y = (j - self.ref_index) * w
-        return float(self.centres_d[j] + (y - centre_y) * self.widths_m[j] / w)
+        j = self._lane(y)
+        centre_y = (j - self.ref_index) * self.frame_width_m
+        return float(self.centres_d[j] + (y - centre_y) * self.slope(y))
 
-    def to_dict(self) -> dict[str, Any]:
-        """What summary.json records of the map."""
+    def slope(self, y: float) -> float:
+        """dd/dy at y: the real lane's width over the frame's [-]."""
+        return 1.0 if self.identity else float(self.widths_m[self._lane(y)] / self.frame_width_m)
+
+    def to_dict(self) -> dict[str, Any] | None:
+        """What summary.json records of the map (its ``sumo.lane_mapping``); None for the
+        identity, which leaves summary.json as it was."""
+        if self.identity:
+            return None
         w = self.frame_width_m
         return {"frame_lane_width_m": w, "edge": self.edge, "reference_lane": self.ref_index,
                 "lanes": [{"index": k, "y_m": (k - self.ref_index) * w,
@@ -133,64 +145,74 @@ def to_network(sc: Scenario, frame: RoadFrame) -> Scenario:
         formation = tuple(FormationStep(st.t_s, tuple((dx, lm.d(yl + dy) - dl)
                                                       for dx, dy in st.offsets_m))
                           for st in sc.formation)
-        vehicles = tuple(replace(v, position_m=(v.position_m[0], lm.d(v.position_m[1])))
+        vehicles = tuple(replace(v, position_m=(v.position_m[0], lm.d(v.position_m[1])),
+                                 velocity_mps=(v.velocity_mps[0],
+                                               v.velocity_mps[1] * lm.slope(v.position_m[1])))
                          for v in sc.vehicles)
     road = replace(sc.road, frame_lane_width_m=0.0)
     return replace(sc, leader=leader, formation=formation, vehicles=vehicles, road=road)
 
 
-def _polyval(c, t: float) -> float:
-    out = 0.0
-    for a in reversed(c):
-        out = out * t + a
-    return out
+def _off_road(frame: RoadFrame, s: np.ndarray, d: np.ndarray, lo_s: float,
+              hi_s: float) -> np.ndarray:
+    """Where (s, d) [m] is off the route or on no lane of the edge there (bool, shape of s)."""
+    bad = (s < lo_s) | (s > hi_s)
+    edge = frame.edge_index_at(s)
+    for k, lanes in enumerate(frame.edge_lanes):
+        here = edge == k
+        if here.any():
+            lo, hi = lanes.bounds
+            dd = d[here][..., None]
+            bad[here] |= ~((dd >= lo - 1e-9) & (dd <= hi + 1e-9)).any(axis=-1)
+    return bad
 
 
 def check_on_road(sc: Scenario, frame: RoadFrame) -> None:
     """ScenarioError, naming the vehicle or the formation phase, the time and the position,
     unless every vehicle starts on a lane of the route and the reference of every vehicle
     (leader plus the offsets in force) stays on a lane that exists there over the whole
-    run. ``sc`` in the road frame's metres (:func:`to_network`)."""
+    run, sampled every CHECK_STEP_S and at every phase start. ``sc`` in the road frame's
+    metres (:func:`to_network`)."""
     ex = sc.expanded()
     length = sc.metrics.footprint_m[0]
     lo_s, hi_s = frame.s_min + length, frame.s_max
     start = sc.road.start_m
     n_base = len(sc.vehicles)
 
-    def where(s: float, d: float) -> str | None:
+    def where(s: float, d: float) -> str:
         if not lo_s <= s <= hi_s:
             return (f"route position {s + start:.1f} m, off the route "
                     f"({frame.s_min + start + length:.0f}..{frame.s_max + start:.0f} m)")
         lanes = frame.lanes_at(s)
-        if lanes.lane_at(d) is None:
-            lo, hi = lanes.bounds
-            return (f"route position {s + start:.1f} m, lateral {d:.2f} m: on no lane of "
-                    f"edge {lanes.edge or frame.route_edges[0]!r} "
-                    f"(its lanes span {lo.min():.2f}..{hi.max():.2f} m)")
-        return None
+        lo, hi = lanes.bounds
+        return (f"route position {s + start:.1f} m, lateral {d:.2f} m: on no lane of "
+                f"edge {lanes.edge or frame.route_edges[0]!r} "
+                f"(its lanes span {lo.min():.2f}..{hi.max():.2f} m)")
 
-    for i, v in enumerate(ex.vehicles):
-        problem = where(float(v.position_m[0]), float(v.position_m[1]))
-        if problem:
-            key = "fleet.copies" if i >= n_base else f"vehicles.{i}.position_m"
-            raise ScenarioError(sc.source, key, f"vehicle {v.id} starts off the road: at {problem}")
-    starts = [seg.t_start_s for seg in ex.leader]
-    times = sorted(set(np.round(np.arange(0.0, sc.duration_s + 1e-9, CHECK_STEP_S), 9).tolist()
-                       + [st.t_s for st in ex.formation if st.t_s <= sc.duration_s]
-                       + [sc.duration_s]))
-    phase_times = [st.t_s for st in ex.formation]
-    for t in times:
-        seg = ex.leader[max(int(np.searchsorted(starts, t, side="right")) - 1, 0)]
-        lx, ly = _polyval(seg.x_m, t), _polyval(seg.y_m, t)
-        p = max(int(np.searchsorted(phase_times, t, side="right")) - 1, 0)
-        for i, (dx, dy) in enumerate(ex.formation[p].offsets_m):
-            problem = where(lx + dx, ly + dy)
-            if problem:
-                vid = ex.vehicles[i].id
-                off_route = "off the route" in problem
-                key = "road.start_m" if off_route else f"formation.{p}.offsets_m"
-                what = ("the route is too short for the run" if off_route
-                        else "the slot leaves the road")
-                raise ScenarioError(sc.source, key,
-                                    f"{what}: at t = {t:.1f} s the slot of {vid} (formation "
-                                    f"phase {p}, from {ex.formation[p].t_s:g} s) is at {problem}")
+    x0 = np.array([v.position_m for v in ex.vehicles], dtype=float)
+    bad = np.flatnonzero(_off_road(frame, x0[:, 0], x0[:, 1], lo_s, hi_s))
+    if bad.size:
+        i = int(bad[0])
+        key = "fleet.copies" if i >= n_base else f"vehicles.{i}.position_m"
+        raise ScenarioError(sc.source, key, f"vehicle {ex.vehicles[i].id} starts off the road: "
+                            f"at {where(x0[i, 0], x0[i, 1])}")
+    # the references, as the simulation computes them (leader.py), at every sample time
+    schedule = Schedule.from_scenario(ex)
+    ts = np.unique(np.concatenate([
+        np.round(np.arange(0.0, sc.duration_s + 1e-9, CHECK_STEP_S), 9),
+        schedule.times[schedule.times <= sc.duration_s], [sc.duration_s]]))
+    lead, _ = Leader.from_scenario(ex).block(ts)
+    phase = np.maximum(np.searchsorted(schedule.times, ts, side="right") - 1, 0)
+    ref = lead[:, None, :] + schedule.offsets[phase]  # (times, vehicles, 2) [m]
+    off = _off_road(frame, ref[..., 0], ref[..., 1], lo_s, hi_s)
+    if off.any():
+        k, i = (int(a) for a in np.argwhere(off)[0])  # the first time, then vehicle
+        p, t = int(phase[k]), float(ts[k])
+        problem = where(ref[k, i, 0], ref[k, i, 1])
+        off_route = "off the route" in problem
+        key = "road.start_m" if off_route else f"formation.{p}.offsets_m"
+        what = "the route is too short for the run" if off_route else "the slot leaves the road"
+        raise ScenarioError(sc.source, key,
+                            f"{what}: at t = {t:.1f} s the slot of {ex.vehicles[i].id} "
+                            f"(formation phase {p}, from {ex.formation[p].t_s:g} s) is at "
+                            f"{problem}")

@@ -386,7 +386,7 @@ class FormationListener(StepListener):
             spacing=self._spacing,  # written by finish(), flushed before the summary
             flow=None, conflicts=None, collisions=None, traffic=None, tripinfo=None,
             insertion=self.insertion.to_dict(), sumo_dir=None, wall_time_s=wall,
-            timing={"listener_s": round(self.wall_s, 3)},
+            timing={"listener_s": round(self.wall_s, 3)}, lane_mapping=self.lane_map.to_dict(),
             supervisor=None if sup is None else sup.interventions(
                 self.scenario.duration_s, t0),
             leader=None if sup is None else sup.leader_frame(t0))

@@ -42,6 +42,8 @@ class CoSimResult:
     #: Wall times [s]: start to the formation's entry (inputs, SUMO start, warm-up), the
     #: SUMO steps with the formation, and the listener's share of those (the coupling).
     timing: dict | None = None
+    #: The lane map of the scenario's lateral coordinates (sumo/lanes.py); None: identity.
+    lane_mapping: dict | None = None
 
     def sumo_summary(self) -> dict:
         ids = set(self.run.ids)
@@ -55,7 +57,7 @@ class CoSimResult:
             bg = self.tripinfo[~self.tripinfo.id.isin(ids)]
             ttc = (self.conflicts.min_ttc_s if "min_ttc_s" in self.conflicts
                    else pd.Series(dtype=float))
-        return {
+        out = {
             "sumo_start_s": self.sumo_start_s,
             "insertion": self.insertion,
             "supervisor": None if sup is None else {
@@ -86,6 +88,9 @@ class CoSimResult:
                     [np.inf, -np.inf], np.nan).mean()) if len(bg) else None,
             },
         }
+        if self.lane_mapping is not None:
+            out["lane_mapping"] = self.lane_mapping
+        return out
 
     def switch_completion(self, band_m: float | None = None, chunk_rows: int = 200_000
                           ) -> list[dict]:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 from dataclasses import dataclass
+from functools import cached_property
 from types import ModuleType
 
 import numpy as np
@@ -70,7 +71,7 @@ class Trigger:
     def fire(self):
         return module(self.rule).fire
 
-    @property
+    @cached_property
     def vector(self) -> np.ndarray:
         """The parameters as the float vector ``fire`` takes (at least one entry)."""
         return np.array(self.params or (0.0,), dtype=np.float64)

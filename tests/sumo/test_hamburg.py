@@ -58,6 +58,11 @@ def test_hamburg_in_its_own_traffic(tmp_path):
     # the paper's lanes, mapped onto 3.2 m ones: AV2 and AV4 one lane right of AV1, AV3
     assert sorted(late.groupby("vehicle").ref_y_m.first().round(6).tolist()) == [
         -3.2, -3.2, 0.0, 0.0]
+    # summary.json records the map
+    mapping = json.loads((tmp_path / "summary.json").read_text())["sumo"]["lane_mapping"]
+    assert mapping["frame_lane_width_m"] == 5.0 and mapping["reference_lane"] == 2
+    assert [lane["y_m"] for lane in mapping["lanes"]] == [-10.0, -5.0, 0.0, 5.0]
+    assert [lane["d_m"] for lane in mapping["lanes"]] == pytest.approx([-6.4, -3.2, 0.0, 3.2])
 
 
 def test_hamburg_in_network_metres_is_refused_before_sumo_starts():

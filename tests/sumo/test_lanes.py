@@ -155,3 +155,14 @@ def test_on_the_motorway_a_slot_in_the_acceleration_lane_runs_where_it_exists(tm
     fcd = pd.read_csv(tmp_path / "vehicles.csv")
     b = fcd[fcd.vehicle == "B"]
     assert np.abs(b.y_m - (-3.75)).max() < 0.05  # in the acceleration lane's centre
+
+
+def test_the_lane_map_on_lanes_of_different_widths_is_continuous_lane_by_lane():
+    lm = lanes.LaneMap(5.0, 1, np.array([-3.0, 0.0, 3.5]), np.array([3.0, 3.0, 4.0]), "e")
+    assert not lm.identity and not lm.linear
+    # lane centres to lane centres, paper boundaries to real boundaries
+    assert [lm.d(y) for y in (-5.0, -2.5, 0.0, 2.5, 5.0)] == pytest.approx(
+        [-3.0, -1.5, 0.0, 1.5, 3.5])
+    assert lm.slope(5.0) == pytest.approx(0.8) and lm.slope(-5.0) == pytest.approx(0.6)
+    assert lm.to_dict()["lanes"][2] == {"index": 2, "y_m": 5.0, "d_m": 3.5, "width_m": 4.0}
+    assert lanes.LaneMap(5.0, 1, np.array([-5.0, 0.0, 5.0]), np.full(3, 5.0), "e").to_dict() is None
