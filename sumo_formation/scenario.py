@@ -24,6 +24,8 @@ are data: nothing in them is executed.
 from __future__ import annotations
 
 import math
+import os
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -218,6 +220,38 @@ class InsertionConfig:
 #: "auto"`` streams the record to disk: 2e6 samples are 1000 vehicles for 200 s at 0.1 s.
 STREAM_AUTO_SAMPLES = 2_000_000
 
+# -- bounds (README, "Bounds of a scenario"): what no scenario sensibly needs, checked at
+# load time, before anything is allocated or written -------------------------------------
+
+#: Largest scenario file (and file named by ``extends``) [bytes]: the bundled ones are
+#: under 10 KiB; a thousand vehicles written out are about 150 KiB.
+MAX_FILE_BYTES = 1 << 20
+#: Deepest nesting of arrays and tables in a scenario (the bundled ones: 4).
+MAX_NESTING = 16
+#: Most vehicles after fleet expansion (len(vehicles) x fleet.copies).
+MAX_VEHICLES = 100_000
+#: Most RBF nodes per axis (controller.rbf_nodes; the paper: 11).
+MAX_RBF_NODES = 10_000
+#: Most steps of any kind: control steps (duration_s / dt_s), SUMO steps ((warmup_s +
+#: duration_s) / step_length_s), the delay line's (tau_s / dt_s), the recording interval
+#: (record_interval_s / dt_s): 1e9 control steps are 11.6 days at 1 ms.
+MAX_STEPS = 10**9
+#: Largest time given to SUMO (its step, warm-up, end, teleport time, detector period)
+#: [s]: SUMO counts time in integer milliseconds.
+MAX_SUMO_TIME_S = 1e9
+#: Smallest detector period: SUMO's time resolution [s].
+MIN_SUMO_PERIOD_S = 0.001
+#: Largest background demand per lane [veh/h]: above what any lane carries (about 2 400
+#: veh/h), so that SUMO's flows stay valid (its refusal of a repetition rate names no key).
+MAX_LANE_DEMAND_VPH = 10_000.0
+#: A vehicle id: what SUMO and its XML outputs (written unescaped), the CSVs and the
+#: fleet copies' ids (``<id>.<k>``) carry safely.
+ID_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+ID_RULE = ("1 to 64 ASCII letters, digits, '_', '.' or '-', not starting with '.' or '-' "
+           "(SUMO writes ids unescaped into its XML outputs)")
+#: Two footprints overlap when the gap between them is below this [m] (rounding).
+OVERLAP_TOLERANCE_M = 1e-6
+
 
 @dataclass(frozen=True)
 class SupervisorConfig:
@@ -294,10 +328,13 @@ class Scenario:
     def streams(self) -> bool:
         """Whether a run streams its record to its output folder (memory flat however
         long the run): ``simulation.stream = true``, or ``"auto"`` and more than
-        STREAM_AUTO_SAMPLES vehicle samples (vehicles x recorded samples) to record."""
+        STREAM_AUTO_SAMPLES vehicle samples (vehicles x recorded samples) to record, or a
+        record in memory that would not fit in this machine's memory (memory_needs)."""
         if self.stream == "auto":
             n = len(self.vehicles) * self.fleet.copies
-            return n * (self.n_steps // self.record_every + 1) > STREAM_AUTO_SAMPLES
+            if n * (self.n_steps // self.record_every + 1) > STREAM_AUTO_SAMPLES:
+                return True
+            return not _memory_fits(self)[1]
         return bool(self.stream)
 
     @property
@@ -464,8 +501,25 @@ def _non_negative(x: float) -> str | None:
 
 
 def _multiple(value: float, step: float) -> bool:
-    k = round(value / step)
+    ratio = value / step
+    if not math.isfinite(ratio) or abs(ratio) > 2.0 ** 62:  # no count of steps
+        return False
+    k = round(ratio)
     return k >= 0 and abs(k * step - value) <= 1e-9 * max(1.0, abs(value))
+
+
+def _count(r: "_Reader", name: str, value: float, step: float, step_key: str,
+           what: str) -> None:
+    """Refuse ``value / step`` above MAX_STEPS (before it is rounded or allocated)."""
+    ratio = value / step
+    if not ratio <= MAX_STEPS:  # (also inf)
+        raise r.fail(name, f"gives {ratio:.3g} {what} ({r.key(name)} / {step_key}); at most "
+                     f"{MAX_STEPS:.0e}, got {value:g}")
+
+
+def _at_most(r: "_Reader", name: str, value: float, limit: float, why: str) -> None:
+    if value > limit:
+        raise r.fail(name, f"must be <= {limit:g} ({why}), got {value:g}")
 
 
 # ---------------------------------------------------------------------------------------
@@ -533,18 +587,83 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
         raise
 
 
-def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict:
+def _read_text(path: Path, file: str, key: str) -> str:
+    """The text of a scenario file: a regular file of at most MAX_FILE_BYTES, checked
+    before anything is read (a FIFO, a device or a folder is refused, not read)."""
+    import stat
+
+    try:
+        mode = os.stat(path)
+    except FileNotFoundError:
+        raise ScenarioError(file, key, "no such file" if key == "(file)"
+                            else f"no such file: {path}") from None
+    except OSError as exc:
+        raise ScenarioError(file, key, f"cannot be read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(mode.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(mode.st_mode) else "a FIFO (named pipe)"
+                if stat.S_ISFIFO(mode.st_mode) else "a device" if
+                stat.S_ISCHR(mode.st_mode) or stat.S_ISBLK(mode.st_mode) else "a socket"
+                if stat.S_ISSOCK(mode.st_mode) else "not a file")
+        where = "" if key == "(file)" else f"{path} is "
+        raise ScenarioError(file, key, f"{where}{kind}, not a regular file: a scenario is "
+                            "read from a regular file only")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(file, key, f"cannot be read: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        where = "" if key == "(file)" else f"{path}: "
+        raise ScenarioError(file, key, f"{where}larger than {MAX_FILE_BYTES / 2**20:g} MiB, more "
+                            "than any scenario needs (not read)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(file, key, f"cannot be read: {exc}") from None
+
+
+def _parse_toml(text: str) -> dict:
+    """tomllib.loads; RecursionError (arrays or tables nested thousands deep) as
+    _TooDeep, and a result nested deeper than MAX_NESTING as _TooDeep too."""
+    try:
+        raw = tomllib.loads(text)
+    except RecursionError:
+        raise _TooDeep() from None
+    if _depth(raw) > MAX_NESTING:
+        raise _TooDeep()
+    return raw
+
+
+class _TooDeep(Exception):
+    pass
+
+
+def _depth(value: Any) -> int:
+    """How deep arrays and tables nest in ``value`` (a scalar: 0), without recursion."""
+    deepest, todo = 0, [(value, 1)]
+    while todo:
+        val, d = todo.pop()
+        if isinstance(val, dict):
+            val = list(val.values())
+        elif not isinstance(val, list):
+            continue
+        deepest = max(deepest, d)
+        if d <= MAX_NESTING:
+            todo.extend((v, d + 1) for v in val)
+    return deepest
+
+
+def _read_toml(path: Path, chain: tuple[Path, ...], key: str = "(file)",
+               referrer: str | None = None) -> dict:
     """Parse a scenario file; ``extends = "other.toml"`` (relative to the file) merges it
     over the scenario it names: tables key by key, everything else replaced."""
     file = str(path)
+    text = _read_text(path, referrer or file, key)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(file, "(file)", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(file, "(file)", f"cannot be read: {exc}") from None
-    try:
-        raw = tomllib.loads(text)
+        raw = _parse_toml(text)
+    except _TooDeep:
+        raise ScenarioError(file, "(syntax)", f"arrays or tables nested deeper than "
+                            f"{MAX_NESTING} levels (more than any scenario needs)") from None
     except tomllib.TOMLDecodeError as exc:
         if text.lstrip().startswith("<") and "<configuration" in text[:4000]:
             raise ScenarioError(file, "(file)", "a SUMO configuration, not a scenario: name it "
@@ -560,9 +679,7 @@ def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict:
     base_path = (path.parent / base).resolve()
     if base_path in chain or base_path == path.resolve():
         raise ScenarioError(file, "extends", f"{base} extends itself")
-    if not base_path.is_file():
-        raise ScenarioError(file, "extends", f"no such file: {base_path}")
-    merged = _read_toml(base_path, chain + (path.resolve(),))
+    merged = _read_toml(base_path, chain + (path.resolve(),), "extends", file)
     _deep_merge(merged, raw)
     return merged
 
@@ -594,7 +711,7 @@ def _deep_merge(into: dict, over: dict) -> None:
             into[key] = val
 
 
-def parse_override(item: str) -> tuple[str, Any]:
+def parse_override(item: str, file: str = "--set") -> tuple[str, Any]:
     """Split ``key=value``; the value is read as a TOML value, else taken as a string."""
     if "=" not in item:
         raise ScenarioError("--set", item, "expected key=value")
@@ -602,7 +719,11 @@ def parse_override(item: str) -> tuple[str, Any]:
     if not key:
         raise ScenarioError("--set", item, "expected key=value")
     try:
-        value = tomllib.loads(f"v = {text}")["v"]
+        value = _parse_toml(f"v = {text}")["v"]
+    except _TooDeep:
+        raise ScenarioError(file, key, f"the value nests arrays or tables deeper than "
+                            f"{MAX_NESTING - 1} levels, more than any scenario needs "
+                            "(from --set)") from None
     except tomllib.TOMLDecodeError:
         value = text
     return key, value
@@ -610,8 +731,11 @@ def parse_override(item: str) -> tuple[str, Any]:
 
 def apply_override(raw: dict, item: str, file: str = "--set") -> str:
     """Apply one ``key=value`` override to the raw TOML data in place; return the key."""
-    key, value = parse_override(item)
+    key, value = parse_override(item, file)
     parts = key.split(".")
+    if len(parts) > MAX_NESTING:
+        raise ScenarioError(file, key[:60] + "...", f"a key of {len(parts)} parts, more than "
+                            f"any scenario nests ({MAX_NESTING}) (from --set)")
     node: Any = raw
     for i, part in enumerate(parts[:-1]):
         where = ".".join(parts[: i + 1])
@@ -657,6 +781,8 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     if not (isinstance(stream, bool) or stream == "auto"):
         raise sim.fail("stream", f'must be true, false or "auto", got {_show(stream)}')
     sim.done()
+    _count(sim, "duration_s", duration, dt, "simulation.dt_s", "control steps")
+    _count(sim, "record_interval_s", rec, dt, "simulation.dt_s", "control steps")
     if not _multiple(duration, dt):
         raise sim.fail("duration_s", f"must be a multiple of simulation.dt_s = {dt}, got {duration}")
     if not _multiple(rec, dt):
@@ -670,13 +796,14 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     plant = _plant(file, top.raw("plant", {}), dt)
     metrics = _metrics(file, top.raw("metrics", {}), duration)
     fleet = _fleet(file, top.raw("fleet", {}))
+    _check_sizes(file, vehicles, fleet, controller)
     sumo_sections = ("road", "sumo", "traffic", "detectors", "insertion", "supervisor")
     road = sumo = traffic = detectors = insertion = supervisor = None
     if "road" in raw:
         sumo_table = top.raw("sumo", {})
         user = _user_config(file, sumo_table)
         road = _road(file, top.raw("road"), user)
-        sumo = _sumo(file, sumo_table, dt, user)
+        sumo = _sumo(file, sumo_table, dt, user, duration)
         traffic = _traffic(file, top.raw("traffic", {}), user is not None)
         sim_table = raw.get("simulation")
         if user is not None and "seed" in user[1] and not (
@@ -691,9 +818,13 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
                 top.used.add(sec)
                 raise top.fail(sec, "needs a [road] section (a SUMO network to run on)")
     top.done()
-    return Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
-                    formation, controller, trigger, plant, metrics, fleet, road, sumo,
-                    traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier, stream)
+    sc = Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
+                  formation, controller, trigger, plant, metrics, fleet, road, sumo,
+                  traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier, stream)
+    _check_ids(sc)
+    _check_memory(sc)
+    _check_footprints(sc)
+    return sc
 
 
 def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:
@@ -701,8 +832,8 @@ def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:
     for i, item in enumerate(items):
         r = _Reader(file, f"vehicles.{i}", item)
         vid = r.text("id")
-        if not vid or any(c.isspace() or c in ",\"'" for c in vid):
-            raise r.fail("id", f"must be a non-empty id without spaces, commas or quotes, got {vid!r}")
+        if not ID_RE.fullmatch(vid):
+            raise r.fail("id", f"must be {ID_RULE}, got {_show(vid)}")
         if vid in seen:
             raise r.fail("id", f"duplicate vehicle id {vid!r}")
         seen.add(vid)
@@ -801,6 +932,7 @@ def _plant(file: str, table: Any, dt: float) -> PlantConfig:
     cd = r.number("drag_coefficient", 0.3, check=_non_negative)
     terms_raw = r.raw("disturbance", None)
     r.done()
+    _count(r, "tau_s", tau, dt, "simulation.dt_s", "delay steps")
     if not _multiple(tau, dt):
         raise r.fail("tau_s", f"must be a multiple of simulation.dt_s = {dt}, got {tau}")
     if terms_raw is None:
@@ -884,7 +1016,8 @@ def _road(file: str, table: Any, user: tuple[Path, dict] | None = None) -> RoadC
     return RoadConfig(str(path.resolve()), route, lane, start, frame_width)
 
 
-def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = None) -> SumoConfig:
+def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = None,
+          duration: float = 0.0) -> SumoConfig:
     r = _Reader(file, "sumo", table)
     r.raw("config", "")  # read by _user_config
     routes = _file_list(r, "route_files")
@@ -903,6 +1036,14 @@ def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = Non
     pet = r.number("ssm_pet_s", 2.0, check=_positive)
     extra = _string_list(r, "extra_args", [])
     r.done()
+    sumo_time = "SUMO counts time in integer milliseconds"
+    for key, value in (("step_length_s", step), ("warmup_s", warmup),
+                       ("time_to_teleport_s", teleport)):
+        _at_most(r, key, value, MAX_SUMO_TIME_S, sumo_time)
+    if not (warmup + duration) / step <= MAX_STEPS:
+        raise r.fail("warmup_s", f"gives {(warmup + duration) / step:.3g} SUMO steps ((sumo."
+                     f"warmup_s + simulation.duration_s) / sumo.step_length_s); at most "
+                     f"{MAX_STEPS:.0e}, got {warmup:g}")
     if not _multiple(step, dt) or step < dt:
         raise r.fail("step_length_s", f"must be a multiple of simulation.dt_s = {dt}, got {step}")
     if abs(step * 1000 - round(step * 1000)) > 1e-6:
@@ -911,12 +1052,19 @@ def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = Non
         raise r.fail("warmup_s", f"must be a multiple of sumo.step_length_s = {step}, got {warmup}")
     if precision > 10:
         raise r.fail("output_precision", f"must be <= 10, got {precision}")
+    if warmup + duration > MAX_SUMO_TIME_S:
+        raise r.fail("warmup_s", f"with simulation.duration_s ends SUMO's run after "
+                     f"{MAX_SUMO_TIME_S:g} s ({sumo_time}), got {warmup:g}")
     if user is None:
         return SumoConfig(step, warmup, lat, action, junctions, teleport, precision, ttc, drac,
                           pet, extra, route_files=routes, additional_files=adds)
     deferred = tuple(opt for key, opt in DEFERRABLE.items()
                      if key not in table and opt in opts)
     begin = _config_float(file, user, "begin") if "begin" in opts else 0.0
+    if begin + warmup + duration > MAX_SUMO_TIME_S:
+        raise ScenarioError(file, "sumo.config", f"{user[0]}: its begin {begin:g} s plus "
+                            f"sumo.warmup_s and simulation.duration_s ends after "
+                            f"{MAX_SUMO_TIME_S:g} s ({sumo_time})")
     return SumoConfig(step, warmup, lat, action, junctions, teleport, precision, ttc, drac,
                       pet, extra, config=str(user[0]), route_files=routes,
                       additional_files=adds, deferred=deferred, begin_s=begin)
@@ -1040,6 +1188,10 @@ def _traffic(file: str, table: Any, user_config: bool = False) -> TrafficConfig:
     lanes = _vector(lanes, None, 0, lambda p: r.fail("lane_demand_vph", p)) if lanes != [] else ()
     if any(x < 0 for x in lanes):
         raise r.fail("lane_demand_vph", f"every lane's demand must be >= 0, got {list(lanes)}")
+    if any(x > MAX_LANE_DEMAND_VPH for x in lanes):
+        raise r.fail("lane_demand_vph", f"every lane's demand must be <= "
+                     f"{MAX_LANE_DEMAND_VPH:g} veh/h (more than any lane carries), got "
+                     f"{max(lanes):g}")
     share = r.number("car_share", 0.9, check=lambda x: None if 0 <= x <= 1 else "must be in [0, 1]")
     cf = r.text("car_following", "Krauss", choices=CAR_FOLLOWING)
     lc = r.text("lane_change", "", choices=LANE_CHANGE)
@@ -1063,6 +1215,9 @@ def _detectors(file: str, table: Any) -> DetectorConfig:
     stations = r.vector("stations_m", [300.0, 700.0, 1100.0, 2000.0])
     period = r.number("period_s", 10.0, check=_positive)
     r.done()
+    if not MIN_SUMO_PERIOD_S <= period <= MAX_SUMO_TIME_S:
+        raise r.fail("period_s", f"must be in [{MIN_SUMO_PERIOD_S:g}, {MAX_SUMO_TIME_S:g}] s "
+                     f"(SUMO counts time in integer milliseconds), got {period:g}")
     if any(x < 0 for x in stations):
         raise r.fail("stations_m", f"every station must be >= 0, got {list(stations)}")
     return DetectorConfig(stations, period)
@@ -1092,3 +1247,232 @@ def _supervisor(file: str, table: Any) -> SupervisorConfig:
         vals[key] = r.number(key, getattr(d, key), check=_positive)
     r.done()
     return SupervisorConfig(**vals)
+
+
+# ---------------------------------------------------------------------------------------
+# Whole-scenario checks: sizes, ids, memory, footprints (before anything is allocated)
+# ---------------------------------------------------------------------------------------
+
+
+def _check_sizes(file: str, vehicles: tuple[Vehicle, ...], fleet: FleetConfig,
+                 controller: ControllerConfig) -> None:
+    """The counts that size every array: vehicles after fleet expansion, RBF nodes."""
+    n = len(vehicles) * fleet.copies
+    if n > MAX_VEHICLES:
+        key = "fleet.copies" if fleet.copies > 1 else "vehicles"
+        raise ScenarioError(file, key, f"gives {n:,} vehicles ({len(vehicles)} x "
+                            f"fleet.copies = {fleet.copies:,}); at most {MAX_VEHICLES:,}")
+    if controller.rbf_nodes > MAX_RBF_NODES:
+        raise ScenarioError(file, "controller.rbf_nodes", f"must be <= {MAX_RBF_NODES:,} "
+                            f"(the paper: 11), got {controller.rbf_nodes:,}")
+
+
+def _check_ids(sc: Scenario) -> None:
+    """Vehicle ids unique after fleet expansion: copy k of ``AV1`` is ``AV1.k``."""
+    if sc.fleet.copies == 1:
+        return
+    where = {v.id: i for i, v in enumerate(sc.vehicles)}
+    for k in range(1, sc.fleet.copies):
+        for v in sc.vehicles:
+            vid = f"{v.id}.{k}"
+            if vid in where:
+                raise ScenarioError(sc.source, "fleet.copies", f"copy {k} of vehicle {v.id!r} "
+                                    f"gets the id {vid!r}, which vehicles.{where[vid]} has "
+                                    "already: rename that vehicle (copies are named "
+                                    "<id>.<k>)")
+
+
+def machine_memory() -> int | None:
+    """The memory a run may use [bytes]: the physical memory, or the cgroup's limit when
+    that is lower (a container); None when neither can be read."""
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        total = None
+    try:
+        text = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if text.isdigit():
+            total = min(int(text), total) if total else int(text)
+    except OSError:
+        pass
+    return total if total and total > 0 else None
+
+
+def _gib(nbytes: float) -> str:
+    return f"{nbytes / 2**30:.1f} GiB" if nbytes >= 2**30 / 10 else f"{nbytes / 2**20:.0f} MiB"
+
+
+#: Numbers of the modules above the scenario layer that size a run's arrays (mirrored
+#: here, which may not import them; tests/test_bounds.py holds them equal).
+KERNEL_BLOCK_ENTRIES = 1 << 20  # kernel.MAX_BLOCK_ENTRIES
+KERNEL_VEHICLE_BLOCK = 64  # kernel.VEHICLE_BLOCK
+RECORD_FLUSH_ROWS = 50_000  # record.sinks.FLUSH_ROWS
+CHECK_STEP_S = 0.1  # sumo.lanes.CHECK_STEP_S
+
+
+def memory_needs(sc: Scenario) -> dict[str, tuple[float, str, str]]:
+    """The largest arrays a run of ``sc`` holds at once, from their shapes in
+    controller.py, plant.py, leader.py, kernel.py, record/ and sumo/lanes.py:
+    ``{part: (bytes, what, key)}``; part ``record`` is the in-memory record, ``stream``
+    what a streamed record holds instead. About: the arrays, not Python's own objects."""
+    n = len(sc.vehicles) * sc.fleet.copies  # vehicles after fleet expansion
+    m = sc.controller.rbf_nodes
+    f = len(sc.formation)
+    steps = sc.duration_s / sc.dt_s
+    samples = steps // max(sc.record_interval_s / sc.dt_s, 1.0) + 1  # per vehicle
+    delay = max(sc.plant.tau_s / sc.dt_s, 1.0)
+    # a co-simulation prefetches the next block on a private copy of the state
+    twice = 2 if sc.road is not None else 1
+    threads = (os.cpu_count() or 1) if n >= 256 else 1
+    vkey = "fleet.copies" if sc.fleet.copies > 1 else "vehicles"
+    block = max(KERNEL_BLOCK_ENTRIES // (2 * n), 1)  # control steps in a kernel block
+    out = {
+        # w_hat (n, 2, m) float64; the kernel's W, exp in/out (m, 2 x 64) per thread
+        "weights": (twice * 16.0 * n * m + 8 * m
+                    + threads * 3 * 8.0 * m * 2 * min(n, KERNEL_VEHICLE_BLOCK),
+                    f"the RBF weights ({n:,} vehicles x 2 axes x {m:,} nodes)",
+                    "controller.rbf_nodes"),
+        # the delay line's buffer (max(D, 1), n, 2) float64
+        "delay": (twice * 16.0 * n * delay,
+                  f"the delay line ({delay:,.0f} steps of plant.tau_s / simulation.dt_s x "
+                  f"{n:,} vehicles)", "plant.tau_s"),
+        # Schedule.offsets tiled to (F, n, 2) and the metrics' per-phase (F, n, 2) int64
+        "schedule": (32.0 * f * n, f"the formation schedule ({f:,} phases x {n:,} vehicles)",
+                     "formation"),
+        # about 30 arrays (n, 2) of state, counters and metrics; a kernel block's flags,
+        # values (2n x block) and compacted events
+        "state": (30 * 16.0 * n + twice * 41.0 * 2 * n * block,
+                  f"the state of {n:,} vehicles", vkey),
+        # RunResult in memory: times and 7 arrays (samples, n, 2) float64, and as much
+        # again while vehicles.csv is formatted
+        "record": (2 * 128.0 * n * samples,
+                   f"the in-memory record ({n:,} vehicles x {samples:,.0f} samples)",
+                   "simulation.stream"),
+        # streamed: a buffer of max(FLUSH_ROWS / n, 1) samples, its formatted lines
+        "stream": (1024.0 * max(RECORD_FLUSH_ROWS, n),
+                   f"the streamed record's buffer ({n:,} vehicles)", vkey),
+    }
+    if sc.trigger.rule == "continuous":  # every step triggers both axes, kept as events
+        rec = out["record"]
+        out["record"] = (rec[0] + 100.0 * 2 * n * steps, rec[1] + f" and "
+                         f"{2 * n * steps:,.0f} trigger events", rec[2])
+    if sc.road is not None:  # the on-road check's references (samples, n, 2), 4 arrays
+        t = sc.duration_s / CHECK_STEP_S + f + 2
+        out["check"] = (4 * 16.0 * n * t, f"the on-road check of the references ({t:,.0f} "
+                        f"times x {n:,} vehicles)", "simulation.duration_s")
+    return out
+
+
+def _memory_fits(sc: Scenario) -> tuple[bool, bool]:
+    """(the run fits in memory with its record streamed, ... with its record in memory)."""
+    limit = machine_memory()
+    if limit is None:
+        return True, True
+    needs = memory_needs(sc)
+    base = sum(b for k, (b, _, _) in needs.items() if k not in ("record", "stream"))
+    return base + needs["stream"][0] <= limit, base + needs["record"][0] <= limit
+
+
+def _check_memory(sc: Scenario) -> None:
+    """Refuse a run whose arrays would not fit in this machine's memory, naming the
+    largest of them; ``simulation.stream = false`` when only the streamed record fits."""
+    streamed, in_memory = _memory_fits(sc)
+    if in_memory or (streamed and sc.stream != False):  # noqa: E712 (True or "auto")
+        return
+    limit = machine_memory()
+    needs = memory_needs(sc)
+    parts = {k: v for k, v in needs.items() if k != ("stream" if streamed else "record")}
+    total = sum(b for b, _, _ in parts.values())
+    if streamed:  # only stream = false keeps it in memory
+        b, what, _ = needs["record"]
+        raise ScenarioError(sc.source, "simulation.stream", f"needs about {_gib(total)} of "
+                            f"memory, {_gib(b)} of it for {what}; this machine has "
+                            f"{_gib(limit)}: set simulation.stream = true or \"auto\"")
+    b, what, key = max((v for k, v in parts.items() if k != "record"), key=lambda v: v[0])
+    raise ScenarioError(sc.source, key, f"needs about {_gib(total)} of memory, {_gib(b)} of "
+                        f"it for {what}; this machine has {_gib(limit)}")
+
+
+def _overlap(pts: "np.ndarray", length: float, width: float) -> tuple[int, int, float] | None:
+    """The first pair (i < j, by i then j, among the pairs found) of road-aligned
+    footprints (length x width, centred on ``pts`` (n, 2)) that overlap, with its gap
+    (record.metrics.footprint_gap: < 0 is the penetration depth); None when none do.
+    Footprints that overlap lie in the same or neighbouring cells of a length x width
+    grid, and two in one cell always overlap: O(n log n)."""
+    import numpy as np
+
+    n = len(pts)
+    if n < 2:
+        return None
+
+    def gaps(i, j):
+        gx = np.abs(pts[i, 0] - pts[j, 0]) - length
+        gy = np.abs(pts[i, 1] - pts[j, 1]) - width
+        return np.where((gx > 0) & (gy > 0), np.hypot(gx, gy), np.maximum(gx, gy))
+
+    if n <= 128:
+        i, j = np.triu_indices(n, 1)
+    else:
+        cx, cy = np.floor(pts[:, 0] / length), np.floor(pts[:, 1] / width)
+        ux, rx = np.unique(cx, return_inverse=True)
+        uy, ry = np.unique(cy, return_inverse=True)
+        stride = len(uy) + 1
+        key = rx.astype(np.int64) * stride + ry
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        same = np.flatnonzero(sk[1:] == sk[:-1])
+        pi, pj = [order[same]], [order[same + 1]]
+
+        def rank(u, values):
+            r = np.minimum(np.searchsorted(u, values), len(u) - 1)
+            return r, u[r] == values
+
+        for ddx, ddy in ((0, 1), (1, -1), (1, 0), (1, 1)):
+            nx, okx = rank(ux, cx + ddx)
+            ny, oky = rank(uy, cy + ddy)
+            nkey = nx.astype(np.int64) * stride + ny
+            pos = np.minimum(np.searchsorted(sk, nkey), n - 1)
+            hit = np.flatnonzero(okx & oky & (sk[pos] == nkey))
+            pi.append(hit)
+            pj.append(order[pos[hit]])
+        i, j = np.concatenate(pi), np.concatenate(pj)
+        i, j = np.minimum(i, j), np.maximum(i, j)
+    g = gaps(i, j)
+    bad = np.flatnonzero(g < -OVERLAP_TOLERANCE_M)
+    if not bad.size:
+        return None
+    first = bad[np.lexsort((j[bad], i[bad]))[0]]
+    return int(i[first]), int(j[first]), float(g[first])
+
+
+def _check_footprints(sc: Scenario) -> None:
+    """No two vehicles' footprints (metrics.footprint_m, centred on the slot) on top of
+    each other: at the start (vehicles.position_m) and in any formation phase. Fleet
+    copies are held to it in a co-simulation, where they share the road; standalone
+    copies never meet (stacked copies, fleet.shift_m = [0, 0], are how a study repeats
+    one formation)."""
+    import numpy as np
+
+    length, width = sc.metrics.footprint_m
+    n = len(sc.vehicles)
+    copies = sc.fleet.copies if sc.road is not None else 1
+    shifts = np.arange(copies)[:, None] * np.asarray(sc.fleet.shift_m)  # (copies, 2)
+    foot = f"footprints of {length:g} x {width:g} m, metrics.footprint_m"
+
+    def name(i: int) -> str:
+        k, b = divmod(i, n)
+        return sc.vehicles[b].id if k == 0 else f"{sc.vehicles[b].id}.{k}"
+
+    def clash(slots, key_base, what):
+        pts = (np.asarray(slots, dtype=float)[None] + shifts[:, None]).reshape(-1, 2)
+        found = _overlap(pts, length, width)
+        if found is None:
+            return
+        i, j, gap = found
+        key = key_base.format(j=j) if j < n else "fleet.shift_m"
+        raise ScenarioError(sc.source, key, f"{what} of {name(i)} and {name(j)} put their "
+                            f"footprints on top of each other (gap {gap:.2f} m; {foot})")
+
+    clash([v.position_m for v in sc.vehicles], "vehicles.{j}.position_m", "the start positions")
+    for p, step in enumerate(sc.formation):
+        clash(step.offsets_m, f"formation.{p}.offsets_m", f"at t = {step.t_s:g} s the offsets")

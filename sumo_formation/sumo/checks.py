@@ -12,7 +12,7 @@ from ..errors import ScenarioError
 from .lanes import check_on_road, to_network
 from .netread import NetReadError
 from .road import RoadFrame
-from ..scenario import Scenario
+from ..scenario import MAX_LANE_DEMAND_VPH, Scenario
 from ..scenario import load as _load_file
 
 
@@ -48,8 +48,24 @@ def check_network(sc: Scenario) -> None:
         if x > length:
             raise ScenarioError(file, "detectors.stations_m", f"every station must lie on the "
                                 f"route (0 .. {length:.0f} m), got {x}")
+    check_demand(sc, frame.n_lanes)
     if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
         raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
                             f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")
     # the lateral coordinates on the real lanes, the whole reference on the road
     check_on_road(to_network(sc, frame), frame)
+
+
+def check_demand(sc: Scenario, n_lanes: int) -> None:
+    """``traffic.demand_vph`` split over the route's first lanes: at most
+    MAX_LANE_DEMAND_VPH a lane (SUMO refuses the flow of a larger one without naming
+    the scenario's key)."""
+    traffic = sc.traffic
+    if traffic is None or not traffic.enabled or traffic.lane_demand_vph:
+        return
+    per_lane = traffic.demand_vph / max(n_lanes, 1)
+    if per_lane > MAX_LANE_DEMAND_VPH:
+        raise ScenarioError(sc.source, "traffic.demand_vph", f"gives {per_lane:.3g} veh/h per "
+                            f"lane over the route's {n_lanes} lanes; at most "
+                            f"{MAX_LANE_DEMAND_VPH:g} (more than any lane carries), got "
+                            f"{traffic.demand_vph:g}")
