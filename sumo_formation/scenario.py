@@ -19,6 +19,13 @@ Every key not given takes the default below (controller and trigger constants: t
 preset's). Unknown keys, wrong types, non-finite numbers and out-of-range values raise
 :class:`~sumo_formation.errors.ScenarioError` naming the file and the key. Scenario files
 are data: nothing in them is executed.
+
+Bounds (the ``MAX_*`` constants below, README "Bounds of a scenario") are checked before
+anything is allocated: the file (a regular file of at most 1 MiB, nesting at most 16
+deep), the counts (vehicles after fleet expansion, RBF nodes, steps of every kind, SUMO's
+times and demand), the memory the run's arrays need (:func:`memory_needs`) against the
+machine's (:func:`machine_memory`), vehicle ids (:data:`ID_RE`, unique after fleet
+expansion) and footprints that overlap at the start or in a formation phase.
 """
 
 from __future__ import annotations

@@ -73,7 +73,10 @@ def test_numbers_that_reach_sumo_or_a_step_count_are_bounded(override, key):
     assert info.value.key == key and "\n" not in str(info.value)
 
 
-def test_the_bounds_leave_the_bundled_scenarios_and_large_fleets_alone():
+# -- memory: what the run's arrays need, against what the machine holds -----------------
+
+def test_memory_needs_follow_the_array_shapes():
+    # the bounds leave the bundled scenarios and large fleets alone
     for path in (PAPER, COSIM, ROOT / "scenarios" / "hamburg.toml"):
         load(path)
     load(PAPER, ["fleet.copies=25000"])  # 100 000 vehicles, the bound itself
@@ -81,11 +84,6 @@ def test_the_bounds_leave_the_bundled_scenarios_and_large_fleets_alone():
     # bench/scaling.py's largest co-simulation: 250 formations 50 m apart (on its own,
     # longer road: the network's checks left out here)
     scn.load(COSIM, ["fleet.copies=250", "fleet.shift_m=[-50.0, 0.0]"])
-
-
-# -- memory: what the run's arrays need, against what the machine holds -----------------
-
-def test_memory_needs_follow_the_array_shapes():
     sc = load(PAPER, ["fleet.copies=250", "controller.rbf_nodes=1000"])
     needs = scn.memory_needs(sc)
     n, m = 1000, 1000
@@ -223,12 +221,11 @@ def test_ids_sumo_cannot_carry_are_refused(tmp_path, vid):
 def test_an_id_with_markup_is_refused_through_the_cli(tmp_path):
     assert "SUMO writes ids unescaped" in refused(tmp_path, COSIM, 'vehicles.1.id="AV<2>&"',
                                                   key="vehicles.1.id")
-
-
-def test_safe_ids_load():
     sc = load(COSIM, ['vehicles.0.id="car-1.a_B"', 'vehicles.1.id="2"', 'vehicles.2.id="_x"',
-                      "vehicles.3.id=" + '"' + "A" * 64 + '"'])
+                      "vehicles.3.id=" + '"' + "A" * 64 + '"'])  # safe ids load
     assert sc.vehicles[0].id == "car-1.a_B"
+
+
 
 
 def test_a_copy_id_that_clashes_with_a_vehicle_is_refused(tmp_path):
