@@ -830,7 +830,7 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
                   traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier, stream)
     _check_ids(sc)
     _check_memory(sc)
-    _check_footprints(sc)
+    check_footprints(sc)
     return sc
 
 
@@ -1452,12 +1452,13 @@ def _overlap(pts: "np.ndarray", length: float, width: float) -> tuple[int, int, 
     return int(i[first]), int(j[first]), float(g[first])
 
 
-def _check_footprints(sc: Scenario) -> None:
+def check_footprints(sc: Scenario, where: str = "") -> None:
     """No two vehicles' footprints (metrics.footprint_m, centred on the slot) on top of
     each other: at the start (vehicles.position_m) and in any formation phase. Fleet
     copies are held to it in a co-simulation, where they share the road; standalone
     copies never meet (stacked copies, fleet.shift_m = [0, 0], are how a study repeats
-    one formation)."""
+    one formation). ``where`` is added to the message (sumo/checks.py checks the slots
+    mapped onto the network's lanes too: " on the network's lanes")."""
     import numpy as np
 
     length, width = sc.metrics.footprint_m
@@ -1478,7 +1479,8 @@ def _check_footprints(sc: Scenario) -> None:
         i, j, gap = found
         key = key_base.format(j=j) if j < n else "fleet.shift_m"
         raise ScenarioError(sc.source, key, f"{what} of {name(i)} and {name(j)} put their "
-                            f"footprints on top of each other (gap {gap:.2f} m; {foot})")
+                            f"footprints on top of each other{where} (gap {gap:.2f} m; "
+                            f"{foot})")
 
     clash([v.position_m for v in sc.vehicles], "vehicles.{j}.position_m", "the start positions")
     for p, step in enumerate(sc.formation):

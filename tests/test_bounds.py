@@ -311,3 +311,16 @@ def test_the_grid_search_finds_what_comparing_every_pair_finds():
             assert a < b and d[0] < 5.0 and d[1] < 1.8 and g < 0
         else:
             assert found is None, (trial, found)
+
+
+def test_slots_mapped_onto_narrower_lanes_are_checked_there():
+    """Hamburg's 3.2 m lanes: 2.5 m apart in the paper's 5 m lanes is 1.6 m on the road,
+    less than the 1.8 m footprint."""
+    hamburg = ROOT / "scenarios" / "hamburg.toml"
+    slots = "formation.1.offsets_m=[[-10.0, 0.0], [-10.0, -5.0], [-30.0, 0.0], [-30.0, -2.5]]"
+    scn.load(hamburg, [slots])  # in the scenario's frame they are clear
+    with pytest.raises(ScenarioError) as info:
+        load(hamburg, [slots])
+    assert info.value.key == "formation.1.offsets_m"
+    assert "AV3 and AV4 put their footprints on top of each other on the network's lanes" \
+        in info.value.problem

@@ -12,7 +12,7 @@ from ..errors import ScenarioError
 from .lanes import check_on_road, to_network
 from .netread import NetReadError
 from .road import RoadFrame
-from ..scenario import MAX_LANE_DEMAND_VPH, Scenario
+from ..scenario import MAX_LANE_DEMAND_VPH, Scenario, check_footprints
 from ..scenario import load as _load_file
 
 
@@ -53,7 +53,10 @@ def check_network(sc: Scenario) -> None:
         raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
                             f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")
     # the lateral coordinates on the real lanes, the whole reference on the road
-    check_on_road(to_network(sc, frame), frame)
+    mapped = to_network(sc, frame)
+    if mapped is not sc:  # lanes narrower than the frame's can bring slots together
+        check_footprints(mapped, " on the network's lanes")
+    check_on_road(mapped, frame)
 
 
 def check_demand(sc: Scenario, n_lanes: int) -> None:
