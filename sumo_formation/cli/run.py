@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from ..errors import FormationError
+from . import guard
 from .bundled import DEFAULT_SCENARIO, bundled_scenario
 from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress,
                       add_overrides_and_quiet, error)
@@ -86,7 +87,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``sumo-formation run``: exit 0 when the run finished, 1 when it failed (or its
     outputs could not be written), 2 on bad input, 130 when interrupted."""
     from ..sumo.checks import load
-    from ..simulation import Simulation
 
     path = Path(args.scenario) if args.scenario else bundled_scenario(DEFAULT_SCENARIO)
     sc = load(path, args.overrides)
@@ -99,6 +99,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         while out.is_dir() and any(out.iterdir()) and not args.overwrite:
             out = Path("runs") / f"{name}-{k}"
             k += 1
+    if args.gui and not sc.cosim:
+        error(f"--gui: {path} has no [road]: it runs standalone, without SUMO")
+        return EXIT_USAGE
     if out.exists() and not out.is_dir():
         error(f"--out {out}: exists and is not a folder")
         return EXIT_USAGE
@@ -119,30 +122,80 @@ def cmd_run(args: argparse.Namespace) -> int:
     except OSError as exc:
         error(f"--out {out}: cannot create: {exc.strerror or exc}")
         return EXIT_USAGE
-    bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
-    try:
-        if sc.cosim:
-            from ..sumo.cosim import run_cosim
+    if sc.cosim:  # SUMO runs in this process (libsumo): a child, so a crash keeps the record
+        return guard.run_guarded(lambda beat: _in_child(args, sc, out, created, beat),
+                                 lambda signum, beat: _crashed(sc, out, signum, beat))
+    return _execute(args, sc, out, created, None)
 
-            cosim = run_cosim(sc, out, gui=args.gui, progress=bar)
-            result = cosim.run
-        else:
-            if args.gui:
-                error(f"--gui: {path} has no [road]: it runs standalone, without SUMO")
-                return EXIT_USAGE
-            cosim = None
-            result = Simulation(sc, stream_to=out if sc.streams else None).run(progress=bar)
+
+def _in_child(args, sc, out: Path, created: bool, beat: guard.Heartbeat) -> int:
+    """:func:`_execute` in the guarded child, ending as the command would (one line)."""
+    try:
+        return _execute(args, sc, out, created, beat)
+    except FormationError as exc:
+        error(str(exc))
+        return EXIT_USAGE
+    except KeyboardInterrupt:  # pragma: no cover - _execute keeps the record itself
+        print("sumo-formation: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -> int:
+    """Run, then write the outputs whatever signal comes (:class:`guard.Interrupts`)."""
+    from ..record.result import write_stopped_summary
+    from ..simulation import Simulation
+
+    bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
+    ints = guard.Interrupts().install()
+    start = guard.now()
+    try:
+        try:
+            if sc.cosim:
+                from ..sumo.cosim import run_cosim
+
+                cosim = run_cosim(sc, out, gui=args.gui, progress=bar,
+                                  heartbeat=None if beat is None else beat.slots)
+                result = cosim.run
+            else:
+                cosim = None
+                result = Simulation(sc, stream_to=out if sc.streams else None).run(progress=bar)
+        finally:
+            ints.disarm()
+            bar.close()
     except FormationError:
+        ints.restore()
         if created:  # SUMO refused to start: leave nothing behind
             shutil.rmtree(out, ignore_errors=True)
         raise
-    finally:
-        bar.close()
+    except (KeyboardInterrupt, _stopped_type()) as exc:
+        # before the formation entered: SUMO's outputs so far and a summary saying when
+        with ints.shield():
+            if isinstance(exc, KeyboardInterrupt):
+                status, message = "interrupted", "interrupted while SUMO was starting"
+                fields = {"phase": "starting"}
+            else:
+                status, message = exc.status, exc.message
+                fields = {"phase": "warm-up", "sumo_time_s": round(exc.sumo_time_s, 9)}
+            write_stopped_summary(out, sc, status, message, guard.now() - start, **fields)
+        ints.restore()
+        if not args.quiet:
+            print(f"{sc.name}: {status}; {message}; wrote {out}/ (summary.json, sumo/)")
+        return EXIT_INTERRUPTED if status == "interrupted" else EXIT_FAILED
     try:
-        (cosim or result).write(out)
+        if beat is not None:
+            beat.slots[0] = guard.PHASES.index("writing")
+        with ints.shield():  # a signal now waits until every file is written
+            (cosim or result).write(out)
     except OSError as exc:
+        ints.restore()
         error(f"--out {out}: cannot write: {exc.strerror or exc}")
         return EXIT_FAILED
+    held = ints.held
+    ints.restore()
+    if held is not None:
+        print(f"sumo-formation: interrupted ({guard.signal_name(held)}) while the outputs "
+              f"were being written; they were written completely into {out}/", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if args.plot:
         from ..plots import plot_run
 
@@ -154,6 +207,47 @@ def cmd_run(args: argparse.Namespace) -> int:
     if result.status == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if result.status == "finished" else EXIT_FAILED
+
+
+def _stopped_type():
+    from ..sumo.cosim import StoppedInWarmup
+
+    return StoppedInWarmup
+
+
+def _crashed(sc, out: Path, signum: int, beat: guard.Heartbeat) -> int:
+    """The guarded child died of ``signum``: keep what it streamed, summary.json
+    ``failed`` with the signal and the time reached, one line."""
+    import json
+
+    from ..record.result import write_stopped_summary
+
+    phase, t = beat.at(sc.sumo.step_length_s)
+    kept = guard.keep_streamed(out) if out.is_dir() else []
+    message = guard.crash_message(signum, phase, t, kept)
+    fault = {"signal": signum, "name": guard.signal_name(signum), "phase": phase}
+    if phase == "formation":
+        fault["time_s"] = round(t, 9)
+    elif phase == "warm-up":
+        fault["sumo_time_s"] = round(sc.sumo.begin_s + t, 9)
+    previous = None
+    if phase == "writing" and (out / "summary.json").is_file():
+        try:  # the record was written: keep its summary, say how it ended
+            previous = json.loads((out / "summary.json").read_text())
+        except ValueError:
+            previous = None
+    if isinstance(previous, dict):
+        from ..fileio import atomic_write
+
+        previous.update(status="failed", message=message, fault=fault)
+        atomic_write(out / "summary.json",
+                     lambda f: f.write(json.dumps(previous, indent=2) + "\n"))
+    elif out.is_dir():
+        write_stopped_summary(out, sc, "failed", message, 0.0, phase=phase, fault=fault)
+    files = ", ".join(kept + [n for n in ("sumo/",) if (out / "sumo").is_dir()]
+                      + ["summary.json"])
+    error(f"{message}; the run failed; kept in {out}/: {files}")
+    return EXIT_FAILED
 
 
 def _print_headline(result, out: Path) -> None:

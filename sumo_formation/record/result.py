@@ -260,3 +260,19 @@ class RunResult:
         atomic_write(out / "summary.json",
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False) + "\n"))
         return out
+
+
+def write_stopped_summary(out_dir: str | Path, scenario: "Scenario", status: str,
+                          message: str, wall_time_s: float, **fields: Any) -> Path:
+    """summary.json of a run that stopped before (or without) a formation record: SUMO's
+    warm-up interrupted, the simulation process dead. The keys of every summary
+    (status, message, steps, simulated_time_s, wall_time_s, metrics, versions,
+    scenario), ``metrics`` empty, and ``fields`` (e.g. ``phase``, ``sumo_time_s``,
+    ``fault``) beside them; written atomically."""
+    out = Path(out_dir)
+    summary = {"status": status, "message": message, "steps": 0, "simulated_time_s": 0.0,
+               "wall_time_s": round(wall_time_s, 3), "metrics": {}, **jsonable(fields),
+               "versions": versions(), "scenario": jsonable(scenario.to_dict())}
+    atomic_write(out / "summary.json",
+                 lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False) + "\n"))
+    return out / "summary.json"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,9 @@ VEHICLE_COLUMNS = ("time_s", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x
 EVENT_COLUMNS = ("time_s", "vehicle", "axis", "value")
 #: Rows of vehicles.csv a streamed record holds before it writes them [rows].
 FLUSH_ROWS = 50_000
+#: Wall time [s] after which a streamed file gets the complete lines it holds, full
+#: buffer or not: a process that dies loses at most about this much of its record.
+SYNC_S = 1.0
 _NAMES = ("x", "v", "ref", "err", "w", "u", "a")
 
 
@@ -157,10 +161,12 @@ class StreamedSamples(_Rows, _StreamedFile):
         self.rows = max((FLUSH_ROWS if flush_rows is None else flush_rows) // max(n, 1), 1)
         self._allocate(self.rows, n)
         self.n_recorded = 0
-        self.base = 0
+        self.base = 0  # the first sample held (not yet folded into the metrics)
+        self.written = 0  # the first sample not yet in the file
         self.rows_written = 0
         self._id_fields = [_field(v) for v in ids]
         self._open(out_dir, VEHICLE_COLUMNS)
+        self._synced = time.monotonic()
 
     def record(self, idx: int, t: float, x, v, ref, err, w, u, a) -> None:
         if idx - self.base >= self.times.shape[0]:
@@ -170,6 +176,8 @@ class StreamedSamples(_Rows, _StreamedFile):
         self.x[r], self.v[r], self.ref[r], self.err[r] = x, v, ref, err
         self.w[r], self.u[r], self.a[r] = w, u, a
         self.n_recorded = idx + 1
+        if time.monotonic() - self._synced > SYNC_S:
+            self.sync()
 
     def buffers(self, first: int, n_rec: int) -> tuple[np.ndarray, ...]:
         if first - self.base + n_rec > self.times.shape[0]:
@@ -184,16 +192,31 @@ class StreamedSamples(_Rows, _StreamedFile):
         self.n_recorded = first + n_rec
         if self.n_recorded - self.base >= self.rows:
             self.flush()
+        elif time.monotonic() - self._synced > SYNC_S:
+            self.sync()
 
     def flush(self) -> None:
         """Write the buffered samples (complete lines), fold them into the metrics."""
         m = self.n_recorded - self.base
         if m <= 0:
             return
-        times = np.round(self.times[:m], 9)
-        x, v, ref, err = self.x[:m], self.v[:m], self.ref[:m], self.err[:m]
-        w, u, a = self.w[:m], self.u[:m], self.a[:m]
-        self.metrics.fold_samples(self.base, times, x, err)
+        self.sync()
+        self.metrics.fold_samples(self.base, np.round(self.times[:m], 9), self.x[:m],
+                                  self.err[:m])
+        self.base = self.n_recorded
+
+    def sync(self) -> None:
+        """Write the samples not yet in the file (complete lines) and hand them to the
+        OS; they stay buffered for the metrics, which fold whole buffers (the same
+        chunks, and so the same sums, whatever the wall clock does)."""
+        lo, hi = self.written - self.base, self.n_recorded - self.base
+        self._synced = time.monotonic()
+        if hi <= lo:
+            return
+        times = np.round(self.times[lo:hi], 9)
+        x, v, ref, err = self.x[lo:hi], self.v[lo:hi], self.ref[lo:hi], self.err[lo:hi]
+        w, u, a = self.w[lo:hi], self.u[lo:hi], self.a[lo:hi]
+        m = hi - lo
         cols = np.stack([x[..., 0], x[..., 1], v[..., 0], v[..., 1], ref[..., 0], ref[..., 1],
                          err[..., 0], err[..., 1], w[..., 0], w[..., 1], u[..., 0], u[..., 1],
                          a[..., 0], a[..., 1]], axis=-1).tolist()  # (m, n, 14)
@@ -211,7 +234,7 @@ class StreamedSamples(_Rows, _StreamedFile):
         self._file.write(text)
         self._file.flush()
         self.rows_written += m * len(ids)
-        self.base = self.n_recorded
+        self.written = self.n_recorded
 
     def frame(self) -> pd.DataFrame:
         """vehicles.csv read back (everything recorded so far)."""
@@ -293,6 +316,7 @@ class StreamedEvents(_StreamedFile):
         self._id_axis_fields = [f"{v},{a}" for v in self._id_fields for a in AXES]
         self._open(out_dir, EVENT_COLUMNS)
         self.count = 0
+        self._synced = time.monotonic()
 
     def add(self, k, i, j, values) -> None:
         if not len(k):
@@ -313,6 +337,9 @@ class StreamedEvents(_StreamedFile):
         self._file.write(text)
         self.count += len(k)
         self.metrics.fold_events(k, i, j)
+        if time.monotonic() - self._synced > SYNC_S:
+            self._file.flush()
+            self._synced = time.monotonic()
 
     def flush(self) -> None:
         if not self.closed:

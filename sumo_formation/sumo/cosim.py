@@ -25,7 +25,7 @@ from ..fileio import atomic_write
 from ..scenario import Scenario, read_sumocfg, sumocfg_files
 from . import detectors as det
 from . import traffic as trf
-from . import SumoError
+from . import SumoError, SumoStepError
 from .result import CoSimResult  # noqa: F401 - the record of run_cosim, re-exported
 from .session import SumoOptions, SumoSession, _fmt, stderr_to_file
 
@@ -189,8 +189,21 @@ def write_replay(sc: Scenario, sess: SumoSession, path: Path) -> Path:
     return path
 
 
+class StoppedInWarmup(Exception):
+    """The run stopped before the formation entered (interrupted, or a SUMO step
+    failed in the warm-up): SUMO is closed, its outputs so far are in ``OUT/sumo/``, and
+    there is no formation record to write. ``status``, ``message``, ``sumo_time_s``
+    (SUMO's clock when it stopped), ``wall_time_s``."""
+
+    def __init__(self, status: str, message: str, sumo_time_s: float, wall_time_s: float):
+        super().__init__(message)
+        self.status, self.message = status, message
+        self.sumo_time_s, self.wall_time_s = sumo_time_s, wall_time_s
+
+
 def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
-              progress: Callable[[float], None] | None = None) -> CoSimResult:
+              progress: Callable[[float], None] | None = None,
+              heartbeat: np.ndarray | None = None) -> CoSimResult:
     """Run a co-simulation scenario headless (or in sumo-gui) and collect its outputs.
 
     Parameters
@@ -203,6 +216,16 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         Run in sumo-gui through traci (the same code path).
     progress : callable, optional
         Called with the fraction done.
+    heartbeat : numpy.ndarray, optional
+        Two float64 slots written every SUMO step: the phase (1 warm-up, 2 formation)
+        and the steps of it done (what a guarding parent process reports if this one
+        dies).
+
+    Raises
+    ------
+    StoppedInWarmup
+        Interrupted (Ctrl-C, SIGTERM) or a SUMO step failed before the formation
+        entered.
     """
     from . import lanes
     from .listener import FormationListener
@@ -232,10 +255,14 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     listener = None
     t_run = None  # when the formation's SUMO steps began
     status, message = "finished", ""
+    beat = heartbeat if heartbeat is not None else np.zeros(2)
+    stopped = None  # (status, message) of a stop in the warm-up
     with quiet, session as sess:
         try:
+            beat[0], beat[1] = 1, 0
             for k in range(n_warm):
                 sess.step()
+                beat[1] = k + 1
                 if progress is not None and k % 50 == 0:
                     progress(k / total)
             # a long run streams its record into out_dir as it goes (simulation.stream)
@@ -244,20 +271,29 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
             listener.attach()
             sess.conn.addStepListener(listener)
             t_run = time.perf_counter()
+            beat[0], beat[1] = 2, 0
             for k in range(n_run):
                 sess.step()
+                beat[1] = k + 1
                 if progress is not None and k % 20 == 0:
                     progress((n_warm + k) / total)
         except KeyboardInterrupt:
-            if listener is None:
-                raise
             status = "interrupted"
-            message = f"interrupted at t = {listener.sim.k * sc.dt_s:.3f} s"
+            if listener is None:  # in the warm-up: SUMO's outputs so far, and when
+                stopped = (status, "interrupted in the warm-up at SUMO time "
+                           f"{options.begin_s + beat[1] * options.step_length_s:.3f} s, "
+                           "before the formation entered")
+            else:
+                message = f"interrupted at t = {listener.sim.k * sc.dt_s:.3f} s"
         except SumoError as exc:
-            if listener is None:  # before the formation entered: nothing of it to keep
-                raise
+            if listener is None and not isinstance(exc, SumoStepError):
+                raise  # SUMO did not start or the formation could not enter: bad input
             status = "failed"
-            message = f"{exc} (at t = {listener.sim.k * sc.dt_s:.3f} s)"
+            if listener is None:
+                stopped = (status, f"{exc} (in the warm-up at SUMO time "
+                           f"{options.begin_s + beat[1] * options.step_length_s:.3f} s)")
+            else:
+                message = f"{exc} (at t = {listener.sim.k * sc.dt_s:.3f} s)"
         finally:
             t_end = time.perf_counter()
             if listener is not None:
@@ -269,8 +305,11 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
                 listener.active = False  # libsumo's step listeners are process-global
                 with contextlib.suppress(Exception):
                     sess.conn.removeStepListener(listener.getID())
-        if status == "finished" and listener.sim.status != "finished":  # pragma: no cover
+        if stopped is None and status == "finished" and listener.sim.status != "finished":  # pragma: no cover
             status, message = "failed", "the formation did not finish in the scheduled steps"
+    if stopped is not None:  # SUMO is closed: its outputs are complete
+        raise StoppedInWarmup(*stopped, sumo_time_s=options.begin_s + beat[1] *
+                              options.step_length_s, wall_time_s=time.perf_counter() - start)
     if status != "finished":
         listener.sim.status = status
         listener.sim.result.message = message
