@@ -179,12 +179,13 @@ class SumoConfig:
     #: SUMO options left to ``config``: set there and not by this scenario's [sumo].
     deferred: tuple[str, ...] = ()
     begin_s: float = 0.0  # SUMO's begin time: the config's, else 0 [s]
+    package_options: tuple[tuple[str, Any], ...] = ()  # SumoOptions fields a study sets; no key
 
 
 #: SumoConfig fields left out of ``Scenario.to_dict`` (and summary.json) at their
 #: defaults, so a scenario without a user's SUMO setup records what it always did.
 SUMO_OPTIONAL_FIELDS = {"config": "", "route_files": (), "additional_files": (),
-                        "deferred": (), "begin_s": 0.0}
+                        "deferred": (), "begin_s": 0.0, "package_options": ()}
 
 
 @dataclass(frozen=True)

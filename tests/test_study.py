@@ -246,7 +246,7 @@ def test_cases_csv_identical_for_one_two_workers_and_dask(mini):
 @pytest.mark.sumo
 def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
     # valid as a scenario, refused by SUMO when the case starts it
-    path = write_study(tmp_path, "failing", grid='"sumo.extra_args" = [[], ["--no-such-option", "1"]]',
+    path = write_study(tmp_path, "failing", grid='"sumo.extra_args" = [[], ["--max-num-vehicles", "abc"]]',
                        variants='["background"]')
     out = tmp_path / "out"
     proc = subprocess.run(sweep_cmd(path, out, "--workers", "2", "--no-plots"),
@@ -255,7 +255,7 @@ def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
     cases = pd.read_csv(out / "cases.csv", keep_default_na=False)
     good, bad = cases.iloc[0], cases.iloc[1]
     assert good.status == "finished" and bad.status == "failed"
-    assert "SUMO failed to start" in bad.error and "no-such-option" in bad.error
+    assert "SUMO failed to start" in bad.error and "abc" in bad.error
     assert f"case {bad.case_id} failed" in proc.stderr
     assert (out / bad.run_dir / "error.txt").exists()
     # a rerun redoes the failed case only

@@ -54,8 +54,11 @@ KINDS = ("background", "native", "formation")
 #: are counted for the background traffic in every variant) and tripinfo of vehicles
 #: still waiting to enter at the end (so that an insertion backlog counts as time lost).
 #: Both only add outputs; the equipment draws come from SUMO's separate device RNG.
+#: Set as SumoOptions fields (STUDY_SUMO_OPTIONS, through SumoConfig.package_options), not
+#: as sumo.extra_args, whose policy refuses options the package measures through.
 STUDY_SUMO_ARGS = ("--device.ssm.probability", "1",
                    "--tripinfo-output.write-undeparted", "true")
+STUDY_SUMO_OPTIONS = (("ssm_probability", 1.0), ("tripinfo_write_undeparted", True))
 NATIVE_TYPE = "native"
 NATIVE_FILE = "native.rou.xml"
 
@@ -128,13 +131,10 @@ class NativeConfig:
         return cls(**vals)
 
 def with_study_options(sc: Scenario) -> Scenario:
-    """The scenario with :data:`STUDY_SUMO_ARGS` appended to ``sumo.extra_args`` (options
-    the scenario already sets are left as they are)."""
-    extra = list(sc.sumo.extra_args)
-    for opt, val in zip(STUDY_SUMO_ARGS[::2], STUDY_SUMO_ARGS[1::2]):
-        if opt not in extra:
-            extra += [opt, val]
-    return replace(sc, sumo=replace(sc.sumo, extra_args=tuple(extra)))
+    """The scenario with the study's SUMO options (:data:`STUDY_SUMO_ARGS` on the
+    command line): :data:`STUDY_SUMO_OPTIONS` as ``SumoConfig.package_options``, the
+    SumoOptions fields :func:`sumo_formation.sumo.cosim.sumo_options` sets."""
+    return replace(sc, sumo=replace(sc.sumo, package_options=STUDY_SUMO_OPTIONS))
 
 
 # --------------------------------------------------------------------------- running

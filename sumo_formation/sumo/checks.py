@@ -9,17 +9,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ScenarioError
+from . import SumoStartError
+from . import options as sumo_args
 from .lanes import check_on_road, to_network
 from .netread import NetReadError
 from .road import RoadFrame
-from ..scenario import Scenario
+from ..scenario import Scenario, read_sumocfg
 from ..scenario import load as _load_file
 
 
 def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
     """Load, override and validate a scenario file, its ``[road]`` checked against its
-    network (:func:`check_network`); errors as :func:`sumo_formation.scenario.load`."""
-    return _load_file(path, overrides, checks=(check_network,))
+    network (:func:`check_network`), its further SUMO options against the policy
+    (:func:`check_sumo_options`); errors as :func:`sumo_formation.scenario.load`."""
+    return _load_file(path, overrides, checks=(check_network, check_sumo_options))
 
 
 def check_network(sc: Scenario) -> None:
@@ -53,3 +56,25 @@ def check_network(sc: Scenario) -> None:
                             f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")
     # the lateral coordinates on the real lanes, the whole reference on the road
     check_on_road(to_network(sc, frame), frame)
+
+
+def check_sumo_options(sc: Scenario) -> None:
+    """``sumo.extra_args`` under the policy of :mod:`sumo_formation.sumo.options`
+    (docs/sumo-options.md; relative input files against the scenario file's folder), and
+    the user's ``sumo.config``: no port, no saved configuration, no renamed outputs."""
+    if sc.sumo is None:
+        return
+    file, su = sc.source, sc.sumo
+    for key, what in (("sumo.extra_args", su.extra_args), ("sumo.config", su.config)):
+        if not what:
+            continue
+        try:
+            if key == "sumo.extra_args":
+                sumo_args.check(what, base=sumo_args.folder_of(file))
+            else:
+                sumo_args.check_config(read_sumocfg(what))
+        except sumo_args.OptionError as exc:
+            prefix = f"{what}: " if key == "sumo.config" else ""
+            raise ScenarioError(file, key, f"{prefix}{exc}") from None
+        except SumoStartError as exc:
+            raise ScenarioError(file, key, f"cannot be checked: {exc}") from None

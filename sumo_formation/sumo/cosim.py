@@ -26,6 +26,7 @@ from ..scenario import Scenario, read_sumocfg, sumocfg_files
 from . import detectors as det
 from . import traffic as trf
 from . import SumoError
+from . import options as sumo_args
 from .result import CoSimResult  # noqa: F401 - the record of run_cosim, re-exported
 from .session import SumoOptions, SumoSession, _fmt, stderr_to_file
 
@@ -47,13 +48,15 @@ TRAFFIC_COLUMNS = ("time_s", "sumo_time_s", "edge", "begin_s", "end_s", "speed_m
 def sumo_options(sc: Scenario) -> SumoOptions:
     """SUMO settings of a scenario. With a user's ``sumo.config``: its begin, an end
     just past the run's last step (SUMO must not end the run early), and the options
-    the scenario leaves to the config (``SumoConfig.deferred``) not given at all."""
+    the scenario leaves to the config (``SumoConfig.deferred``) not given at all.
+    ``sumo.extra_args``' input files are resolved against the scenario file's folder;
+    ``SumoConfig.package_options`` (a study's) are SumoOptions fields."""
     su = sc.sumo
-    extra = {}
+    extra = dict(su.package_options)
     if su.config:
         n = steps(sc)[0] + steps(sc)[1] + 10
-        extra = {"begin_s": su.begin_s, "end_s": su.begin_s + n * su.step_length_s,
-                 "deferred": su.deferred}
+        extra.update(begin_s=su.begin_s, end_s=su.begin_s + n * su.step_length_s,
+                     deferred=su.deferred)
     return SumoOptions(
         step_length_s=su.step_length_s, seed=sc.seed,
         lateral_resolution_m=su.lateral_resolution_m or None,
@@ -61,7 +64,8 @@ def sumo_options(sc: Scenario) -> SumoOptions:
         collision_check_junctions=su.collision_check_junctions,
         time_to_teleport_s=su.time_to_teleport_s, output_precision=su.output_precision,
         ssm_ttc_s=su.ssm_ttc_s, ssm_drac_mps2=su.ssm_drac_mps2, ssm_pet_s=su.ssm_pet_s,
-        extra_args=su.extra_args, **extra)
+        extra_args=sumo_args.resolve_inputs(su.extra_args, sumo_args.folder_of(sc.source)),
+        **extra)
 
 
 def steps(sc: Scenario) -> tuple[int, int]:
@@ -162,10 +166,12 @@ def write_replay(sc: Scenario, sess: SumoSession, path: Path) -> Path:
     for key in REPLAY_OPTIONS:
         if "--" + key in pairs:
             opts[key] = pairs["--" + key]
-    extra = list(sess.options.extra_args)
-    for i, tok in enumerate(extra):
-        if tok.startswith("--") and i + 1 < len(extra) and not extra[i + 1].startswith("--"):
-            opts[tok[2:]] = extra[i + 1]
+    for key, value, kind in sumo_args.resolved(sess.options.extra_args, sess.out_dir):
+        opts[key] = ",".join(rel(p) for p in value.split(",")) if kind else value
+    if sess.options.ssm_probability:  # a study's (SumoConfig.package_options)
+        opts["device.ssm.probability"] = _fmt(sess.options.ssm_probability)
+    if sess.options.tripinfo_write_undeparted:
+        opts["tripinfo-output.write-undeparted"] = "true"
     n_warm, n_run = steps(sc)
     opts["end"] = _fmt(round(sess.options.begin_s + (n_warm + n_run) * sess.step_length_s, 9))
     opts["output-prefix"] = REPLAY_PREFIX + opts.get("output-prefix", "")

@@ -33,6 +33,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from . import SumoStartError, SumoStepError
+from . import options as _policy
 
 #: Values accepted by SUMO's ``--collision.action``.
 COLLISION_ACTIONS = ("none", "warn", "teleport", "remove")
@@ -197,12 +198,17 @@ class SumoOptions:
     tripinfo_output : bool
         Write ``tripinfo.xml`` (``--tripinfo-output``), including vehicles still running
         at the end (``--tripinfo-output.write-unfinished``).
+    tripinfo_write_undeparted : bool
+        Also the vehicles still waiting to enter at the end
+        (``--tripinfo-output.write-undeparted``; the studies set it).
     no_warnings : bool
         Suppress SUMO warnings (``--no-warnings``).
     extra_args : tuple of str
-        Further SUMO arguments, appended last; a long option (``--name``) given here
-        replaces the same option set from the fields above (SUMO itself refuses an
-        option given twice).
+        Further SUMO arguments, appended last, under the policy of
+        :mod:`sumo_formation.sumo.options` (docs/sumo-options.md): no port, no other
+        configuration, nothing the fields above set, outputs inside ``out_dir`` (a
+        relative output file is written there); ``ValueError`` naming the argument
+        otherwise.
     deferred : tuple of str
         Long option names (without ``--``) left out of :meth:`to_args`: with a user's
         ``.sumocfg`` (``SumoSession(config_file=...)``) these keep the config's value.
@@ -231,6 +237,7 @@ class SumoOptions:
     fcd_period_s: float | None = None
     fcd_acceleration: bool = True
     tripinfo_output: bool = True
+    tripinfo_write_undeparted: bool = False
     no_warnings: bool = False
     extra_args: tuple[str, ...] = field(default_factory=tuple)
     deferred: tuple[str, ...] = ()
@@ -264,11 +271,15 @@ class SumoOptions:
             problems.append(f"fcd_period_s must be > 0 or None, got {self.fcd_period_s}")
         if isinstance(self.extra_args, str):
             problems.append("extra_args must be a sequence of strings, not one string")
-        else:
-            for opt, fld in (("--step-length", "step_length_s"), ("--begin", "begin_s"),
-                             ("-b", "begin_s")):
-                if opt in self.extra_args:
-                    problems.append(f"set {opt} through {fld}, not extra_args")
+        elif self.extra_args and not problems:
+            try:  # the policy (sumo/options.py); relative input files: the working folder
+                _policy.check(self.extra_args)
+                own = {t[2:] for t in self._own_args(".") if t.startswith("--")}
+                both = sorted(_policy.names(self.extra_args) & own)
+                if both:
+                    problems.append(f"extra_args: --{both[0]} is set by the fields above")
+            except _policy.OptionError as exc:
+                problems.append(f"extra_args: {exc}")
         if problems:
             raise ValueError("SumoOptions: " + "; ".join(problems))
         object.__setattr__(self, "extra_args", tuple(str(a) for a in self.extra_args))
@@ -287,13 +298,25 @@ class SumoOptions:
         Parameters
         ----------
         out_dir : path-like
-            Directory of the raw outputs (file names: :data:`OUTPUT_FILES`).
+            Directory of the raw outputs (file names: :data:`OUTPUT_FILES`; the relative
+            output files of ``extra_args`` go there too).
 
         Returns
         -------
         list of str
             Arguments without the binary and without the input files.
         """
+        return (self._own_args(out_dir)
+                + _policy.command_line(self.extra_args, Path(out_dir).resolve()))
+
+    def extra_outputs(self, out_dir: str | os.PathLike) -> list[Path]:
+        """The output files ``extra_args`` names, inside ``out_dir``."""
+        if not self.extra_args:
+            return []
+        return _policy.output_files(self.extra_args, Path(out_dir).resolve())
+
+    def _own_args(self, out_dir: str | os.PathLike) -> list[str]:
+        """The arguments of the fields (``--name value`` pairs), without ``deferred``."""
         out = Path(out_dir).resolve()
         a = ["--step-length", _fmt(self.step_length_s), "--seed", str(int(self.seed)),
              "--begin", _fmt(self.begin_s)]
@@ -324,16 +347,16 @@ class SumoOptions:
         if self.tripinfo_output:
             a += ["--tripinfo-output", str(out / OUTPUT_FILES["tripinfo"]),
                   "--tripinfo-output.write-unfinished", "true"]
+            if self.tripinfo_write_undeparted:
+                a += ["--tripinfo-output.write-undeparted", "true"]
         a += ["--error-log", str(out / OUTPUT_FILES["log"]), "--no-step-log", "true",
               "--duration-log.disable", "true"]
         if self.no_warnings:
             a += ["--no-warnings", "true"]
-        # SUMO rejects an option given twice ("A value for the option ... was already
-        # set"): an option in extra_args replaces the one set above
-        override = {t for t in self.extra_args if t.startswith("--")}
-        override |= {"--" + name for name in self.deferred}
+        # the options a user's config keeps (SUMO rejects an option given twice)
+        left = {"--" + name for name in self.deferred}
         pairs = [(a[i], a[i + 1]) for i in range(0, len(a), 2)]
-        return [t for k, v in pairs if k not in override for t in (k, v)] + list(self.extra_args)
+        return [t for k, v in pairs if k not in left for t in (k, v)]
 
 
 # --------------------------------------------------------------------------- states
@@ -618,6 +641,8 @@ class SumoSession:
                 _xml_root_tag(p, kind)
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
+            for p in self.options.extra_outputs(self.out_dir):  # sumo.extra_args' outputs
+                p.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise SumoStartError(f"SUMO failed to start: cannot create output directory "
                                  f"'{self.out_dir}': {exc.strerror or exc}") from exc

@@ -37,13 +37,17 @@ def test_options_validate_and_render(tmp_path):
     assert pairs["--precision"] == "4"
     assert pairs["--fcd-output"] == str((tmp_path / "fcd.xml").resolve())
     assert a[-2:] == ["--lanechange.duration", "2"]
-    b = SumoOptions(extra_args=("--precision", "6", "--step-method.ballistic", "true"))
-    b_args = b.to_args(tmp_path)
-    assert b_args.count("--precision") == 1 and b_args[-4:-2] == ["--precision", "6"]
+    # extra_args under the policy of sumo/options.py: written --long-name value, a
+    # relative output inside out_dir; what a field sets is refused (ValueError below)
+    b = SumoOptions(extra_args=("--step-method.ballistic", "true", "--summary", "s.xml"))
+    assert b.to_args(tmp_path)[-4:] == ["--step-method.ballistic", "true", "--summary-output",
+                                        str((tmp_path / "s.xml").resolve())]
     assert "--lateral-resolution" not in SumoOptions().to_args(tmp_path)
     for bad in (dict(step_length_s=0), dict(step_length_s=0.00015), dict(collision_action="x"),
                 dict(ssm_measures=("TTC", "XYZ")), dict(end_s=-1.0), dict(ssm_probability=2),
-                dict(extra_args="--foo"), dict(extra_args=("--step-length", "1"))):
+                dict(extra_args="--foo"), dict(extra_args=("--step-length", "1")),
+                dict(extra_args=("--precision", "6")), dict(extra_args=("--bogus-option", "1")),
+                dict(no_warnings=True, extra_args=("-W",))):
         with pytest.raises(ValueError):
             SumoOptions(**bad)
 
@@ -130,7 +134,9 @@ def test_start_errors_are_one_line(tmp_path, straight_net, routes, backend):
     assert "net file" in err(tmp_path / "missing.net.xml") and "does not exist" in err(
         tmp_path / "missing.net.xml")
     assert "route file" in err(straight_net.path, [tmp_path / "missing.rou.xml"])
-    assert "bogus-option" in err(straight_net.path, extra_args=("--bogus-option", "1"))
+    # a value SUMO itself refuses (the policy does not read numbers)
+    assert "'abc' is not a valid integer" in err(straight_net.path,
+                                                 extra_args=("--max-num-vehicles", "abc"))
     bad_add = tmp_path / "bad.add.xml"
     bad_add.write_text('<additional><inductionLoop id="d" lane="nolane_0" pos="1" '
                        'period="60" file="x.xml"/></additional>')
