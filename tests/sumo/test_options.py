@@ -72,8 +72,9 @@ def test_run_files_are_the_modules_names():
 def test_remote_port_is_refused_before_anything_is_written(tmp_path):
     """Today: the run never ends, SUMO listening on 0.0.0.0:47813."""
     out = tmp_path / "out"
+    port = 'sumo.extra_args=["--remote-port","47813"]'
     proc = subprocess.run([sys.executable, "-m", "sumo_formation", "run", str(PAPER), "--out",
-                           str(out), "--quiet", "--set", 'sumo.extra_args=["--remote-port","47813"]'],
+                           str(out), "--quiet", "--set", port],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
