@@ -3,12 +3,30 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from .console import EXIT_OK, EXIT_USAGE, error
+
+DESCRIPTION = """\
+Write the figures and the trigger table of a run folder (and, with --animate,
+formation.gif) into RUN_DIR/figures or --out.
+
+Every file is read and checked before anything is written: a damaged folder (a table
+empty, truncated or missing a column, a value that is not a number, a summary.json that
+is not a JSON object or lacks what the figures need, a truncated SUMO output) is reported
+as one line naming the file and what is wrong, exit code 2, and nothing is written; so is
+an --out that is a file or lies under one. A run that ended early (summary.json status
+"failed" or "interrupted") may have been cut while its files were streamed: there the cut
+last line of a table, an incomplete last sample of vehicles.csv and the unfinished last
+time step of sumo/fcd.xml are dropped, each said in one warning line on stderr, and the
+complete rows are plotted; in a finished run the same damage is refused. A run that
+failed before recording anything (no vehicles.csv) is reported with its reason."""
 
 
 def arguments(plot: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The arguments of ``sumo-formation plot``."""
+    plot.description = DESCRIPTION
+    plot.formatter_class = argparse.RawDescriptionHelpFormatter
     plot.add_argument("run_dir", metavar="RUN_DIR")
     plot.add_argument("--out", default=None, metavar="DIR", help="default: RUN_DIR/figures")
     plot.add_argument("--comparison", default=None, metavar="DIR",
@@ -18,14 +36,21 @@ def arguments(plot: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return plot
 
 
+def _warn(line: str) -> None:
+    print(f"sumo-formation: warning: {line}", file=sys.stderr)
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from ..plots import plot_run
 
     try:
         paths = plot_run(args.run_dir, args.out, comparison_dir=args.comparison,
-                         animation=args.animate)
+                         animation=args.animate, warn=_warn)
     except FileNotFoundError as exc:  # "...: not a run folder (missing ...)"
         error(str(exc))
+        return EXIT_USAGE
+    except OSError as exc:  # e.g. a file of the run that cannot be read (permissions)
+        error(f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc))
         return EXIT_USAGE
     for p in paths:
         print(p)

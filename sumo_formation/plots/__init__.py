@@ -32,6 +32,11 @@ position at the front bumper (SUMO's reference point).
 
 Figure numbers are those of the paper's LaTeX source, counted in caption order.
 
+Every file is read and checked before anything is written: a damaged run folder raises
+:class:`RunFolderError` (one line naming the file and what is wrong; the CLI's exit code
+2), and a run that ended early is plotted from its complete rows, what was dropped said in
+:attr:`RunData.notes` (see :mod:`.readers`).
+
 Reading the plotted data back
 -----------------------------
 Every figure function takes DataFrames as read from the CSV files and returns a
@@ -88,9 +93,9 @@ functions that draw.
 from __future__ import annotations
 
 from .animation import animate, frame_times
-from .readers import (MAX_VEHICLES, RoadLines, RunData, SumoData, fcd_road, is_sumo_run,
-                      paper_road, read_run, road_frame, road_lines, select_vehicles,
-                      vtype_sizes)
+from .readers import (MAX_VEHICLES, NotARunFolder, RoadLines, RunData, RunFolderError,
+                      SumoData, fcd_road, is_sumo_run, paper_road, read_run, road_frame,
+                      road_lines, select_vehicles, vtype_sizes)
 from .run import (FIGURES, distances_figure, figures, inputs_figure, leader_velocity,
                   tracking_figure, trigger_intervals, trigger_intervals_figure,
                   velocities_figure)
@@ -104,7 +109,8 @@ from .write import plot_run, save_figure
 
 __all__ = [
     "AXIS_NAMES", "DPI", "FIGURES", "LANE_CENTRES_M", "LANE_LINES_M", "MAX_VEHICLES",
-    "RoadLines", "RunData", "SUMO_FIGURES", "SumoData", "TABLE_COLUMNS", "animate",
+    "NotARunFolder", "RoadLines", "RunData", "RunFolderError", "SUMO_FIGURES", "SumoData",
+    "TABLE_COLUMNS", "animate",
     "collision_points", "distances_figure", "ecdf", "fcd_road", "figures",
     "flow_figure", "frame_times", "inputs_figure", "is_sumo_run", "leader_velocity",
     "paper_road", "plot_run", "plotted_lines", "read_run", "road_frame", "road_lines",

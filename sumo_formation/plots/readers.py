@@ -3,18 +3,33 @@
 SUMO's own outputs in the paper frame (:func:`fcd_road`, through the run's
 :func:`road_frame`); and which vehicles a figure draws (:func:`select_vehicles`).
 
+Every file is checked as it is read, before anything is drawn: a damaged run folder
+(an empty, truncated or non-CSV table, a column missing, a value that is not a number, a
+summary.json that is not a JSON object or lacks a key the figures need, a truncated
+SUMO output) raises :class:`RunFolderError`, one line naming the file and what is wrong.
+A run that ended early (summary.json ``status`` ``failed`` or ``interrupted``) may have
+been cut while its files were streamed: there the cut last line of a table, an
+incomplete last sample of ``vehicles.csv`` and the unfinished last time step of
+``sumo/fcd.xml`` are dropped and said (:attr:`RunData.notes`, :attr:`SumoData.notes`);
+in a finished run the same damage is refused.
+
 No matplotlib here.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import pandas as pd
+
+from ..errors import FormationError
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..record import RunResult
@@ -24,6 +39,267 @@ MAX_VEHICLES = 8
 
 #: SUMO's default vehicle size, for a vType the route file does not define [m].
 _DEFAULT_SIZE = (5.0, 1.8)
+
+
+
+# -- checking what is read -----------------------------------------------------------------
+
+class RunFolderError(FormationError):
+    """A run folder (or a file in it) that cannot be plotted; ``str()`` is one line,
+    ``<file>: <problem>`` or ``<file>: <key>: <problem>`` (a key of summary.json).
+    The CLI prints it as ``sumo-formation: error: ...`` with exit code 2."""
+
+    def __init__(self, file: str | Path, problem: str, key: str | None = None):
+        self.file, self.key, self.problem = str(file), key, problem
+        super().__init__(f"{self.file}: {key}: {problem}" if key else f"{self.file}: {problem}")
+
+
+class NotARunFolder(RunFolderError, FileNotFoundError):
+    """The folder is not a run folder (no such folder, or one of the four files missing);
+    also a :class:`FileNotFoundError`, as before there was :class:`RunFolderError`."""
+
+
+#: summary.json ``status`` of a run that ended early: its streamed files may be cut.
+ENDED_EARLY = ("failed", "interrupted")
+
+#: The columns the figures read, per file (a file may have more).
+VEHICLES_COLUMNS = ("time_s", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x_m",
+                    "ref_y_m", "err_x_m", "err_y_m", "w_x_mps2", "w_y_mps2", "a_x_mps2",
+                    "a_y_mps2")
+TRIGGERS_COLUMNS = ("vehicle", "axis", "samples", "triggers", "rate_pct", "rate_10ms_pct")
+EVENTS_COLUMNS = ("time_s", "vehicle", "axis")
+SUMO_COLUMNS = {
+    "flow.csv": ("station", "station_m", "lane", "begin_s", "end_s", "flow_vph", "speed_mps",
+                 "occupancy_pct"),
+    "spacing.csv": ("time_s", "vehicle", "relation", "other", "ttc_s"),
+    "conflicts.csv": ("ego", "foe", "min_ttc_s", "min_ttc_time_s"),
+    "supervisor.csv": ("time_s", "vehicle", "kind", "duration_s"),
+    "leader.csv": ("time_s", "nominal_vx_mps", "governed_vx_mps", "lag_m"),
+    "collisions.csv": ("time_s", "collider", "victim"),
+}
+#: Columns that hold text (every other column read is numeric).
+_TEXT_COLUMNS = {"vehicle", "axis", "relation", "other", "ego", "foe", "kind", "collider",
+                 "victim"}
+
+
+def ended_early(summary: dict | None) -> str | None:
+    """``"the run failed (<reason>)"`` (or ``interrupted``) for a run that ended early,
+    from summary.json ``status`` and ``reason`` (else ``message``); None otherwise."""
+    status = (summary or {}).get("status")
+    if status not in ENDED_EARLY:
+        return None
+    why = summary.get("reason") or summary.get("message")
+    return f"the run {status}" + (f" ({why})" if isinstance(why, str) and why else "")
+
+
+def read_table(path: str | Path, columns: Sequence[str], *, rows: bool = True,
+               required: Sequence[str] = (), early: str | None = None,
+               notes: list[str] | None = None) -> pd.DataFrame:
+    """Read a CSV table the package wrote, checking what the figures need of it.
+
+    ``columns`` must be in the header (numeric unless a text column), every row must have
+    as many fields as the header, ``required`` columns must not be empty, and with
+    ``rows`` there must be at least one row. A last line without its line end is cut: in
+    a run that ended early (``early``, :func:`ended_early`) it is dropped and said in
+    ``notes``, otherwise refused. Raises :class:`RunFolderError`."""
+    p = Path(path)
+    if not p.is_file():
+        raise RunFolderError(p, "missing" + (f": {early}" if early else ""))
+    raw = p.read_bytes()
+    if not raw:
+        raise RunFolderError(p, "empty (0 bytes)" + (f": {early}" if early else ""))
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RunFolderError(p, f"not UTF-8 text (byte {exc.start})") from None
+    if "\0" in text:
+        raise RunFolderError(p, "not a CSV table (holds NUL bytes)")
+    if not text.endswith("\n"):
+        last = text.count("\n") + 1
+        if last == 1 or not early:
+            raise RunFolderError(p, f"line {last}: cut short (no line end): the file is "
+                                    "truncated" + (f"; {early}" if early else ""))
+        text = text[:text.rfind("\n") + 1]
+        if notes is not None:
+            notes.append(f"{p}: line {last} is cut short ({early}): dropped")
+    reader = csv.reader(io.StringIO(text, newline=""))
+    n_rows = 0
+    try:
+        header = next(reader, [])
+        missing = [c for c in columns if c not in header]
+        if missing:
+            raise RunFolderError(p, f"missing column{'s' if len(missing) > 1 else ''} "
+                                    f"{', '.join(missing)}")
+        for row in reader:  # one row at a time: a big file is not held twice as lists
+            n_rows += 1
+            if len(row) != len(header):
+                raise RunFolderError(p, f"line {reader.line_num}: {len(row)} fields, the "
+                                        f"header has {len(header)}")
+    except csv.Error as exc:
+        raise RunFolderError(p, f"line {reader.line_num}: not a CSV table ({exc})") from None
+    if rows and n_rows == 0:
+        raise RunFolderError(p, "no rows (only the header)" + (f": {early}" if early else ""))
+    try:
+        df = pd.read_csv(io.StringIO(text))
+    except (pd.errors.ParserError, ValueError) as exc:  # pragma: no cover - checked above
+        raise RunFolderError(p, f"not a CSV table ({exc})") from None
+    for c in columns:
+        col = df[c]
+        if c not in _TEXT_COLUMNS and len(col) and not pd.api.types.is_numeric_dtype(col):
+            num = pd.to_numeric(col, errors="coerce")
+            bad = np.flatnonzero((num.isna() & col.notna()).to_numpy())
+            if bad.size:
+                raise RunFolderError(p, f"line {int(bad[0]) + 2}: {c}: not a number: "
+                                        f"{col.iloc[int(bad[0])]!r}")
+            df[c] = num
+    for c in required:
+        empty = np.flatnonzero(df[c].isna().to_numpy())
+        if empty.size:
+            raise RunFolderError(p, f"line {int(empty[0]) + 2}: {c}: empty")
+    return df
+
+
+def read_summary(path: str | Path) -> dict:
+    """summary.json as a dict; :class:`RunFolderError` if it is empty, not JSON (e.g.
+    truncated) or not a JSON object."""
+    p = Path(path)
+    raw = p.read_bytes()
+    if not raw.strip():
+        raise RunFolderError(p, f"empty ({len(raw)} bytes)")
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise RunFolderError(p, f"not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        end = raw.rstrip()[-1:]
+        cut = " (truncated?)" if end not in (b"}", b"]") else ""
+        raise RunFolderError(p, f"not valid JSON{cut}: {exc.msg.removesuffix(' at')} at "
+                                f"line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:
+        raise RunFolderError(p, "not valid JSON: nested too deeply") from None
+    if not isinstance(data, dict):
+        raise RunFolderError(p, f"not a JSON object (a {_json_kind(data)})")
+    return data
+
+
+def _json_kind(value) -> str:
+    return {dict: "object", list: "list", str: "string", bool: "boolean",
+            type(None): "null"}.get(type(value), "number")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
+def _need(data: dict, key: str, kind: str, file: Path):
+    """``data`` at dotted ``key``, checked to be ``kind``: "number", "numbers" (a list of
+    numbers), "pair" (two numbers), "object", "list" (non-empty), "string", "strings",
+    "int"."""
+    value = data
+    for part in key.split("."):
+        if isinstance(value, list) and part.isdigit() and int(part) < len(value):
+            value = value[int(part)]
+        elif isinstance(value, dict) and part in value:
+            value = value[part]
+        else:
+            raise RunFolderError(file, "missing", key)
+    ok = {"number": _is_number,
+          "int": lambda v: isinstance(v, int) and not isinstance(v, bool),
+          "numbers": lambda v: isinstance(v, list) and all(map(_is_number, v)),
+          "pair": lambda v: isinstance(v, list) and len(v) == 2 and all(map(_is_number, v)),
+          "object": lambda v: isinstance(v, dict),
+          "list": lambda v: isinstance(v, list) and len(v) > 0,
+          "items": lambda v: isinstance(v, list),
+          "string": lambda v: isinstance(v, str) and v != "",
+          "strings": lambda v: isinstance(v, list) and len(v) > 0
+          and all(isinstance(x, str) for x in v)}[kind](value)
+    if not ok:
+        what = {"number": "a number", "int": "an integer", "numbers": "a list of numbers",
+                "pair": "two numbers", "object": "a JSON object", "list": "a non-empty list",
+                "items": "a list",
+                "string": "a non-empty string", "strings": "a list of strings"}[kind]
+        shown = json.dumps(value)
+        raise RunFolderError(file, f"must be {what}, got "
+                                   f"{shown if len(shown) <= 40 else shown[:37] + '...'}", key)
+    return value
+
+
+def check_summary(summary: dict, file: str | Path) -> None:
+    """The keys of summary.json the figures read, with their types
+    (:class:`RunFolderError` naming the first one missing or wrong)."""
+    f = Path(file)
+    _need(summary, "scenario", "object", f)
+    _need(summary, "scenario.plant.saturation_mps2", "number", f)
+    _need(summary, "scenario.metrics.footprint_m", "pair", f)
+    for k, _ in enumerate(_need(summary, "scenario.leader", "list", f)):
+        _need(summary, f"scenario.leader.{k}", "object", f)
+        _need(summary, f"scenario.leader.{k}.t_start_s", "number", f)
+        _need(summary, f"scenario.leader.{k}.x_m", "numbers", f)
+        _need(summary, f"scenario.leader.{k}.y_m", "numbers", f)
+    for k, _ in enumerate(_need(summary, "scenario.formation", "items", f)):
+        _need(summary, f"scenario.formation.{k}.t_s", "number", f)
+    if "simulated_time_s" in summary:
+        _need(summary, "simulated_time_s", "number", f)
+    else:
+        _need(summary, "scenario.duration_s", "number", f)
+    if summary["scenario"].get("road") and "sumo" in summary:
+        _need(summary, "scenario.road", "object", f)
+        _need(summary, "scenario.road.network", "string", f)
+        _need(summary, "scenario.road.route", "strings", f)
+        _need(summary, "scenario.road.reference_lane", "int", f)
+        _need(summary, "scenario.road.start_m", "number", f)
+        _need(summary, "sumo.sumo_start_s", "number", f)
+        _need(summary, "scenario.sumo.step_length_s", "number", f)
+        _need(summary, "scenario.sumo.ssm_ttc_s", "number", f)
+        _need(summary, "scenario.detectors.period_s", "number", f)
+        _need(summary, "scenario.detectors.stations_m", "numbers", f)
+
+
+def _check_samples(vehicles: pd.DataFrame, file: Path, summary: dict, early: str | None,
+                   notes: list[str]) -> pd.DataFrame:
+    """Every vehicle of ``vehicles.csv`` at every sample time, once; an incomplete last
+    sample of a run that ended early is dropped (said in ``notes``), of a finished run
+    refused; a finished run's record reaches summary.json ``simulated_time_s``."""
+    dup = np.flatnonzero(vehicles.duplicated(["time_s", "vehicle"]).to_numpy())
+    if dup.size:
+        r = vehicles.iloc[int(dup[0])]
+        raise RunFolderError(file, f"line {int(dup[0]) + 2}: {r.vehicle} at t = "
+                                   f"{r.time_s:g} s a second time")
+    n = vehicles.vehicle.nunique()
+    per_time = vehicles.groupby("time_s", sort=True).size()
+    short = per_time[per_time != n]
+    if len(short):
+        t, k = float(short.index[0]), int(short.iloc[0])
+        last = t == float(per_time.index[-1]) and len(short) == 1
+        if last and early:
+            notes.append(f"the incomplete last sample (t = {t:g} s, {k} of the {n} "
+                         "vehicles) is dropped")
+            vehicles = vehicles[vehicles.time_s != t].reset_index(drop=True)
+        else:
+            raise RunFolderError(file, f"t = {t:g} s holds {k} of the {n} vehicles"
+                                 + (": the file is cut" if last else ""))
+    status = summary.get("status")
+    sim = summary.get("simulated_time_s")
+    sc = summary.get("scenario") or {}
+    rec, dt = sc.get("record_interval_s"), sc.get("dt_s")
+    if status == "finished" and _is_number(sim) and _is_number(rec) and _is_number(dt):
+        # samples at multiples of record_interval_s (a multiple of dt_s): the last one is
+        # at most record_interval_s - dt_s before the end of a finished run
+        end = float(vehicles.time_s.max())
+        if end < float(sim) - (float(rec) - 0.5 * float(dt)):
+            raise RunFolderError(file, f"ends at t = {end:g} s, but the run simulated "
+                                       f"{float(sim):g} s (summary.json): the file is cut")
+    return vehicles.reset_index(drop=True)
+
+
+def _check_triggers(triggers: pd.DataFrame, file: Path) -> None:
+    """Each vehicle of triggers.csv has its rows of axis x, y and both (the table's)."""
+    have = set(zip(triggers.vehicle, triggers.axis))
+    for vid in pd.unique(triggers.vehicle):
+        for axis in ("x", "y", "both"):
+            if (vid, axis) not in have:
+                raise RunFolderError(file, f"no row of vehicle {vid} axis {axis}")
 
 
 
@@ -42,6 +318,9 @@ class RunData:
     run_dir : Path or None
         The folder it was read from (None for a run in memory); a SUMO run's other files
         (:class:`SumoData`) are read from there.
+    notes : tuple of str
+        What was dropped reading a run that ended early (a cut last line, an incomplete
+        last sample), one line each; empty for a complete folder.
     """
 
     vehicles: pd.DataFrame
@@ -49,18 +328,52 @@ class RunData:
     events: pd.DataFrame
     summary: dict
     run_dir: Path | None = None
+    notes: tuple[str, ...] = ()
 
     @classmethod
     def read(cls, run_dir: str | Path) -> "RunData":
-        """Read a run folder."""
+        """Read a run folder, checking every file as the figures need it (module doc):
+        :class:`RunFolderError` (:class:`NotARunFolder` if it is not a run folder) names
+        the file and what is wrong."""
         d = Path(run_dir)
-        missing = [n for n in ("vehicles.csv", "triggers.csv", "events.csv", "summary.json")
-                   if not (d / n).is_file()]
+        if not d.exists():
+            raise NotARunFolder(d, "no such folder")
+        if not d.is_dir():
+            raise NotARunFolder(d, "not a folder")
+        names = ("vehicles.csv", "triggers.csv", "events.csv")
+        if not (d / "summary.json").is_file():
+            missing = [n for n in names + ("summary.json",) if not (d / n).is_file()]
+            raise NotARunFolder(d, f"not a run folder (missing {', '.join(missing)})")
+        summary = read_summary(d / "summary.json")
+        early = ended_early(summary)
+        missing = [n for n in names if not (d / n).is_file()]
+        if missing and early:
+            part = d / f".{missing[0]}.part"
+            raise RunFolderError(d / missing[0], "missing"
+                                 + (f" (only the unfinished {part.name})" if part.is_file()
+                                    else "") + f": {early}")
         if missing:
-            raise FileNotFoundError(f"{d}: not a run folder (missing {', '.join(missing)})")
-        return cls(pd.read_csv(d / "vehicles.csv"), pd.read_csv(d / "triggers.csv"),
-                   pd.read_csv(d / "events.csv"),
-                   json.loads((d / "summary.json").read_text(encoding="utf-8")), d)
+            raise NotARunFolder(d, f"not a run folder (missing {', '.join(missing)})")
+        check_summary(summary, d / "summary.json")
+        notes: list[str] = []
+        vfile = d / "vehicles.csv"
+        cut: list[str] = []
+        vehicles = read_table(vfile, VEHICLES_COLUMNS, required=("time_s", "vehicle"),
+                              early=early, notes=cut)
+        dropped: list[str] = []
+        vehicles = _check_samples(vehicles, vfile, summary, early, dropped)
+        if cut or dropped:  # one line for the file
+            parts = [c[len(str(vfile)) + 2:] for c in cut] + dropped
+            if not cut:
+                parts[0] += f" ({early})"
+            notes.append(f"{vfile}: {'; '.join(parts)}; plotting up to t = "
+                         f"{float(vehicles.time_s.max()):g} s")
+        triggers = read_table(d / "triggers.csv", TRIGGERS_COLUMNS, required=TRIGGERS_COLUMNS,
+                              early=early, notes=notes)
+        _check_triggers(triggers, d / "triggers.csv")
+        events = read_table(d / "events.csv", EVENTS_COLUMNS, rows=False,
+                            required=EVENTS_COLUMNS, early=early, notes=notes)
+        return cls(vehicles, triggers, events, summary, d, tuple(notes))
 
     @classmethod
     def from_result(cls, result: "RunResult") -> "RunData":
@@ -144,18 +457,27 @@ class SumoData:
     supervisor: pd.DataFrame | None = None
     leader: pd.DataFrame | None = None
     collisions: pd.DataFrame | None = None
+    notes: tuple[str, ...] = ()
 
     @classmethod
-    def read(cls, run_dir: str | Path) -> "SumoData":
+    def read(cls, run_dir: str | Path, summary: dict | None = None) -> "SumoData":
+        """Read and check the files (as :meth:`RunData.read` does; ``summary``: the run's
+        summary.json, whose ``status`` decides whether a cut last line is dropped)."""
         d = Path(run_dir)
+        early = ended_early(summary)
         missing = [n for n in ("flow.csv", "spacing.csv", "conflicts.csv")
                    if not (d / n).is_file()]
+        if missing and early:
+            raise RunFolderError(d / missing[0], f"missing: {early}")
         if missing:
-            raise FileNotFoundError(f"{d}: not a SUMO run folder (missing {', '.join(missing)})")
-        opt = lambda n: pd.read_csv(d / n) if (d / n).is_file() else None  # noqa: E731
-        return cls(pd.read_csv(d / "flow.csv"), pd.read_csv(d / "spacing.csv"),
-                   pd.read_csv(d / "conflicts.csv"), opt("supervisor.csv"), opt("leader.csv"),
-                   opt("collisions.csv"))
+            raise NotARunFolder(d, f"not a SUMO run folder (missing {', '.join(missing)})")
+        notes: list[str] = []
+        read = lambda n: read_table(d / n, SUMO_COLUMNS[n], rows=False,  # noqa: E731
+                                    early=early, notes=notes)
+        opt = lambda n: read(n) if (d / n).is_file() else None  # noqa: E731
+        out = [read("flow.csv"), read("spacing.csv"), read("conflicts.csv"),
+               opt("supervisor.csv"), opt("leader.csv"), opt("collisions.csv")]
+        return cls(*out, notes=tuple(notes))
 
 
 
@@ -168,18 +490,23 @@ def _network_file(road: dict) -> Path:
     bundled = Path(__file__).resolve().parent.parent.parent / "networks" / net.name
     if bundled.is_file():
         return bundled
-    raise FileNotFoundError(f"network {net} of the run not found")
+    raise RunFolderError("summary.json", f"{net} not found (nor a bundled network of "
+                                         "that name)", "scenario.road.network")
 
 
 
 def road_frame(summary: dict):
     """The run's :class:`~sumo_formation.sumo.road.RoadFrame` (SUMO x, y -> paper x, y), from
     ``summary.json`` ``scenario.road``."""
+    from ..sumo.netread import NetReadError
     from ..sumo.road import RoadFrame
 
     road = summary["scenario"]["road"]
-    return RoadFrame.from_net(_network_file(road), road["route"], road["reference_lane"],
-                              road["start_m"])
+    net = _network_file(road)
+    try:
+        return RoadFrame.from_net(net, road["route"], road["reference_lane"], road["start_m"])
+    except NetReadError as exc:
+        raise RunFolderError(net, f"the run's network cannot be read ({exc})") from None
 
 
 
@@ -288,15 +615,67 @@ def vtype_sizes(routes_file: str | Path) -> dict[str, tuple[float, float]]:
     out = {}
     p = Path(routes_file)
     if p.is_file():
-        for el in ET.parse(p).getroot().iter("vType"):
-            out[el.get("id")] = (float(el.get("length", _DEFAULT_SIZE[0])),
-                                 float(el.get("width", _DEFAULT_SIZE[1])))
+        try:
+            for el in ET.parse(p).getroot().iter("vType"):
+                out[el.get("id")] = (float(el.get("length", _DEFAULT_SIZE[0])),
+                                     float(el.get("width", _DEFAULT_SIZE[1])))
+        except ET.ParseError as exc:
+            raise RunFolderError(p, f"not a complete XML file ({exc})") from None
+        except ValueError as exc:
+            raise RunFolderError(p, f"a vType's length or width is not a number ({exc})"
+                                 ) from None
     return out
 
 
 
+def _read_fcd(path: Path, early: str | None, notes: list[str] | None) -> pd.DataFrame:
+    """:func:`~sumo_formation.sumo.detectors.read_fcd`, with a damaged file refused in one
+    line; in a run that ended early (``early``) a file cut short (SUMO stopped while
+    writing it) is read up to its last complete time step, said in ``notes``."""
+    import tempfile
+    import xml.etree.ElementTree as ET
+
+    from ..sumo import SumoError
+    from ..sumo.detectors import read_fcd
+
+    if not path.is_file():
+        raise RunFolderError(path, "missing" + (f": {early}" if early else ""))
+    if path.stat().st_size == 0:
+        raise RunFolderError(path, "empty (0 bytes)" + (f": {early}" if early else ""))
+    try:
+        return read_fcd(path)
+    except SumoError as exc:
+        cause = exc.__cause__ if isinstance(exc.__cause__, ET.ParseError) else exc
+        if not early:
+            raise RunFolderError(path, f"not a complete SUMO output ({cause})") from None
+    except (ValueError, KeyError) as exc:
+        raise RunFolderError(path, f"a vehicle's x or y is missing or not a number ({exc})"
+                             ) from None
+    raw = path.read_bytes()
+    end = raw.rfind(b"</timestep>")
+    if end < 0:
+        raise RunFolderError(path, f"not a complete SUMO output and no complete time step "
+                                   f"({cause}): {early}")
+    with tempfile.TemporaryDirectory() as tmp:
+        fixed = Path(tmp) / "fcd.xml"
+        fixed.write_bytes(raw[:end + len(b"</timestep>")] + b"\n</fcd-export>\n")
+        try:
+            fcd = read_fcd(fixed)
+        except (SumoError, ValueError, KeyError):
+            raise RunFolderError(path, f"not a complete SUMO output ({cause}): {early}"
+                                 ) from None
+    if not len(fcd):
+        raise RunFolderError(path, f"no complete time step ({cause}): {early}")
+    if notes is not None:
+        notes.append(f"{path}: cut short ({early}): plotting its time steps up to SUMO "
+                     f"t = {float(fcd.time_s.max()):g} s")
+    return fcd
+
+
+
 def fcd_road(run_dir: str | Path, summary: dict | None = None,
-             ids: Sequence[str] | None = None) -> pd.DataFrame:
+             ids: Sequence[str] | None = None, notes: list[str] | None = None
+             ) -> pd.DataFrame:
     """``sumo/fcd.xml`` of a SUMO run, every vehicle at every SUMO step, in the paper frame.
 
     Columns: ``time_s`` (fcd time minus ``summary.json`` ``sumo.sumo_start_s``, rounded to
@@ -307,14 +686,15 @@ def fcd_road(run_dir: str | Path, summary: dict | None = None,
     ``length_m``, ``width_m`` (of its vType in ``sumo/routes.rou.xml``; the formation's
     ``metrics.footprint_m``) and ``formation`` (a vehicle of ``ids``; default: of SUMO
     type ``formation``). Parsed once (about 0.3 s for the 12 MB of the default run).
-    """
-    from ..sumo.detectors import read_fcd
 
+    A damaged fcd.xml raises :class:`RunFolderError`; in a run that ended early, one
+    cut short is read up to its last complete time step (said in ``notes``).
+    """
     d = Path(run_dir)
     if summary is None:
-        summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
+        summary = read_summary(d / "summary.json")
     frame = road_frame(summary)
-    fcd = read_fcd(d / "sumo" / "fcd.xml")
+    fcd = _read_fcd(d / "sumo" / "fcd.xml", ended_early(summary), notes)
     x, y = frame.to_road(fcd.x_m.to_numpy(), fcd.y_m.to_numpy())
     t0 = float(summary["sumo"]["sumo_start_s"])
     formation = (fcd.id.isin(list(ids)) if ids is not None

@@ -463,13 +463,15 @@ def supervisor_figure(leader: pd.DataFrame, supervisor: pd.DataFrame, summary: d
 
 
 def sumo_figures(run: "str | Path | RunData", vehicles: Sequence[str] | None = None,
-                 fcd: pd.DataFrame | None = None) -> dict[str, "Figure"]:
+                 fcd: pd.DataFrame | None = None, sumo: SumoData | None = None
+                 ) -> dict[str, "Figure"]:
     """The figures of a SUMO run (:data:`SUMO_FIGURES`), by name, without writing them;
-    ``fcd``: :func:`fcd_road` of the run, if already read."""
+    ``fcd``: :func:`fcd_road` of the run, ``sumo``: its :class:`SumoData`, if already
+    read."""
     d = read_run(run)
     if d.run_dir is None:
         raise ValueError("the SUMO figures need the run folder (RunData.read)")
-    sd = SumoData.read(d.run_dir)
+    sd = sumo if sumo is not None else SumoData.read(d.run_dir, d.summary)
     ids = select_vehicles(d.ids, vehicles)
     fcd = fcd if fcd is not None else fcd_road(d.run_dir, d.summary, d.ids)
     out = {

@@ -5,11 +5,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 from ..fileio import atomic_save
 from .animation import animate
-from .readers import RunData, fcd_road, is_sumo_run
+from .readers import RunData, RunFolderError, SumoData, fcd_road, is_sumo_run, read_run
 from .run import figures
 from .style import DPI
 from .sumo import sumo_figures
@@ -39,10 +39,10 @@ def save_figure(fig: "Figure", path: str | Path, dpi: int = DPI) -> Path:
 
 
 
-def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, *,
-             comparison_dir: str | Path | None = None, animation: bool = False,
+def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None, *,
+             comparison_dir: "str | Path | RunData | None" = None, animation: bool = False,
              vehicles: Sequence[str] | None = None, safe_distance_m: float = 0.0,
-             dpi: int = DPI) -> list[Path]:
+             dpi: int = DPI, warn: Callable[[str], None] | None = None) -> list[Path]:
     """Write the run's figures (PNG), the trigger table (Markdown and CSV) and, with
     ``animation``, ``formation.gif`` into ``out_dir`` (default ``run_dir/figures``).
 
@@ -50,23 +50,67 @@ def plot_run(run_dir: str | Path, out_dir: str | Path | None = None, *,
     with the supervisor, ``supervisor.png`` (:func:`sumo_figures`); its animation draws
     SUMO's traffic in grey. ``sumo/fcd.xml`` is parsed once for both.
 
+    Every file is read and checked before anything is written (a damaged folder raises
+    :class:`~.readers.RunFolderError`, so does an ``out_dir`` that is a file or lies
+    under one); each figure is written atomically, and the folders made for the output
+    are removed again if the plotting fails before they hold anything. ``warn`` is
+    called with each line of what was dropped reading a run that ended early
+    (:attr:`RunData.notes`).
+
     Returns the written paths.
     """
-    d = RunData.read(run_dir)
-    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
-    out.mkdir(parents=True, exist_ok=True)
-    fcd = background = None
-    if d.is_sumo and is_sumo_run(run_dir):
-        fcd = fcd_road(run_dir, d.summary, d.ids)
+    d = read_run(run_dir)
+    comp = read_run(comparison_dir) if comparison_dir is not None else None
+    notes = list(d.notes) + (list(comp.notes) if comp is not None else [])
+    fcd = background = sd = None
+    if d.is_sumo and d.run_dir is not None and is_sumo_run(d.run_dir):
+        sd = SumoData.read(d.run_dir, d.summary)
+        notes += sd.notes
+        fcd = fcd_road(d.run_dir, d.summary, d.ids, notes=notes)
         background = fcd[~fcd.formation]
-    written = [save_figure(fig, out / f"{name}.png", dpi)
-               for name, fig in figures(d, vehicles, safe_distance_m, background).items()]
-    written += write_trigger_table(trigger_table(d, comparison_dir), out)
-    if fcd is not None:
-        written += [save_figure(fig, out / f"{name}.png", dpi)
-                    for name, fig in sumo_figures(d, vehicles, fcd).items()]
-    if animation:
-        animate(d, out / "formation.gif", background=background)
-        written.append(out / "formation.gif")
+    if out_dir is None and d.run_dir is None:
+        raise ValueError("a run in memory needs out_dir")
+    out = Path(out_dir) if out_dir is not None else d.run_dir / "figures"
+    for line in notes:
+        if warn is not None:
+            warn(line)
+    made = make_folder(out)
+    try:
+        written = [save_figure(fig, out / f"{name}.png", dpi)
+                   for name, fig in figures(d, vehicles, safe_distance_m, background).items()]
+        written += write_trigger_table(trigger_table(d, comp), out)
+        if fcd is not None:
+            written += [save_figure(fig, out / f"{name}.png", dpi)
+                        for name, fig in sumo_figures(d, vehicles, fcd, sd).items()]
+        if animation:
+            animate(d, out / "formation.gif", background=background)
+            written.append(out / "formation.gif")
+    except BaseException:
+        for folder in made:  # the deepest first; only those still empty
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
     return written
 
+
+
+def make_folder(out: str | Path) -> list[Path]:
+    """Make the folder ``out`` (and its parents); the folders made, the deepest first.
+    :class:`~.readers.RunFolderError` if ``out`` or a parent is a file, or the folder
+    cannot be made."""
+    out = Path(out)
+    missing = []
+    p = out
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    if not p.is_dir():
+        what = "exists and is not a folder" if p == out else f"{p} is a file, not a folder"
+        raise RunFolderError(out, f"cannot write the figures there: {what}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunFolderError(out, f"cannot make the folder ({exc.strerror or exc})") from None
+    return missing
