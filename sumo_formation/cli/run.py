@@ -197,9 +197,14 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
               f"were being written; they were written completely into {out}/", file=sys.stderr)
         return EXIT_INTERRUPTED
     if args.plot:
+        from ..errors import FormationError as _Refused
         from ..plots import plot_run
 
-        plot_run(out)
+        try:
+            plot_run(out, warn=lambda line: print(f"sumo-formation: warning: {line}",
+                                                  file=sys.stderr))
+        except _Refused as exc:  # the run's own status decides the exit code
+            print(f"sumo-formation: warning: --plot: {exc}", file=sys.stderr)
     if not args.quiet:
         _print_headline(result, out)
         if cosim is not None:
