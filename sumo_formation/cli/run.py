@@ -171,7 +171,9 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
         # before the formation entered: SUMO's outputs so far and a summary saying when
         with ints.shield():
             if isinstance(exc, KeyboardInterrupt):
-                status, message = "interrupted", "interrupted while SUMO was starting"
+                status = "interrupted"
+                message = ("interrupted while SUMO was starting" if sc.cosim else
+                           "interrupted before the first step")
                 fields = {"phase": "starting"}
             else:
                 status, message = exc.status, exc.message
