@@ -807,3 +807,24 @@ def test_fuzz_sumo_run(tmp_path, capsys):
     case()
     log.report(capsys)
 
+
+# ---------------------------------------------------------------------------------------
+# What the fuzz test found, fixed outside the scenario loader
+# ---------------------------------------------------------------------------------------
+
+
+def test_an_error_line_stays_one_line_whatever_the_key_holds(tmp_path, capsys):
+    """An unknown key named with a line break, a carriage return and a right-to-left
+    override (found by test_fuzz_validate): the error is still one line, the characters
+    written as escapes."""
+    from sumo_formation.cli import main
+
+    table = resolved_table(STANDALONE)
+    table["a\rb\nc\u202ed\x00"] = 1
+    path = tmp_path / "s.toml"
+    path.write_text(toml_dumps(table), encoding="utf-8")
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"{ERROR_PREFIX}{path}: ")
+    assert "a\\rb\\nc\\u202ed\\x00: unknown key" in err
+

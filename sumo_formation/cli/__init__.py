@@ -22,7 +22,7 @@ from .. import __version__
 from ..errors import FormationError
 from . import plot, report, run, sweep, validate
 from .bundled import DEFAULT_SCENARIO, bundled_scenario
-from .console import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress
+from .console import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress, error
 
 EXAMPLES = """\
 Examples:
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return COMMANDS[args.command](args)
     except FormationError as exc:
-        print(f"sumo-formation: error: {exc}", file=sys.stderr)
+        error(str(exc))
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("sumo-formation: interrupted", file=sys.stderr)

@@ -10,9 +10,18 @@ import time
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+def one_line(text: str) -> str:
+    """``text`` with every character that is not printable (line breaks, control and
+    format characters such as NUL, CR or a right-to-left override, which a scenario's
+    keys and values may hold) written as its Python escape: what is printed stays one
+    line and reads as it is stored."""
+    return "".join(c if c.isprintable() or c == " "
+                   else c.encode("unicode_escape").decode("ascii") for c in text)
+
+
 def error(message: str) -> None:
     """``sumo-formation: error: <message>`` on stderr (one line, no traceback)."""
-    print(f"sumo-formation: error: {message}", file=sys.stderr)
+    print(f"sumo-formation: error: {one_line(message)}", file=sys.stderr)
 
 
 class Progress:
