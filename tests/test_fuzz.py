@@ -828,3 +828,23 @@ def test_an_error_line_stays_one_line_whatever_the_key_holds(tmp_path, capsys):
     assert err.count("\n") == 1 and err.startswith(f"{ERROR_PREFIX}{path}: ")
     assert "a\\rb\\nc\\u202ed\\x00: unknown key" in err
 
+
+@pytest.mark.parametrize("nesting", ["dotted", "inline", "array"])
+def test_a_study_nested_too_deep_is_one_line(tmp_path, nesting):
+    """A study whose name is a table nested 2000 deep (found by test_fuzz_study: its
+    repr recursed) or holding arrays nested 2000 deep: one ScenarioError naming the
+    file, no RecursionError."""
+    from sumo_formation.errors import ScenarioError
+    from sumo_formation.study import load_study
+
+    table = top_table(STUDY)
+    deep = {"dotted": "name" + ".a" * 2000 + " = 1\n",
+            "inline": "name = " + "{a = " * 2000 + "1" + "}" * 2000 + "\n",
+            "array": "seeds = " + "[" * 2000 + "]" * 2000 + "\n"}[nesting]
+    del table["name"], table["seeds"]
+    path = tmp_path / "study.toml"
+    path.write_text(deep + toml_dumps(table), encoding="utf-8")
+    with pytest.raises(ScenarioError) as info:
+        load_study(path)
+    assert str(info.value).startswith(f"{path}: ") and "nested deeper than 16" in str(info.value)
+    assert "\n" not in str(info.value)

@@ -202,6 +202,27 @@ def case_id(variant: str, keys: Iterable[tuple[str, Any]], seed: int,
     return UNSAFE.sub("_", "__".join(parts))
 
 
+#: Deepest nesting of arrays and tables in a study file (the bundled one: 3). Deeper
+#: data is refused before anything walks it (its repr or its flattening would recurse).
+MAX_NESTING = 16
+
+
+def _too_deep(raw: dict) -> str | None:
+    """The dotted key of the first value nested deeper than MAX_NESTING, None when there
+    is none (walked without recursion)."""
+    stack = [(raw, "", 1)]
+    while stack:
+        node, key, depth = stack.pop()
+        items = node.items() if isinstance(node, dict) else enumerate(node)
+        for k, v in items:
+            if isinstance(v, (dict, list)):
+                where = f"{key}.{k}" if key else str(k)
+                if depth >= MAX_NESTING:
+                    return where.split(".")[0] if len(where) > 80 else where
+                stack.append((v, where, depth + 1))
+    return None
+
+
 def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
     """Read and validate a study file; ``overrides`` (``key=value``) apply to every case.
 
@@ -223,6 +244,12 @@ def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
         raise ScenarioError(file, "(file)", f"cannot be read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, "(syntax)", f"not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib on arrays or inline tables nested thousands deep
+        raise ScenarioError(file, "(syntax)", f"arrays or tables nested deeper than "
+                            f"{MAX_NESTING}, more than any study needs") from None
+    if (deep := _too_deep(raw)) is not None:
+        raise ScenarioError(file, deep, f"arrays or tables nested deeper than {MAX_NESTING}, "
+                            "more than any study needs")
 
     def fail(key: str, problem: str) -> ScenarioError:
         return ScenarioError(file, key, problem)
