@@ -519,7 +519,7 @@ class Log:
         counts = ", ".join(f"{k}: {v}" for k, v in sorted(self.counts.items()))
         head = (f"fuzz {self.name}: {self.counts.get('examples', 0)} examples in "
                 f"{elapsed:.1f} s ({counts})")
-        lines = [head] + [f"  note: {n}" for n in self.notes[:5]]
+        lines = [head] + [f"  note: {n}" for n in self.notes[:10]]
         for key, cases in sorted(self.failures.items()):
             repro, last = min(cases, key=lambda c: len(c[0]))
             lines.append(f"  {len(cases)} x {key}\n      e.g. {repro}\n      -> {last}")
@@ -571,12 +571,15 @@ def check_command(log: Log, res: dict, where: str, m: Mutant, file: str, allowed
     elif errors:
         log.fail(f"error line on exit {rc}", errors[0], where, m)
         return None
+    elif phase == "validate" and not res["stdout"].startswith(f"{file}: ok ("):
+        log.fail("validate said no ok", res["stdout"][:200], where, m)
+        return None
     if listing(folder) != before:
         log.fail("wrote beside the scenario", ", ".join(sorted(set(listing(folder)) -
                                                                 set(before)))[:200], where, m)
         return None
     log.count(f"{phase} exit {rc}")
-    if rc == 2 and phase != "validate":  # a valid scenario the command refused: say why
+    if rc == 2 and phase == "run":  # a valid scenario the command refused: say why
         log.note(lines[0])
     return rc
 
@@ -739,7 +742,8 @@ def test_fuzz_study(tmp_path, capsys):
             return 0
 
         res = in_child(load, cwd, VALIDATE_TIMEOUT_S)
-        check_command(log, res, "study", m, str(path), (0, 2), before, cwd, folder)
+        check_command(log, res, "study", m, str(path), (0, 2), before, cwd, folder,
+                      phase="study")
 
     case()
     log.report(capsys)
@@ -782,12 +786,15 @@ def test_fuzz_sumo_run(tmp_path, capsys):
                 "--quiet", *[a for s in cap for a in ("--set", s)]]
         env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep
                + os.environ.get("PYTHONPATH", "")}
+        t0 = time.perf_counter()
         try:
             proc = subprocess.run(argv, cwd=cwd, capture_output=True, text=True,
                                   timeout=SUMO_TIMEOUT_S, env=env, errors="replace")
         except subprocess.TimeoutExpired:
             log.fail("timeout", f"SUMO run beyond {SUMO_TIMEOUT_S} s", where, m)
             return
+        finally:
+            log.note(f"SUMO run {ran[0]}: {time.perf_counter() - t0:.1f} s")
         rc, err = proc.returncode, proc.stderr
         if rc not in (0, 1, 2):
             log.fail(f"exit {rc}", err[-300:], where + " sumo run", m)
@@ -795,8 +802,11 @@ def test_fuzz_sumo_run(tmp_path, capsys):
             log.fail("traceback", err, where + " sumo run", m)
         elif rc == 2 and (cwd / "out").exists():
             log.fail("wrote on exit 2", ", ".join(listing(cwd)[:5]), where + " sumo run", m)
-        elif rc == 2 and sum(ln.startswith(ERROR_PREFIX) for ln in err.splitlines()) != 1:
+        elif rc == 2 and len(errors := [ln for ln in err.splitlines()
+                                        if ln.startswith(ERROR_PREFIX)]) != 1:
             log.fail("not one error line", err[-300:], where + " sumo run", m)
+        elif rc == 2 and str(path) not in errors[0] and "--out" not in errors[0]:
+            log.fail("error names no scenario file", errors[0], where + " sumo run", m)
         elif {p.name for p in cwd.iterdir()} - {"out"}:
             log.fail("wrote outside --out", ", ".join(listing(cwd)[:5]), where + " sumo run", m)
         else:
