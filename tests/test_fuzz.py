@@ -9,8 +9,9 @@ end with exit 0, 1 or 2 (validate: 0 or 2), no traceback, exactly one line
 ``sumo-formation: error: <file>: ...`` on 2, nothing written on 2 and nothing outside
 the run's output folder otherwise.
 
-Each command runs in a forked child of the test process (the modules and the compiled
-kernel stay loaded, so a case costs milliseconds), bounded in time and memory, so that a
+Each command runs in a forked child of the test process (the modules, the networks and
+the compiled kernel stay loaded: a validate costs a tenth of a second, a standalone run
+of at most RUN_STEPS steps about one), bounded in time and memory, so that a
 hang, a memory bomb or a crash is reported as that example's failure instead of taking
 pytest with it; SUMO runs are subprocesses with a timeout. The tests collect every
 failing example (no shrinking, the budget stays fixed) and fail at the end with one
@@ -66,6 +67,8 @@ SUMO_TIMEOUT_S = 90.0
 MEMORY_HEADROOM = 3 << 30  # a child may allocate this much address space beyond the parent's
 
 ERROR_PREFIX = "sumo-formation: error: "
+
+needs_fork = pytest.mark.skipif(not hasattr(os, "fork"), reason="forks a child per example")
 
 
 def fuzz_settings(n: int):
@@ -272,11 +275,7 @@ class Mutant:
         self.ops: list[tuple] = []  # ("set", path, value) | ("del", path)
 
     def set(self, path, value):
-        parent = get(self.tree, path[:-1])
-        if isinstance(parent, list):
-            parent[path[-1]] = value
-        else:
-            parent[path[-1]] = value
+        get(self.tree, path[:-1])[path[-1]] = value
         self.ops.append(("set", tuple(path), value))
 
     def delete(self, path):
@@ -630,6 +629,7 @@ def _loaded():
         checks.load(path)
 
 
+@needs_fork
 def test_fuzz_validate(tmp_path, capsys):
     """Mutants of every bundled scenario through ``validate``: exit 0 or 2, one line
     naming the file on 2, nothing written."""
@@ -650,6 +650,7 @@ def test_fuzz_validate(tmp_path, capsys):
     log.report(capsys)
 
 
+@needs_fork
 def test_fuzz_run(tmp_path, capsys):
     """Mutants of the standalone scenario that validate, run for at most RUN_STEPS
     control steps: exit 0, 1 or 2, no traceback; on 2 no output folder; a finished run
@@ -713,6 +714,7 @@ def test_fuzz_run(tmp_path, capsys):
     log.report(capsys)
 
 
+@needs_fork
 def test_fuzz_study(tmp_path, capsys):
     """Mutants of the bundled study through the study loader (``sweep`` reads it so
     before it runs anything): it loads or raises a one-line FormationError naming the
@@ -749,6 +751,7 @@ def test_fuzz_study(tmp_path, capsys):
     log.report(capsys)
 
 
+@needs_fork
 @pytest.mark.sumo
 def test_fuzz_sumo_run(tmp_path, capsys):
     """At most SUMO_RUNS mutants of the SUMO scenarios that validate, run in SUMO for
