@@ -732,14 +732,15 @@ def test_fuzz_study(tmp_path, capsys):
         log.count("examples")
         before = listing(folder)
 
-        def load():
+        def load():  # as ``sweep`` does before it runs anything
+            from sumo_formation.cli.console import error
             from sumo_formation.errors import FormationError
             from sumo_formation.study import load_study
 
             try:
                 load_study(path)
             except FormationError as exc:
-                print(ERROR_PREFIX + str(exc), file=sys.stderr)
+                error(str(exc))  # as main() prints it
                 return 2
             return 0
 
