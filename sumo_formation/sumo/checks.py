@@ -9,17 +9,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ScenarioError
+from . import SumoStartError
+from . import options as sumo_args
 from .lanes import check_on_road, to_network
 from .netread import NetReadError
 from .road import RoadFrame
-from ..scenario import MAX_LANE_DEMAND_VPH, Scenario, check_footprints
+from ..scenario import MAX_LANE_DEMAND_VPH, Scenario, check_footprints, read_sumocfg
 from ..scenario import load as _load_file
 
 
 def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
     """Load, override and validate a scenario file, its ``[road]`` checked against its
-    network (:func:`check_network`); errors as :func:`sumo_formation.scenario.load`."""
-    return _load_file(path, overrides, checks=(check_network,))
+    network (:func:`check_network`), its further SUMO options against the policy
+    (:func:`check_sumo_options`); errors as :func:`sumo_formation.scenario.load`."""
+    return _load_file(path, overrides, checks=(check_network, check_sumo_options))
 
 
 def check_network(sc: Scenario) -> None:
@@ -72,3 +75,25 @@ def check_demand(sc: Scenario, n_lanes: int) -> None:
                             f"lane over the route's {n_lanes} lanes; at most "
                             f"{MAX_LANE_DEMAND_VPH:g} (more than any lane carries), got "
                             f"{traffic.demand_vph:g}")
+
+
+def check_sumo_options(sc: Scenario) -> None:
+    """``sumo.extra_args`` under the policy of :mod:`sumo_formation.sumo.options`
+    (docs/sumo-options.md; relative input files against the scenario file's folder), and
+    the user's ``sumo.config``: no port, no saved configuration, no renamed outputs."""
+    if sc.sumo is None:
+        return
+    file, su = sc.source, sc.sumo
+    for key, what in (("sumo.extra_args", su.extra_args), ("sumo.config", su.config)):
+        if not what:
+            continue
+        try:
+            if key == "sumo.extra_args":
+                sumo_args.check(what, base=sumo_args.folder_of(file))
+            else:
+                sumo_args.check_config(read_sumocfg(what))
+        except sumo_args.OptionError as exc:
+            prefix = f"{what}: " if key == "sumo.config" else ""
+            raise ScenarioError(file, key, f"{prefix}{exc}") from None
+        except SumoStartError as exc:
+            raise ScenarioError(file, key, f"cannot be checked: {exc}") from None
