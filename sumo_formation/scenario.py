@@ -247,6 +247,8 @@ MAX_STEPS = 10**9
 #: Largest time given to SUMO (its step, warm-up, end, teleport time, detector period)
 #: [s]: SUMO counts time in integer milliseconds.
 MAX_SUMO_TIME_S = 1e9
+#: Most detector stations (detectors.stations_m; each an E1 loop on every lane).
+MAX_STATIONS = 1000
 #: Smallest detector period: SUMO's time resolution [s].
 MIN_SUMO_PERIOD_S = 0.001
 #: Largest background demand per lane [veh/h]: above what any lane carries (about 2 400
@@ -1228,6 +1230,9 @@ def _detectors(file: str, table: Any) -> DetectorConfig:
                      f"(SUMO counts time in integer milliseconds), got {period:g}")
     if any(x < 0 for x in stations):
         raise r.fail("stations_m", f"every station must be >= 0, got {list(stations)}")
+    if len(stations) > MAX_STATIONS:
+        raise r.fail("stations_m", f"at most {MAX_STATIONS} stations (an E1 loop on every "
+                     f"lane at each), got {len(stations)}")
     return DetectorConfig(stations, period)
 
 

@@ -66,7 +66,8 @@ def test_sizes_beyond_any_scenario_are_refused_in_one_line(tmp_path, scenario, o
     ("detectors.period_s=1e-300", "detectors.period_s"),
     ("detectors.period_s=1e308", "detectors.period_s"),
     ("traffic.lane_demand_vph=[400.0, 400.0, 1e9, 400.0]", "traffic.lane_demand_vph"),
-])
+    ("detectors.stations_m=[" + ", ".join(["100.0"] * 1001) + "]", "detectors.stations_m"),
+], ids=lambda v: v[:40])
 def test_numbers_that_reach_sumo_or_a_step_count_are_bounded(override, key):
     with pytest.raises(ScenarioError) as info:
         load(COSIM, [override])
