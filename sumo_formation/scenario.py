@@ -680,12 +680,14 @@ def _read_toml(path: Path, chain: tuple[Path, ...], key: str = "(file)",
                                 "in a scenario's [sumo] config = \"...\" (see "
                                 "scenarios/hamburg.toml)") from None
         raise ScenarioError(file, "(syntax)", f"not valid TOML: {exc}") from None
-    _resolve_paths(raw, path.parent)
+    _resolve_paths(raw, path.parent, file)
     base = raw.pop("extends", None)
     if base is None:
         return raw
     if not isinstance(base, str):
         raise ScenarioError(file, "extends", f"must be a file name, got {_show(base)}")
+    if "\x00" in base:
+        raise ScenarioError(file, "extends", "a file name cannot hold a NUL character")
     base_path = (path.parent / base).resolve()
     if base_path in chain or base_path == path.resolve():
         raise ScenarioError(file, "extends", f"{base} extends itself")
@@ -699,14 +701,19 @@ PATH_KEYS = (("road", "network"), ("sumo", "config"), ("sumo", "route_files"),
              ("sumo", "additional_files"))
 
 
-def _resolve_paths(raw: dict, folder: Path) -> None:
-    def resolve(value: str) -> str:
-        return value if not value or Path(value).is_absolute() else str((folder / value).resolve())
-
+def _resolve_paths(raw: dict, folder: Path, file: str) -> None:
     for section, key in PATH_KEYS:
         table = raw.get(section)
         if not isinstance(table, dict):
             continue
+
+        def resolve(value: str) -> str:
+            if "\x00" in value:  # no file system takes it (os.stat: ValueError)
+                raise ScenarioError(file, f"{section}.{key}",
+                                    "a file name cannot hold a NUL character")
+            return value if not value or Path(value).is_absolute() else \
+                str((folder / value).resolve())
+
         if isinstance(table.get(key), str):
             table[key] = resolve(table[key])
         elif isinstance(table.get(key), list):
@@ -795,7 +802,7 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     _count(sim, "record_interval_s", rec, dt, "simulation.dt_s", "control steps")
     if not _multiple(duration, dt):
         raise sim.fail("duration_s", f"must be a multiple of simulation.dt_s = {dt}, got {duration}")
-    if not _multiple(rec, dt):
+    if not _multiple(rec, dt) or rec < dt:
         raise sim.fail("record_interval_s", f"must be a multiple of simulation.dt_s = {dt}, got {rec}")
 
     vehicles = _vehicles(file, top.table_list("vehicles"))

@@ -283,3 +283,13 @@ def test_streamed_cosim_writes_the_same_files(tmp_path):
     assert not list(outs["true"].glob(".*.part"))
     a, b = (json.loads((outs[k] / "summary.json").read_text()) for k in ("false", "true"))
     assert a["sumo"] == b["sumo"] and a["metrics"] == b["metrics"]
+
+
+@pytest.mark.sumo
+def test_numeric_depart_speed_reaches_sumo_in_mps(tmp_path):
+    """traffic.depart_speed = 25.0 (a number, as the README allows) once failed every SUMO
+    run with a ValueError traceback in the route writer."""
+    sc = load(COSIM, ["traffic.depart_speed=25.0"])
+    routes, _, _ = write_inputs(sc, tmp_path)
+    flows = ET.parse(routes).getroot().findall("flow")
+    assert flows and {float(f.get("departSpeed")) for f in flows} == {25.0}

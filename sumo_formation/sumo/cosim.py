@@ -126,7 +126,9 @@ def write_inputs(sc: Scenario, sumo_dir: Path) -> tuple[Path, Path, pd.DataFrame
     n_lanes = len(det.read_route_lanes(road.network, road.route[:1]))
     flows: tuple = ()
     if tr.enabled:
-        kw = {"depart_speed": tr.depart_speed}
+        # the scenario holds SUMO's word or a number as text ('25.0'): FlowSpec wants m/s
+        kw = {"depart_speed": tr.depart_speed if tr.depart_speed in trf.DEPART_SPEED_KEYWORDS
+              else float(tr.depart_speed)}
         flows = (trf.per_lane_flows(list(tr.lane_demand_vph), **kw) if tr.lane_demand_vph
                  else trf.per_lane_flows(tr.demand_vph / n_lanes, n_lanes, **kw))
     vtypes = (trf.default_background_vtypes(tr.car_share, tr.car_following,
