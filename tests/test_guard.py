@@ -90,6 +90,28 @@ def test_sumo_dying_ends_as_a_failed_run_with_its_record(tmp_path, sig):
     assert not veh.isna().any().any()
     assert veh.time_s.max() <= summary["fault"]["time_s"] + 1e-9
     assert (out / "sumo" / "routes.rou.xml").is_file()
+    # triggers.csv of the kept record, and the summary's steps are that record's
+    assert summary["simulated_time_s"] == pytest.approx(veh.time_s.max(), abs=1e-9)
+    events = pd.read_csv(out / "events.csv")
+    trig = pd.read_csv(out / "triggers.csv").set_index(["vehicle", "axis"])
+    for (vid, axis), n in events[events.time_s < veh.time_s.max()].groupby(
+            ["vehicle", "axis"]).size().items():
+        assert trig.triggers[vid, axis] == n
+    assert "triggers.csv" in line
+
+
+@pytest.mark.sumo
+def test_a_dead_runs_folder_can_be_plotted(tmp_path, capsys):
+    out = tmp_path / "out"
+    proc = start(out, "sumo.warmup_s=5.0", "simulation.stream=true")
+    part = out / ".vehicles.csv.part"
+    wait_for(lambda: part.exists() and part.stat().st_size > 5_000, proc, "synced")
+    os.kill(children(proc.pid)[0], signal.SIGKILL)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 1
+    assert cli.main(["plot", str(out)]) == 0
+    assert (out / "figures" / "tracking.png").is_file()
+    assert (out / "figures" / "trigger_table.md").is_file()
 
 
 @pytest.mark.sumo

@@ -222,6 +222,29 @@ def _stopped_type():
     return StoppedInWarmup
 
 
+def _kept_triggers(sc, out: Path) -> dict:
+    """triggers.csv of the record a dead run kept, over its kept samples; the summary's
+    ``steps`` and ``simulated_time_s`` of that record."""
+    import pandas as pd
+
+    from ..fileio import atomic_write
+    from ..record.result import trigger_table_of
+
+    try:
+        times = pd.read_csv(out / "vehicles.csv", usecols=["time_s"]).time_s
+        events = pd.read_csv(out / "events.csv")
+    except (OSError, ValueError):  # pragma: no cover - the files were kept by line
+        return {}
+    if not len(times):
+        return {}
+    steps = int(round(float(times.max()) / sc.dt_s))
+    table = trigger_table_of(sc, events, steps)
+    atomic_write(out / "triggers.csv", lambda f: table.to_csv(f, index=False))
+    return {"steps": steps, "simulated_time_s": round(steps * sc.dt_s, 9),
+            "recording": {"mode": "streamed", "rows": int(len(times)),
+                          "events": int((events.time_s < steps * sc.dt_s).sum())}}
+
+
 def _crashed(sc, out: Path, signum: int, beat: guard.Heartbeat) -> int:
     """The guarded child died of ``signum``: keep what it streamed, summary.json
     ``failed`` with the signal and the time reached, one line."""
@@ -250,7 +273,11 @@ def _crashed(sc, out: Path, signum: int, beat: guard.Heartbeat) -> int:
         atomic_write(out / "summary.json",
                      lambda f: f.write(json.dumps(previous, indent=2) + "\n"))
     elif out.is_dir():
-        write_stopped_summary(out, sc, "failed", message, 0.0, phase=phase, fault=fault)
+        fields = {"phase": phase, "fault": fault}
+        if "vehicles.csv" in kept and "events.csv" in kept:
+            fields.update(_kept_triggers(sc, out))
+        write_stopped_summary(out, sc, "failed", message, 0.0, **fields)
+    kept += ["triggers.csv"] if (out / "triggers.csv").is_file() and "vehicles.csv" in kept else []
     files = ", ".join(kept + [n for n in ("sumo/",) if (out / "sumo").is_dir()]
                       + ["summary.json"])
     error(f"{message}; the run failed; kept in {out}/: {files}")

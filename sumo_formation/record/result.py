@@ -276,3 +276,24 @@ def write_stopped_summary(out_dir: str | Path, scenario: "Scenario", status: str
     atomic_write(out / "summary.json",
                  lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False) + "\n"))
     return out / "summary.json"
+
+
+def trigger_table_of(scenario: "Scenario", events: pd.DataFrame, steps: int) -> pd.DataFrame:
+    """triggers.csv of a record that kept only its events (a run whose process died): the
+    table :meth:`RunResult.trigger_table` writes, over the first ``steps`` control steps
+    (events at later steps are left out)."""
+    sc = scenario.expanded()
+    ids = tuple(v.id for v in sc.vehicles)
+    running = RunningMetrics(sc, ids, sc.record_every, sc.dt_s)
+    k = np.rint(events.time_s.to_numpy(dtype=float) / sc.dt_s).astype(np.int64)
+    index = {vid: n for n, vid in enumerate(ids)}
+    i = events.vehicle.astype(str).map(index).to_numpy()
+    j = events.axis.map({"x": 0, "y": 1}).to_numpy()
+    keep = (k < steps) & ~pd.isna(i) & ~pd.isna(j)
+    k, i, j = k[keep], i[keep].astype(np.int64), j[keep].astype(np.int64)
+    order = np.argsort(k, kind="stable")
+    k, i, j = k[order], i[order], j[order]
+    counts = np.zeros((len(ids), 2), dtype=np.int64)
+    np.add.at(counts, (i, j), 1)
+    running.fold_events(k, i, j)
+    return pd.DataFrame(running.trigger_rows(steps, counts), columns=TRIGGER_COLUMNS)
