@@ -166,7 +166,9 @@ def test_missing_route_file_is_refused(tmp_path):
 @pytest.fixture(scope="module")
 def config_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("user")
-    cfg = user_setup(folder)
+    # outputs of their own config: SUMO would write them beside the config
+    cfg = user_setup(folder, extra='<summary-output value="their_summary.xml"/>'
+                                   '<log value="logs/their.log"/>')
     path = with_config(folder, cfg)
     out = folder / "run"
     proc = run_cli(str(path), "--out", str(out), *sum((["--set", s] for s in SHORT), []))
@@ -180,6 +182,10 @@ def test_run_on_a_users_config(config_run):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "finished"
     assert (folder / "user_loop.xml").is_file()  # the user's detector, where they put it
+    # the config's own outputs land in the run's sumo/, by their file names
+    assert (out / "sumo" / "their_summary.xml").is_file()
+    assert (out / "sumo" / "their.log").is_file()
+    assert not (folder / "their_summary.xml").exists() and not (folder / "logs").exists()
     for name in ("vehicles.csv", "spacing.csv", "flow.csv", "supervisor.csv",
                  "sumo/fcd.xml", "sumo/tripinfo.xml", "sumo/ssm.xml", "sumo/e1.xml"):
         assert (out / name).is_file(), name

@@ -57,6 +57,10 @@ def sumo_options(sc: Scenario) -> SumoOptions:
         n = steps(sc)[0] + steps(sc)[1] + 10
         extra.update(begin_s=su.begin_s, end_s=su.begin_s + n * su.step_length_s,
                      deferred=su.deferred)
+    extra_args = sumo_args.resolve_inputs(su.extra_args, sumo_args.folder_of(sc.source))
+    if su.config:  # the config's own outputs land in the run's sumo/ too
+        extra_args = tuple(extra_args) + tuple(sumo_args.config_outputs(
+            read_sumocfg(su.config), sumo_args.names(su.extra_args)))
     return SumoOptions(
         step_length_s=su.step_length_s, seed=sc.seed,
         lateral_resolution_m=su.lateral_resolution_m or None,
@@ -64,8 +68,7 @@ def sumo_options(sc: Scenario) -> SumoOptions:
         collision_check_junctions=su.collision_check_junctions,
         time_to_teleport_s=su.time_to_teleport_s, output_precision=su.output_precision,
         ssm_ttc_s=su.ssm_ttc_s, ssm_drac_mps2=su.ssm_drac_mps2, ssm_pet_s=su.ssm_pet_s,
-        extra_args=sumo_args.resolve_inputs(su.extra_args, sumo_args.folder_of(sc.source)),
-        **extra)
+        extra_args=extra_args, **extra)
 
 
 def steps(sc: Scenario) -> tuple[int, int]:

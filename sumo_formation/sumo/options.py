@@ -468,6 +468,31 @@ def check_config(opts: dict[str, str], options: dict[str, Option] | None = None)
         raise OptionError(f"{key} = {value!r} {refusal(opt)}")
 
 
+def config_outputs(opts: dict[str, str], given: Iterable[str] = (),
+                   options: dict[str, Option] | None = None) -> list[str]:
+    """The output files a user's ``.sumocfg`` names (``{name: value}``), as arguments that
+    write them into the run's ``sumo/`` under their file names instead (SUMO resolves a
+    config's outputs against the config's folder: a run would write beside the user's
+    files). Options the package sets itself (the policy refuses them in ``extra_args``) and
+    options in ``given`` (``extra_args``' long names) are left out; a file name of the run's
+    own (:data:`RUN_FILES`) gets the prefix ``config.``."""
+    options = table() if options is None else options
+    given = set(given)
+    out: list[str] = []
+    for key, value in opts.items():
+        opt = options.get(key)
+        if opt is None or not opt.is_output or not value.strip():
+            continue
+        if opt.name in given or refusal(opt) is not None:
+            continue
+        files = [PurePosixPath(v.strip().replace("\\", "/")).name for v in _files(value)]
+        files = [f"config.{f}" if f in RUN_FILES or f.startswith(RUN_PREFIXES) else f
+                 for f in files if f]
+        if files:
+            out += ["--" + opt.name, ",".join(files)]
+    return out
+
+
 def names(tokens: Iterable[str], options: dict[str, Option] | None = None) -> set[str]:
     """The long names of the options in an argument list."""
     return {it.name for it in parse(list(tokens), options)}
