@@ -597,9 +597,10 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
         raise
 
 
-def _read_text(path: Path, file: str, key: str) -> str:
-    """The text of a scenario file: a regular file of at most MAX_FILE_BYTES, checked
-    before anything is read (a FIFO, a device or a folder is refused, not read)."""
+def read_text(path: Path, file: str, key: str, what: str = "scenario") -> str:
+    """The text of a scenario (or study: ``what``) file: a regular file of at most
+    MAX_FILE_BYTES, checked before anything is read (a FIFO, a device or a folder is
+    refused, not read); ScenarioError(file, key, ...) otherwise."""
     import stat
 
     try:
@@ -615,7 +616,7 @@ def _read_text(path: Path, file: str, key: str) -> str:
                 stat.S_ISCHR(mode.st_mode) or stat.S_ISBLK(mode.st_mode) else "a socket"
                 if stat.S_ISSOCK(mode.st_mode) else "not a file")
         where = "" if key == "(file)" else f"{path} is "
-        raise ScenarioError(file, key, f"{where}{kind}, not a regular file: a scenario is "
+        raise ScenarioError(file, key, f"{where}{kind}, not a regular file: a {what} is "
                             "read from a regular file only")
     try:
         with open(path, "rb") as f:
@@ -625,7 +626,7 @@ def _read_text(path: Path, file: str, key: str) -> str:
     if len(data) > MAX_FILE_BYTES:
         where = "" if key == "(file)" else f"{path}: "
         raise ScenarioError(file, key, f"{where}larger than {MAX_FILE_BYTES / 2**20:g} MiB, more "
-                            "than any scenario needs (not read)")
+                            f"than any {what} needs (not read)")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -668,7 +669,7 @@ def _read_toml(path: Path, chain: tuple[Path, ...], key: str = "(file)",
     """Parse a scenario file; ``extends = "other.toml"`` (relative to the file) merges it
     over the scenario it names: tables key by key, everything else replaced."""
     file = str(path)
-    text = _read_text(path, referrer or file, key)
+    text = read_text(path, referrer or file, key)
     try:
         raw = _parse_toml(text)
     except _TooDeep:

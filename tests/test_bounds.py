@@ -171,6 +171,21 @@ def test_a_fifo_is_refused_without_opening_it(tmp_path):
     assert "pipe.toml is a FIFO" in refused(tmp_path, ext, key="extends")
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/dev/zero, mkfifo: Linux")
+def test_a_study_file_that_is_a_device_or_fifo_is_refused(tmp_path):
+    """sweep /dev/zero read until the kernel killed it (exit 137)."""
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    for study, kind in (("/dev/zero", "a device"), (str(fifo), "a FIFO")):
+        out = tmp_path / "sweep"
+        proc = cli("sweep", study, "--out", str(out), "--quiet")
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
+        assert lines[0] == (f"sumo-formation: error: {study}: (file): {kind}, not a regular "
+                            "file: a study is read from a regular file only")
+        assert not out.exists()
+
+
 def test_a_folder_and_a_huge_file_are_refused(tmp_path):
     folder = tmp_path / "folder.toml"
     folder.mkdir()

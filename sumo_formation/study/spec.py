@@ -230,18 +230,14 @@ def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
     override is reported (as a one-line :class:`~sumo_formation.errors.ScenarioError`)
     before anything runs.
     """
-    from ..scenario import parse_override
+    from ..scenario import parse_override, read_text
     from .metrics import MetricsConfig
     from .variants import KINDS, NativeConfig
 
     path = Path(path)
     file = str(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(file, "(file)", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(file, "(file)", f"cannot be read: {exc}") from None
+        raw = tomllib.loads(read_text(path, file, "(file)", what="study"))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, "(syntax)", f"not valid TOML: {exc}") from None
     except RecursionError:  # tomllib on arrays or inline tables nested thousands deep
