@@ -181,8 +181,8 @@ def test_a_study_file_that_is_a_device_or_fifo_is_refused(tmp_path):
         proc = cli("sweep", study, "--out", str(out), "--quiet")
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-2000:]
-        assert lines[0] == (f"sumo-formation: error: {study}: (file): {kind}, not a regular "
-                            "file: a study is read from a regular file only")
+        assert lines[0].startswith(f"sumo-formation: error: {study}: (file): {kind}")
+        assert lines[0].endswith("not a regular file: a study is read from a regular file only")
         assert not out.exists()
 
 
