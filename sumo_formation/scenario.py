@@ -1143,8 +1143,8 @@ def _user_config(file: str, table: Any) -> tuple[Path, dict] | None:
     if not isinstance(value, str):
         raise ScenarioError(file, "sumo.config", f"must be a file name, got {_show(value)}")
     path = Path(value)
-    if not path.is_file():
-        raise ScenarioError(file, "sumo.config", f"no such file: {path}")
+    # a regular file of at most MAX_FILE_BYTES (a FIFO or a device is not opened)
+    read_text(path, file, "sumo.config", what="SUMO configuration")
     try:
         opts = read_sumocfg(path)
     except (OSError, ValueError) as exc:

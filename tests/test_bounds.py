@@ -340,3 +340,13 @@ def test_slots_mapped_onto_narrower_lanes_are_checked_there():
     assert info.value.key == "formation.1.offsets_m"
     assert "AV3 and AV4 put their footprints on top of each other on the network's lanes" \
         in info.value.problem
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="mkfifo: Linux")
+def test_a_sumo_config_that_is_a_fifo_is_named_as_one(tmp_path):
+    """It was refused as 'no such file'."""
+    fifo = tmp_path / "their.sumocfg"
+    os.mkfifo(fifo)
+    line = refused(tmp_path, ROOT / "scenarios" / "hamburg.toml", f'sumo.config="{fifo}"',
+                   key="sumo.config")
+    assert f"{fifo} is a FIFO" in line
