@@ -5,17 +5,22 @@ Usage (works from any working directory)::
 
     python networks/build.py                      # rebuild every *.net.xml in networks/
     python networks/build.py straight             # rebuild one network
+    python networks/build.py motorway             # the motorway with the on-ramp
     python networks/build.py --out-dir /tmp/nets  # write the nets somewhere else
     python networks/build.py --regenerate-sources # rewrite *.nod.xml/*.edg.xml from the
                                                   # section tables below, then build
 
-Both networks are four lanes of 5.0 m, speed limit 33.33 m/s (120 km/h), split into
-the same four consecutive edges ``e0`` .. ``e3`` joined at nodes ``n1`` .. ``n3``;
-see ``networks/README.md`` for ids, lane indices and lengths.
+``straight`` and ``curved`` are four lanes of 5.0 m, speed limit 33.33 m/s (120 km/h),
+split into the same four consecutive edges ``e0`` .. ``e3`` joined at nodes ``n1`` ..
+``n3``; ``motorway`` is three lanes of 3.75 m at 36.11 m/s (130 km/h) with an on-ramp
+(80 km/h) joining a 300 m acceleration lane; see ``networks/README.md`` for ids, lane
+indices and lengths.
 
-The plain-XML node/edge sources are generated from :data:`SECTIONS` by
-:func:`generate_sources` (the arcs of the curved network need hundreds of shape
-points) and committed; :func:`build` only runs netconvert on the committed sources.
+The plain-XML node/edge sources of the four-lane roads are generated from
+:data:`SECTIONS` by :func:`generate_sources` (the arcs of the curved network need
+hundreds of shape points) and committed; the motorway's sources (:data:`HAND_WRITTEN`:
+nodes, edges and the lane-to-lane connections of the merge) are hand-written and
+committed; :func:`build` only runs netconvert on the committed sources.
 
 netconvert is located through the ``sumo`` Python package (``eclipse-sumo`` on PyPI),
 falling back to ``netconvert`` on ``PATH`` and then to ``$SUMO_HOME/bin``; no
@@ -70,8 +75,20 @@ SECTIONS: dict[str, list[tuple[str, str, float]]] = {
     ],
 }
 
+#: Networks whose sources are hand-written plain XML (not generated): per network its
+#: source files, in the order netconvert reads them.
+HAND_WRITTEN: dict[str, tuple[str, ...]] = {
+    "motorway": ("motorway.nod.xml", "motorway.edg.xml", "motorway.con.xml"),
+}
+
+#: Networks whose node/edge sources :func:`generate_sources` writes.
+GENERATED: tuple[str, ...] = tuple(SECTIONS)
 #: Names of the networks that :func:`build_all` builds.
-NETWORKS: tuple[str, ...] = tuple(SECTIONS)
+NETWORKS: tuple[str, ...] = GENERATED + tuple(HAND_WRITTEN)
+
+#: netconvert's option per kind of source file.
+_SOURCE_OPTION = {".nod.xml": "--node-files", ".edg.xml": "--edge-files",
+                  ".typ.xml": "--type-files", ".con.xml": "--connection-files"}
 
 #: netconvert options (besides the input/output files).  Why each one:
 #:
@@ -92,6 +109,29 @@ NETCONVERT_OPTIONS: tuple[str, ...] = (
     "--no-turnarounds", "true",
     "--precision", "6",
 )
+
+#: netconvert options of the motorway.  Unlike the four-lane roads it keeps netconvert's
+#: internal (junction) lanes: its junctions are not zero-area continuations (m1: 3 m where
+#: the ramp's lane becomes the acceleration lane, m2: 8 m where the acceleration lane
+#: ends into the right lane with an S-curve), and without internal lanes SUMO would set
+#: every lane's length to the node-to-node distance (1500/300/2200 m) while its geometry
+#: is 1.5-4 m shorter at each end, i.e. the gaps would be driven in no time at all.
+#: The internal lanes carry the junction logic of the merge at m2 (the acceleration
+#: lane's link yields to the right lane's).
+MOTORWAY_NETCONVERT_OPTIONS: tuple[str, ...] = (
+    "--offset.disable-normalization", "true",
+    "--no-turnarounds", "true",
+    "--precision", "6",
+)
+
+#: netconvert options per network; :data:`NETCONVERT_OPTIONS` for those not listed.
+NETWORK_OPTIONS: dict[str, tuple[str, ...]] = {"motorway": MOTORWAY_NETCONVERT_OPTIONS}
+
+
+def network_options(name: str) -> tuple[str, ...]:
+    """The netconvert options :func:`build` uses for ``name`` by default."""
+    return NETWORK_OPTIONS.get(name, NETCONVERT_OPTIONS)
+
 
 _HEADER_RE = re.compile(r"<!-- generated on .*?-->", re.DOTALL)
 _VERSION_RE = re.compile(r"by Eclipse SUMO netconvert (\S+)")
@@ -228,6 +268,8 @@ def write_sources(name: str, src_dir: str | os.PathLike | None = None) -> list[P
 
 def source_files(name: str) -> list[str]:
     """File names (relative to the source directory) netconvert reads for ``name``."""
+    if name in HAND_WRITTEN:
+        return list(HAND_WRITTEN[name])
     return [f"{name}.nod.xml", f"{name}.edg.xml", TYPE_FILE]
 
 
@@ -307,14 +349,14 @@ def build(name: str, out_dir: str | os.PathLike | None = None, *,
     Parameters
     ----------
     name : str
-        Network name (``"straight"`` or ``"curved"``).
+        Network name (one of :data:`NETWORKS`).
     out_dir : path-like, optional
         Where ``<name>.net.xml`` is written; default :data:`NETWORK_DIR`.
     src_dir : path-like, optional
         Where the sources are read; default :data:`NETWORK_DIR`.
     options : sequence of str, optional
-        netconvert options as (name, value) pairs, replacing :data:`NETCONVERT_OPTIONS`
-        (tests use this to build variants, e.g. with internal links).  netconvert
+        netconvert options as (name, value) pairs, replacing the network's default
+        (:func:`network_options`; tests use this to build variants, e.g. with internal links).  netconvert
         rejects an option given twice.
 
     Returns
@@ -322,7 +364,7 @@ def build(name: str, out_dir: str | os.PathLike | None = None, *,
     Path
         The written net file.
     """
-    if name not in SECTIONS:
+    if name not in NETWORKS:
         raise ValueError(f"unknown network {name!r}; known: {', '.join(NETWORKS)}")
     src = Path(src_dir).resolve() if src_dir is not None else NETWORK_DIR
     out = Path(out_dir).resolve() if out_dir is not None else NETWORK_DIR
@@ -330,14 +372,16 @@ def build(name: str, out_dir: str | os.PathLike | None = None, *,
     for fname in source_files(name):
         if not (src / fname).is_file():
             raise FileNotFoundError(src / fname)
-    options = tuple(NETCONVERT_OPTIONS if options is None else options)
+    options = tuple(network_options(name) if options is None else options)
     _options_text(options)  # fail early unless (name, value) pairs
     exe = find_netconvert()
     with tempfile.TemporaryDirectory(prefix="sumo_formation_net_") as tmp:
         tmp_out = Path(tmp) / f"{name}.net.xml"
-        nod, edg, typ = source_files(name)
-        cmd = [exe, "--node-files", nod, "--edge-files", edg, "--type-files", typ,
-               "--output-file", str(tmp_out), *options]
+        cmd = [exe]
+        for fname in source_files(name):
+            kind = next(k for k in _SOURCE_OPTION if fname.endswith(k))
+            cmd += [_SOURCE_OPTION[kind], fname]
+        cmd += ["--output-file", str(tmp_out), *options]
         proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True)
         if proc.returncode != 0 or not tmp_out.is_file():
             raise RuntimeError(f"netconvert failed for {name!r} (exit {proc.returncode}):\n"
@@ -369,14 +413,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="directory for the .net.xml files (default: networks/)")
     parser.add_argument("--regenerate-sources", action="store_true",
                         help="rewrite <name>.nod.xml/<name>.edg.xml in networks/ from "
-                             "the section tables in this script before building")
+                             "the section tables in this script before building (the "
+                             "generated networks only; the motorway's are hand-written)")
     args = parser.parse_args(argv)
     names = args.names or list(NETWORKS)
-    unknown = [n for n in names if n not in SECTIONS]
+    unknown = [n for n in names if n not in NETWORKS]
     if unknown:
         parser.error(f"unknown network(s) {', '.join(unknown)}; known: {', '.join(NETWORKS)}")
     for name in names:
-        if args.regenerate_sources:
+        if args.regenerate_sources and name in SECTIONS:
             for path in write_sources(name):
                 print(f"wrote {path}")
         path = build(name, args.out_dir)
