@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -54,11 +56,18 @@ def _poly_length(shape) -> float:
 # --------------------------------------------------------------------------- sources
 
 
-@pytest.mark.parametrize("name", build.NETWORKS)
+@pytest.mark.parametrize("name", build.GENERATED)
 def test_committed_sources_match_generator(name):
     for fname, text in build.generate_sources(name).items():
         assert (NET_DIR / fname).read_text(encoding="utf-8") == text, (
             f"{fname} differs from SECTIONS; run python networks/build.py --regenerate-sources")
+
+
+def test_networks_listed():
+    assert build.GENERATED == ("straight", "curved")
+    assert build.NETWORKS == ("straight", "curved", "motorway")
+    assert build.source_files("motorway") == [
+        "motorway.nod.xml", "motorway.edg.xml", "motorway.con.xml"]
 
 
 def test_all_sources_present():
@@ -110,6 +119,18 @@ def test_build_is_deterministic_and_cwd_independent(tmp_path):
 
 @pytest.mark.sumo
 @needs_netconvert
+def test_build_one_network_from_the_command_line(tmp_path):
+    """``python networks/build.py motorway`` builds that net only, with its own options."""
+    subprocess.run([sys.executable, str(NET_DIR / "build.py"), "motorway", "--out-dir",
+                    str(tmp_path)], cwd=tmp_path, check=True, capture_output=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["motorway.net.xml"]
+    head = (tmp_path / "motorway.net.xml").read_text(encoding="utf-8")[:400]
+    assert "sources: motorway.nod.xml motorway.edg.xml motorway.con.xml" in head
+    assert "no-internal-links" not in head  # the motorway keeps its junction lanes
+
+
+@pytest.mark.sumo
+@needs_netconvert
 def test_build_rejects_unknown_network(tmp_path):
     with pytest.raises(ValueError):
         build.build("nope", tmp_path)
@@ -120,7 +141,7 @@ def test_build_rejects_unknown_network(tmp_path):
 # --------------------------------------------------------------------------- structure
 
 
-@pytest.mark.parametrize("name", build.NETWORKS)
+@pytest.mark.parametrize("name", build.GENERATED)
 def test_edges_and_lanes(name):
     net = _read(name)
     edges = [e for e in net.getEdges() if e.getFunction() == ""]
@@ -138,7 +159,7 @@ def test_edges_and_lanes(name):
             assert lane.getSpeed() == pytest.approx(SPEED_MPS, abs=1e-9)
 
 
-@pytest.mark.parametrize("name", build.NETWORKS)
+@pytest.mark.parametrize("name", build.GENERATED)
 def test_consecutive_edges_connected_lane_by_lane(name):
     net = _read(name)
     for a, b in zip(ROUTE, ROUTE[1:]):
@@ -150,7 +171,7 @@ def test_consecutive_edges_connected_lane_by_lane(name):
     assert net.getEdge(ROUTE[-1]).getOutgoing() == {}
 
 
-@pytest.mark.parametrize("name", build.NETWORKS)
+@pytest.mark.parametrize("name", build.GENERATED)
 def test_lanes_continuous_across_edges(name):
     """Each lane of edge k ends where the same lane of edge k+1 starts, in the same
     direction."""
@@ -167,7 +188,7 @@ def test_lanes_continuous_across_edges(name):
             assert abs(ta[0] * tb[1] - ta[1] * tb[0]) < 3e-5 and np.dot(ta, tb) > 0
 
 
-@pytest.mark.parametrize("name", build.NETWORKS)
+@pytest.mark.parametrize("name", build.GENERATED)
 def test_lanes_parallel_at_5m(name):
     """Lane i's vertices lie 5 m (times the index difference) from lane 2's polyline."""
     net = _read(name)
@@ -235,3 +256,186 @@ def test_curved_arc_vertices_on_tangent_polygon():
     delta = 1000.0 / CURVE_R_M / n
     assert radii[0] == pytest.approx(r, abs=2e-5)
     assert np.allclose(radii[1:-1], r / math.cos(delta / 2), atol=2e-5)
+
+
+# --------------------------------------------------------------------------- motorway
+
+MW_MAIN = ["main0", "merge", "main1"]
+MW_RAMP = ["ramp0", "ramp1", "merge", "main1"]
+MW_LANE_WIDTH_M = 3.75
+MW_MAIN_SPEED_MPS = 36.11  # 130 km/h
+MW_RAMP_SPEED_MPS = 22.22  # 80 km/h
+#: y of the lane centres of the main carriageway by SUMO index on main0/main1 (the edge
+#: line y = 0 is the left edge); on 'merge' index i + 1, and the acceleration lane (0) at
+#: -13.125
+MW_MAIN_Y = [-9.375, -5.625, -1.875]
+MW_ACCEL_Y = -13.125
+
+
+def _mw_connections(net):
+    """Connections between normal edges: {(from, fromLane, to, toLane): state}."""
+    out = {}
+    for edge in net.getEdges():
+        if edge.getFunction() != "":
+            continue
+        for lane in edge.getLanes():
+            for c in lane.getOutgoing():
+                if c.getToLane().getEdge().getFunction() == "":
+                    out[(edge.getID(), lane.getIndex(), c.getTo().getID(),
+                         c.getToLane().getIndex())] = c.getState()
+    return out
+
+
+def test_motorway_edges_lanes_widths_speeds():
+    net = _read("motorway")
+    edges = {e.getID(): e for e in net.getEdges() if e.getFunction() == ""}
+    assert sorted(edges) == ["main0", "main1", "merge", "ramp0", "ramp1"]
+    n_lanes = {"main0": 3, "merge": 4, "main1": 3, "ramp0": 1, "ramp1": 1}
+    for eid, edge in edges.items():
+        assert edge.getLaneNumber() == n_lanes[eid], eid
+        speed = MW_RAMP_SPEED_MPS if eid.startswith("ramp") else MW_MAIN_SPEED_MPS
+        for i, lane in enumerate(edge.getLanes()):
+            assert lane.getIndex() == i and lane.getID() == f"{eid}_{i}"
+            assert lane.getWidth() == pytest.approx(MW_LANE_WIDTH_M, abs=1e-12)
+            assert lane.getSpeed() == pytest.approx(speed, abs=1e-9), lane.getID()
+    for eid in ("main0", "main1"):
+        for i, lane in enumerate(edges[eid].getLanes()):
+            assert {y for _, y in lane.getShape()} == {MW_MAIN_Y[i]}
+    merge = edges["merge"].getLanes()
+    assert [lane.getShape()[0][1] for lane in merge] == [MW_ACCEL_Y] + MW_MAIN_Y
+    assert [lane.isAccelerationLane() for lane in merge] == [True, False, False, False]
+    # the road is a few km: 4 km of main carriageway along +X
+    assert net.getNode("m0").getCoord() == (0.0, 0.0)
+    assert net.getNode("m3").getCoord() == (4000.0, 0.0)
+    assert edges["main1"].getLane(0).getShape()[-1] == (4000.0, MW_MAIN_Y[0])
+
+
+def test_motorway_acceleration_lane_is_300m():
+    """Node to node 300 m: the acceleration lane (merge lane 0) takes over the ramp's
+    lane in junction m1 (3 m long, x = 1498.5 .. 1501.5), runs 294.5 m at full width
+    and ends in junction m2 (x = 1796 .. 1804) with an S-curve into main1's right lane."""
+    net = _read("motorway")
+    m1, m2 = net.getNode("m1").getCoord(), net.getNode("m2").getCoord()
+    assert m1 == (1500.0, 0.0) and m2 == (1800.0, 0.0)
+    accel = net.getEdge("merge").getLane(0)
+    assert accel.getShape() == [(1501.5, MW_ACCEL_Y), (1796.0, MW_ACCEL_Y)]
+    assert accel.getLength() == pytest.approx(294.5, abs=1e-9)
+    ramp_end = net.getEdge("ramp1").getLane(0).getShape()
+    # the ramp's lane runs straight (parallel to the main lanes) into the acceleration lane
+    assert ramp_end[-1] == (1498.5, MW_ACCEL_Y) and ramp_end[-2][1] == MW_ACCEL_Y
+    via = net.getLane(net.getEdge("ramp1").getLane(0).getOutgoing()[0].getViaLaneID())
+    assert via.getShape() == [(1498.5, MW_ACCEL_Y), (1501.5, MW_ACCEL_Y)]
+    # from where the ramp's lane ends to where the taper begins: 297.5 m; + the taper
+    assert ramp_end[-1][0] + 297.5 == accel.getShape()[-1][0]
+    end = net.getLane(accel.getOutgoing()[0].getViaLaneID()).getShape()
+    assert end[0] == (1796.0, MW_ACCEL_Y) and end[-1] == (1804.0, MW_MAIN_Y[0])
+    assert (m2[0] - m1[0]) == 300.0
+
+
+def test_motorway_connections_at_the_merge():
+    net = _read("motorway")
+    conns = _mw_connections(net)
+    assert conns == {
+        ("ramp0", 0, "ramp1", 0): "M",
+        ("ramp1", 0, "merge", 0): "M",  # the ramp joins the acceleration lane
+        ("main0", 0, "merge", 1): "M",
+        ("main0", 1, "merge", 2): "M",
+        ("main0", 2, "merge", 3): "M",
+        ("merge", 1, "main1", 0): "M",
+        ("merge", 2, "main1", 1): "M",
+        ("merge", 3, "main1", 2): "M",
+        # the lane drop: the acceleration lane's end merges into main1's right lane and
+        # yields (minor link) to the traffic of merge lane 1
+        ("merge", 0, "main1", 0): "m",
+    }
+    # the main lanes keep their lateral place through both junctions (straight internal
+    # lanes), so a vehicle staying in its lane never moves sideways
+    for i, y in enumerate(MW_MAIN_Y):
+        for a, la, b, lb in (("main0", i, "merge", i + 1), ("merge", i + 1, "main1", i)):
+            c = [c for c in net.getEdge(a).getLane(la).getOutgoing()
+                 if c.getToLane().getID() == f"{b}_{lb}"][0]
+            assert {py for _, py in net.getLane(c.getViaLaneID()).getShape()} == {y}
+
+
+@pytest.mark.parametrize("route", [MW_MAIN, MW_RAMP], ids=["main", "ramp"])
+def test_motorway_routes_connected(route):
+    net = _read("motorway")
+    for a, b in zip(route, route[1:]):
+        assert net.getEdge(b) in net.getEdge(a).getOutgoing(), (a, b)
+    path, _ = net.getShortestPath(net.getEdge(route[0]), net.getEdge(route[-1]))
+    assert [e.getID() for e in path] == route
+    assert net.getEdge(route[-1]).getOutgoing() == {}
+
+
+def test_motorway_road_frame_and_stations():
+    """The road frame on the main route with its reference lane on main0 (lane 0): 4000 m
+    long, the main lanes at d = 0, 3.75, 7.5 on every edge and the acceleration lane at
+    d = -3.75 on 'merge'; the README's E1 stations lie on the edges it names."""
+    from sumo_formation.sumo.road import RoadFrame
+
+    frame = RoadFrame.from_net(NET_DIR / "motorway.net.xml", MW_MAIN, 0, 0.0)
+    assert frame.length_m == pytest.approx(4000.0, abs=1e-9)
+    np.testing.assert_allclose(frame.edge_start_path_m, [0.0, 1501.5, 1804.0], atol=1e-9)
+    assert [e.ref_index for e in frame.edge_lanes] == [0, 1, 0]
+    np.testing.assert_allclose(frame.edge_lanes[1].centres_d, [-3.75, 0.0, 3.75, 7.5])
+    for s, edge in ((1000.0, "main0"), (1750.0, "merge"), (2500.0, "main1"),
+                    (3500.0, "main1")):
+        assert frame.edge_id_at(s) == edge
+        x, y, heading = frame.to_xy(s, 0.0)
+        assert (float(x), float(y), float(heading)) == pytest.approx((s, MW_MAIN_Y[0], 0.0),
+                                                                     abs=1e-9)
+
+
+def _sumo_binary() -> str | None:
+    try:
+        import sumo  # the eclipse-sumo wheel
+    except ImportError:
+        return None
+    exe = os.path.join(sumo.SUMO_HOME, "bin", "sumo.exe" if os.name == "nt" else "sumo")
+    return exe if os.path.isfile(exe) else None
+
+
+@pytest.mark.sumo
+@pytest.mark.skipif(_sumo_binary() is None, reason="sumo binary not found")
+def test_motorway_ramp_traffic_merges(tmp_path):
+    """SUMO's own drivers: 4000 veh/h on the main carriageway and 600 veh/h from the ramp
+    for 300 s: no teleport, no collision, nobody waits, every ramp vehicle changes left out
+    of the acceleration lane before it ends and reaches main1."""
+    duration = 300
+    (tmp_path / "mw.rou.xml").write_text(f"""<routes>
+    <route id="main" edges="{' '.join(MW_MAIN)}"/>
+    <route id="ramp" edges="{' '.join(MW_RAMP)}"/>
+    <flow id="m" route="main" begin="0" end="{duration}" vehsPerHour="4000"
+          departLane="best" departSpeed="max"/>
+    <flow id="r" route="ramp" begin="0" end="{duration}" vehsPerHour="600"
+          departLane="best" departSpeed="max"/>
+</routes>
+""")
+    env = dict(os.environ)
+    import sumo
+
+    env.setdefault("SUMO_HOME", sumo.SUMO_HOME)
+    subprocess.run([_sumo_binary(), "-n", str(NET_DIR / "motorway.net.xml"),
+                    "-r", "mw.rou.xml", "--end", str(duration + 300), "--seed", "42",
+                    "--tripinfo-output", "trips.xml", "--statistic-output", "stats.xml",
+                    "--lanechange-output", "lc.xml", "--no-step-log", "true"],
+                   cwd=tmp_path, check=True, capture_output=True, env=env)
+    stats = ET.parse(tmp_path / "stats.xml").getroot()
+    assert stats.find("teleports").get("total") == "0"
+    assert stats.find("safety").get("collisions") == "0"
+    vehicles = stats.find("vehicles")
+    assert vehicles.get("running") == "0" and vehicles.get("waiting") == "0"
+    trips = ET.parse(tmp_path / "trips.xml").getroot().findall("tripinfo")
+    ramp = [t for t in trips if t.get("id").startswith("r.")]
+    main = [t for t in trips if t.get("id").startswith("m.")]
+    assert len(ramp) >= 45 and len(main) >= 320  # 600 and 4000 veh/h for 300 s
+    assert all(t.get("arrivalLane").startswith("main1_") for t in ramp + main)
+    assert max(float(t.get("waitingTime")) for t in trips) < 60.0
+    assert max(float(t.get("departDelay")) for t in trips) < 5.0
+    accel_len = 294.5
+    left = {}
+    for c in ET.parse(tmp_path / "lc.xml").getroot().findall("change"):
+        if c.get("from") == "merge_0":
+            assert c.get("to") == "merge_1" and float(c.get("pos")) < accel_len
+            left[c.get("id")] = float(c.get("pos"))
+    assert sorted(left) == sorted(t.get("id") for t in ramp)
