@@ -197,7 +197,8 @@ def _build(vehicle_range, fire, fp):
 
     def advance_block(k0, n_steps, law_k, literal, trig_p, q_star, eps, dt, delay_steps,
                       every, rec_first, lead_starts, lead_coeffs, lead_dcoeffs, sched_times,
-                      sched_offsets, ref_given, ref_x, ref_v, np_loops, einsum_pairs, centres,
+                      sched_offsets, sched_deltas, sched_trans, ref_given, ref_x, ref_v,
+                      np_loops, einsum_pairs, centres,
                       drag_k, mass, dist_amp, dist_omega, dist_phase, dist_axis, origin,
                       x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, w_hat, u, buf, head,
                       trigger_counts, update_counts, max_abs_a, max_abs_w, barrier_counts,
@@ -208,7 +209,8 @@ def _build(vehicle_range, fire, fp):
         Every per-vehicle array comes flattened, (vehicle, axis) -> 2 i + j: the state
         (``x ... u`` shape (2n,), ``w_hat`` (2n m,), ``buf`` (max(D, 1), 2n)), the
         accumulators (``trigger_counts`` ... ``prev_violated``, (2n,); ``update_counts``
-        (n,)), ``sched_offsets`` (F, 2n), ``origin`` (2n,), and they are updated in place.
+        (n,)), ``sched_offsets`` and ``sched_deltas`` (F, 2n), ``origin`` (2n,), and they are
+        updated in place; ``sched_trans`` (F,) holds the phases' transition times.
         ``law_k`` is controller.law_constants(), ``trig_p`` the rule's parameter vector.
         ``flags[s, 2i+j]`` gets FLAG_TRIGGER / FLAG_ONSET bits of step ``k0 + s`` and
         ``values[s, 2i+j]`` the law's value (the held command's new value where it
@@ -216,7 +218,8 @@ def _build(vehicle_range, fire, fp):
         ``k // every - rec_first`` of the ``rec_*`` arrays ((R, 2n); ``rec_t`` (R,)). With
         ``ref_given`` the reference of step ``k0 + s`` is ``ref_x[s]``, ``ref_v[s]`` ((2n,)
         each, as ``Simulation.reference`` gives it) instead of the leader's polynomial plus
-        the schedule's offsets. Returns the delay line's new head.
+        the schedule's offsets (blended along ``leader.ramp`` while a phase's transition
+        runs, their rate added to the leader's velocity). Returns the delay line's new head.
         """
         n = x.shape[0] // 2
         m = centres.shape[0]
@@ -226,13 +229,22 @@ def _build(vehicle_range, fire, fp):
         lead_pos = np.empty((n_steps, 2))
         lead_vel = np.empty((n_steps, 2))
         sched_row = np.empty(n_steps, dtype=np.int64)
+        sched_moving = np.zeros(n_steps, dtype=np.bool_)
+        sched_s = np.zeros(n_steps)
+        sched_sd = np.zeros(n_steps)
         dist = np.empty((n_steps, 2))
         has_vel = lead_dcoeffs.shape[2] > 0
         for s in range(n_steps):
             k = k0 + s
             t = k * dt
             seg = leader.segment(lead_starts, t)
-            sched_row[s] = leader.segment(sched_times, t)
+            row = leader.segment(sched_times, t)
+            sched_row[s] = row
+            if sched_trans[row] > 0.0:
+                mv, rs, rsd, _ = leader.ramp(t, sched_times[row], sched_trans[row])
+                sched_moving[s] = mv
+                sched_s[s] = rs
+                sched_sd[s] = rsd
             for j in range(2):
                 lead_pos[s, j] = leader.horner(lead_coeffs[seg, j], t)
                 lead_vel[s, j] = leader.horner(lead_dcoeffs[seg, j], t) if has_vel else 0.0
@@ -298,6 +310,9 @@ def _build(vehicle_range, fire, fp):
                 record = k % every == 0
                 r = k // every - rec_first
                 row = sched_row[s]
+                moving = sched_moving[s]
+                rs = sched_s[s]
+                rsd = sched_sd[s]
                 lp0, lp1 = lead_pos[s, 0], lead_pos[s, 1]
                 lv0, lv1 = lead_vel[s, 0], lead_vel[s, 1]
                 d0, d1 = dist[s, 0], dist[s, 1]
@@ -348,6 +363,11 @@ def _build(vehicle_range, fire, fp):
                     if ref_given:
                         x_r = ref_x[s, gi]
                         v_r = ref_v[s, gi]
+                    elif moving:  # a transition: Schedule.at / rate, Simulation.reference
+                        dlt = sched_deltas[row, gi]
+                        x_r = ((lp0 if (e & 1) == 0 else lp1)
+                               + (sched_offsets[row - 1, gi] + dlt * rs))
+                        v_r = (lv0 if (e & 1) == 0 else lv1) + dlt * rsd
                     else:
                         x_r = (lp0 if (e & 1) == 0 else lp1) + sched_offsets[row, gi]
                         v_r = lv0 if (e & 1) == 0 else lv1
@@ -444,7 +464,7 @@ _OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 
 
 def _entries(rule: str):
-    return (triggers.module(rule).fire, leader.segment, leader.horner,
+    return (triggers.module(rule).fire, leader.segment, leader.horner, leader.ramp,
             controller.rbf_argument, controller.law_entry, controller.command_entry,
             controller.integrate_entry, controller.weight_entry, plant.saturate_entry,
             plant.disturbance_entry, plant.acceleration_entry, plant.advance_entry)
@@ -499,7 +519,9 @@ class Kernel:
         f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
         self.lead = (f64(sim.leader.starts), f64(sim.leader.coeffs), f64(sim.leader.dcoeffs))
         offsets = f64(sim.schedule.offsets)
-        self.sched = (f64(sim.schedule.times), offsets.reshape(offsets.shape[0], -1))
+        deltas = f64(sim.schedule.deltas)
+        self.sched = (f64(sim.schedule.times), offsets.reshape(offsets.shape[0], -1),
+                      deltas.reshape(deltas.shape[0], -1), f64(sim.schedule.transitions))
         self.centres = f64(law.centres)
         self.drag_k = f64(plant.drag_k.reshape(-1))
         self.mass = f64(plant.mass)
@@ -519,7 +541,7 @@ class Kernel:
         # the kernel's constant arguments, in its order
         self._consts_a = (self.law_k, self.literal, self.trig_p, self.q_star, self.eps,
                           float(sim.dt), self.delay_steps)
-        self._consts_b = (*self.lead, self.sched[0], self.sched[1])
+        self._consts_b = (*self.lead, *self.sched)
         self._consts_c = (NP_LOOPS, EINSUM_PAIRS, self.centres, self.drag_k, self.mass,
                           *self.dist, self.origin)
 
@@ -733,20 +755,30 @@ def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
     params = getattr(sup, "block_params", None)
     if params is not None:
         lag, rate, accel, t_update, held, held_rel = params()
+        sch = sim.schedule
         _governed_block(k0, n_steps, float(sim.dt), lead.starts, lead.coeffs, lead.dcoeffs,
-                        sim.schedule.times, sim.schedule.offsets, float(lag), float(rate),
+                        sch.times, sch.offsets, sch.deltas, sch.transitions, float(lag), float(rate),
                         float(accel), float(t_update), bool(rate or accel or lag),
                         np.ascontiguousarray(held, dtype=np.bool_),
                         np.ascontiguousarray(held_rel, dtype=np.float64), ref_x, ref_v)
         return ref_x, ref_v
     ts = (k0 + np.arange(n_steps)) * sim.dt
     pos, vel = lead.block(ts)
-    rows = np.maximum(np.searchsorted(sim.schedule.times, ts, side="right") - 1, 0)
-    offsets = sim.schedule.offsets[rows]  # (K, n, 2)
+    offsets, rates, _ = sim.schedule.block(ts)  # (K, n, 2)
+    moving = np.zeros(n_steps, dtype=bool)
+    if sim.schedule.smooth:
+        moving = np.array([sim.schedule.rate(float(t)) is not None for t in ts])
+    held = getattr(sup, "held", None)
     for s in range(n_steps):
         p, v, o = sup.adjust(float(ts[s]), pos[s], vel[s], offsets[s])
         ref_x[s] = p + o
-        ref_v[s] = v
+        if moving[s]:  # as Simulation.reference
+            r = rates[s]
+            if held is not None and held.any():
+                r = np.where(held[:, None], 0.0, r)
+            ref_v[s] = v + r
+        else:
+            ref_v[s] = v
     return ref_x, ref_v
 
 
@@ -790,11 +822,14 @@ def _build_governed(fp):
     """The governed block (see _build for ``fp``)."""
 
     def governed_block(k0, n_steps, dt, starts, coeffs, dcoeffs, sched_times, sched_offsets,
-                       lag, rate, accel, t_update, governed, held, held_rel, ref_x, ref_v):
+                       sched_deltas, sched_trans, lag, rate, accel, t_update, governed, held,
+                       held_rel, ref_x, ref_v):
         """governed_reference for :class:`~sumo_formation.supervisor.Supervisor`, compiled:
         per step the leader's segment and polynomial (leader.segment, leader.horner), the
         offsets in force, the governed leader's lag and rate (as ``Supervisor.adjust``)
-        and the held slots; the same operations in the same order, so the same bits."""
+        and the held slots, a transition's blended offsets and their rate (``leader.ramp``,
+        as ``Schedule.at`` / ``rate``); the same operations in the same order, so the same
+        bits."""
         n = ref_x.shape[1]
         has_vel = dcoeffs.shape[2] > 0
         k0 = k0 + 0 * fp
@@ -802,6 +837,9 @@ def _build_governed(fp):
             t = (k0 + k) * dt
             seg = leader.segment(starts, t)
             row = leader.segment(sched_times, t)
+            moving, rs, rsd = False, 1.0, 0.0
+            if sched_trans[row] > 0.0:
+                moving, rs, rsd, _ = leader.ramp(t, sched_times[row], sched_trans[row])
             p = np.empty(2)
             v = np.empty(2)
             for a in range(2):
@@ -815,12 +853,20 @@ def _build_governed(fp):
                 v[1] = v[1] - 0.0
             for i in range(n):
                 for a in range(2):
-                    o = held_rel[i, a] if held[i] else sched_offsets[row, i, a]
+                    if held[i]:
+                        o = held_rel[i, a]
+                    elif moving:
+                        o = sched_offsets[row - 1, i, a] + sched_deltas[row, i, a] * rs
+                    else:
+                        o = sched_offsets[row, i, a]
                     ref_x[k, i, a] = p[a] + o
-                    ref_v[k, i, a] = v[a]
+                    if moving:
+                        ref_v[k, i, a] = v[a] + (0.0 if held[i] else sched_deltas[row, i, a] * rsd)
+                    else:
+                        ref_v[k, i, a] = v[a]
 
     return governed_block
 
 
 _governed_block = numba.njit(cache=True, nogil=True)(
-    _build_governed(_jit.fingerprint(leader.segment, leader.horner)))
+    _build_governed(_jit.fingerprint(leader.segment, leader.horner, leader.ramp)))

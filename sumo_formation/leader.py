@@ -92,8 +92,32 @@ class Leader:
         return pos, vel
 
 
+@jitable
+def ramp(t, t0, length):
+    """The smooth transition of a formation phase that starts at ``t0`` [s] and moves its
+    offsets from the previous phase's over ``length`` [s]: ``(moving, s, ds/dt, d2s/dt2)``
+    at time ``t`` [s] with ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5``, ``tau = (t - t0) /
+    length`` clipped to [0, 1] (s, its first and second derivatives 0 at both ends: the
+    blended offsets are C2). ``moving`` is False from ``tau >= 1`` on (and always for
+    ``length = 0``, the paper's step): the phase's own offsets are then in force, as they
+    are (not ``prev + (cur - prev) * 1``). The compiled kernel and :class:`Schedule` call
+    this same function, so both blend with the same bits."""
+    if not length > 0.0:
+        return False, 1.0, 0.0, 0.0
+    tau = (t - t0) / length
+    if tau >= 1.0:
+        return False, 1.0, 0.0, 0.0
+    if tau < 0.0:
+        tau = 0.0
+    s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+    ds = tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau))
+    dds = tau * (60.0 + tau * (-180.0 + 120.0 * tau))
+    return True, s, ds / length, dds / (length * length)
+
+
 class Schedule:
-    """The formation-offset schedule: offsets in force from each time on.
+    """The formation-offset schedule: offsets in force from each time on, reached from the
+    previous phase's along :func:`ramp` where a phase has a transition.
 
     Parameters
     ----------
@@ -101,18 +125,83 @@ class Schedule:
         Phase start times [s], ascending.
     offsets : ndarray, shape (F, n, 2)
         Each phase's offsets from the leader [m].
+    transitions : ndarray, shape (F,), optional
+        Each phase's transition time [s] (0: a step at its start; the first phase's is 0).
+
+    Attributes
+    ----------
+    deltas : ndarray, shape (F, n, 2)
+        ``offsets[p] - offsets[p - 1]`` (0 for the first phase): a transition's offsets
+        are ``offsets[p - 1] + deltas[p] * s``, their rate ``deltas[p] * ds/dt``.
     """
 
-    def __init__(self, times: np.ndarray, offsets: np.ndarray):
+    def __init__(self, times: np.ndarray, offsets: np.ndarray,
+                 transitions: np.ndarray | None = None):
         self.times = np.asarray(times, dtype=float)
         self.offsets = np.asarray(offsets, dtype=float)
+        self.transitions = (np.zeros(len(self.times)) if transitions is None
+                            else np.asarray(transitions, dtype=float))
+        if len(self.transitions) and self.transitions[0] != 0.0:
+            raise ValueError("the first phase has no previous one to move from: its "
+                             "transition must be 0")
+        self.deltas = np.zeros_like(self.offsets)
+        if len(self.offsets) > 1:
+            self.deltas[1:] = self.offsets[1:] - self.offsets[:-1]
+        self.smooth = bool((self.transitions > 0.0).any())
         self._times = self.times.tolist()
+        self._transitions = self.transitions.tolist()
 
     @classmethod
     def from_scenario(cls, sc) -> "Schedule":
         return cls(np.array([f.t_s for f in sc.formation]),
-                   np.array([f.offsets_m for f in sc.formation], dtype=float))
+                   np.array([f.offsets_m for f in sc.formation], dtype=float),
+                   np.array([f.transition_s for f in sc.formation], dtype=float))
 
     def at(self, t: float) -> np.ndarray:
         """The offsets in force at time t [s], shape (n, 2) [m]."""
-        return self.offsets[segment(self._times, t)]
+        row = segment(self._times, t)
+        if self.smooth:
+            moving, s, _, _ = ramp(float(t), self._times[row], self._transitions[row])
+            if moving:
+                return self.offsets[row - 1] + self.deltas[row] * s
+        return self.offsets[row]
+
+    def rate(self, t: float) -> np.ndarray | None:
+        """The offsets' time derivative at time t [m/s], shape (n, 2); None where they do
+        not move (no transition in progress: the reference velocity is the leader's, as
+        it is, with nothing added)."""
+        if not self.smooth:
+            return None
+        row = segment(self._times, t)
+        moving, _, sd, _ = ramp(float(t), self._times[row], self._transitions[row])
+        return self.deltas[row] * sd if moving else None
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Offsets [m], their first [m/s] and second [m/s^2] time derivatives at t,
+        shape (n, 2) each (zeros where they do not move)."""
+        row = segment(self._times, t)
+        moving, s, sd, sdd = ramp(float(t), self._times[row], self._transitions[row])
+        if moving:
+            d = self.deltas[row]
+            return self.offsets[row - 1] + d * s, d * sd, d * sdd
+        zero = np.zeros_like(self.offsets[row])
+        return self.offsets[row], zero, zero.copy()
+
+    def block(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`state` at every time of ``ts`` [s]: offsets, rates and accelerations,
+        shape (K, n, 2) each, with the same operations per time (so the same bits)."""
+        ts = np.asarray(ts, dtype=float)
+        rows = np.maximum(np.searchsorted(self.times, ts, side="right") - 1, 0)
+        offsets = self.offsets[rows]
+        rates = np.zeros_like(offsets)
+        accels = np.zeros_like(offsets)
+        if self.smooth:
+            for k in np.flatnonzero(self.transitions[rows] > 0.0).tolist():
+                r = int(rows[k])
+                moving, s, sd, sdd = ramp(float(ts[k]), self._times[r], self._transitions[r])
+                if moving:
+                    d = self.deltas[r]
+                    offsets[k] = self.offsets[r - 1] + d * s
+                    rates[k] = d * sd
+                    accels[k] = d * sdd
+        return offsets, rates, accels

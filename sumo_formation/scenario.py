@@ -8,7 +8,8 @@ A scenario file has these sections (units in the key names or in the comments)::
     [[leader.segments]]       t_start_s, x_m, y_m: polynomial coefficients in absolute
                               time t, ascending powers (x = c0 + c1 t + c2 t^2 ...)
     [[formation]]             t_s, offsets_m = [[dx, dy] per vehicle]: offsets from the
-                              leader, in force from t_s on
+                              leader, in force from t_s on; transition_s: reached from
+                              the previous phase's along a quintic path over that time
     [controller]              preset ('consistent' | 'literal') and any constant of it
     [trigger]                 rule ('dynamic' | 'static' | 'continuous') and its constants
     [plant]                   tau_s, saturation_mps2, drag constants, [[plant.disturbance]]
@@ -89,6 +90,9 @@ class LeaderSegment:
 class FormationStep:
     t_s: float  # in force from this time on [s]
     offsets_m: tuple[tuple[float, float], ...]  # per vehicle (dx, dy) from the leader [m]
+    # the offsets move from the previous phase's to these over [t_s, t_s + transition_s]
+    # along s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (leader.ramp); 0: a step at t_s [s]
+    transition_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -374,6 +378,9 @@ class Scenario:
             table = out.get(section)
             if isinstance(table, dict) and table.get(key) == default:
                 del table[key]
+        for step in out["formation"]:  # the paper's step: recorded as before the key came
+            if step.get("transition_s") == 0.0:
+                del step["transition_s"]
         return out
 
     def expanded(self) -> "Scenario":
@@ -391,7 +398,7 @@ class Scenario:
         for st in self.formation:
             offs = tuple((dx + k * sx, dy + k * sy) for k in range(self.fleet.copies)
                          for dx, dy in st.offsets_m)
-            steps.append(FormationStep(st.t_s, offs))
+            steps.append(FormationStep(st.t_s, offs, st.transition_s))
         return Scenario(**{**self.__dict__, "vehicles": tuple(vehicles),
                            "formation": tuple(steps),
                            "fleet": FleetConfig(1, self.fleet.shift_m)})
@@ -888,17 +895,27 @@ def _formation(file: str, items: list, n: int, duration: float) -> tuple[Formati
         r = _Reader(file, f"formation.{i}", item)
         t = r.number("t_s", check=_non_negative)
         offs = r.raw("offsets_m")
+        ramp = r.number("transition_s", 0.0, check=_non_negative)
         r.done()
         if i == 0 and t != 0.0:
             raise r.fail("t_s", f"the first formation must hold from 0, got {t}")
         if out and t <= out[-1].t_s:
             raise r.fail("t_s", f"formation times must increase, got {t} after {out[-1].t_s}")
+        if i == 0 and ramp != 0.0:
+            raise r.fail("transition_s", f"the first formation has no previous phase to move "
+                         f"from: must be 0, got {ramp:g}")
         if not isinstance(offs, list) or len(offs) != n:
             got = len(offs) if isinstance(offs, list) else _show(offs)
             raise r.fail("offsets_m", f"must hold one [dx, dy] per vehicle ({n}), got {got}")
         rows = tuple(_vector(o, 2, 2, lambda p, j=j: r.fail(f"offsets_m.{j}", p))
                      for j, o in enumerate(offs))
-        out.append(FormationStep(t, rows))
+        out.append(FormationStep(t, rows, ramp))
+    for i in range(1, len(out) - 1):  # a transition ends by the next phase's start
+        t, ramp, end = out[i].t_s, out[i].transition_s, out[i + 1].t_s
+        if t + ramp > end:
+            raise ScenarioError(file, f"formation.{i}.transition_s",
+                                f"must end by the next phase's t_s = {end:g} s (at most "
+                                f"{end - t:g} s after t_s = {t:g} s), got {ramp:g}")
     return tuple(out)
 
 
@@ -1465,9 +1482,14 @@ def _overlap(pts: "np.ndarray", length: float, width: float) -> tuple[int, int, 
     return int(i[first]), int(j[first]), float(g[first])
 
 
+#: Points at which check_footprints samples a formation transition's path (tau = k / N).
+TRANSITION_SAMPLES = 32
+
+
 def check_footprints(sc: Scenario, where: str = "") -> None:
     """No two vehicles' footprints (metrics.footprint_m, centred on the slot) on top of
-    each other: at the start (vehicles.position_m) and in any formation phase. Fleet
+    each other: at the start (vehicles.position_m), in any formation phase and along a
+    phase's transition (sampled at TRANSITION_SAMPLES points). Fleet
     copies are held to it in a co-simulation, where they share the road; standalone
     copies never meet (stacked copies, fleet.shift_m = [0, 0], are how a study repeats
     one formation). ``where`` is added to the message (sumo/checks.py checks the slots
@@ -1498,3 +1520,16 @@ def check_footprints(sc: Scenario, where: str = "") -> None:
     clash([v.position_m for v in sc.vehicles], "vehicles.{j}.position_m", "the start positions")
     for p, step in enumerate(sc.formation):
         clash(step.offsets_m, f"formation.{p}.offsets_m", f"at t = {step.t_s:g} s the offsets")
+    # a transition's path (leader.ramp), sampled: the slots move on straight lines, all
+    # with the same s(tau), and may cross between two phases that are clear of each other
+    for p, step in enumerate(sc.formation):
+        if p == 0 or step.transition_s <= 0.0:
+            continue
+        prev = np.asarray(sc.formation[p - 1].offsets_m, dtype=float)
+        delta = np.asarray(step.offsets_m, dtype=float) - prev
+        for k in range(1, TRANSITION_SAMPLES):
+            tau = k / TRANSITION_SAMPLES
+            blend = prev + delta * (tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)))
+            clash(blend, f"formation.{p}.offsets_m",
+                  f"at t = {step.t_s + tau * step.transition_s:g} s, in the transition to "
+                  f"phase {p} (transition_s = {step.transition_s:g} s), the offsets")

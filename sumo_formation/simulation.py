@@ -141,7 +141,8 @@ class Simulation:
         shifts = np.repeat(np.arange(copies)[:, None] * np.asarray(base.fleet.shift_m), len(x0), 0)
         self.origin = np.tile(offsets[0], (copies, 1)) + shifts
         self.schedule = Schedule(np.array([f.t_s for f in base.formation]),
-                                 np.tile(offsets - offsets[0], (1, copies, 1)))
+                                 np.tile(offsets - offsets[0], (1, copies, 1)),
+                                 np.array([f.transition_s for f in base.formation]))
         self.ps = PlantState(np.tile(x0 - offsets[0], (copies, 1)),
                              np.array([v.velocity_mps for v in sc.vehicles], dtype=float))
         x_r, v_r = self.reference(0.0)
@@ -164,11 +165,20 @@ class Simulation:
             self._kernel = None
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Reference positions relative to ``origin`` [m] and velocities [m/s], (n, 2)."""
+        """Reference positions relative to ``origin`` [m] and velocities [m/s], (n, 2):
+        the leader plus the offsets in force, and the leader's velocity plus the offsets'
+        rate while a formation transition moves them (``Schedule.rate``; nothing added
+        otherwise, so the paper's step gives the bits it always gave)."""
         pos, vel = self.leader.at(t)
         offsets = self.schedule.at(t)
+        rate = self.schedule.rate(t)
         if self.supervisor is not None:  # governed leader and held slots (supervisor.py)
             pos, vel, offsets = self.supervisor.adjust(t, pos, vel, offsets)
+            held = getattr(self.supervisor, "held", None)
+            if rate is not None and held is not None and held.any():
+                rate = np.where(held[:, None], 0.0, rate)  # a held slot does not move
+        if rate is not None:
+            return pos + offsets, vel + rate
         return pos + offsets, np.broadcast_to(vel, (self.n, 2))
 
     def step(self) -> StepOutput:

@@ -239,6 +239,8 @@ def check_summary(summary: dict, file: str | Path) -> None:
         _need(summary, f"scenario.leader.{k}.y_m", "numbers", f)
     for k, _ in enumerate(_need(summary, "scenario.formation", "items", f)):
         _need(summary, f"scenario.formation.{k}.t_s", "number", f)
+        if "transition_s" in summary["scenario"]["formation"][k]:
+            _need(summary, f"scenario.formation.{k}.transition_s", "number", f)
     if "simulated_time_s" in summary:
         _need(summary, "simulated_time_s", "number", f)
     else:

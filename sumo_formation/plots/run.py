@@ -71,8 +71,10 @@ def tracking_figure(vehicles: pd.DataFrame, summary: dict | None = None,
     entries = [(vid, {"color": col[vid], "lw": lw[vid]}) for vid in ids]
     legend(fig, entries + [("reference (leader + formation offset)",
                              {"color": "0.3", "lw": 0.9, "ls": "--"})])
+    smooth = bool(summary) and any(f.get("transition_s") for f in summary["scenario"]["formation"])
     fig.suptitle("Tracking of the formation reference (paper Fig. 4); "
-                 "dotted: leader segment and formation switches", fontsize=11)
+                 "dotted: leader segment and formation switches"
+                 + ("; shaded: formation transitions" if smooth else ""), fontsize=11)
     return fig
 
 

@@ -91,4 +91,9 @@ def mark_phases(ax, summary: dict | None) -> None:
     ts = {float(f["t_s"]) for f in sc["formation"]} | {float(s["t_start_s"]) for s in sc["leader"]}
     for t in sorted(t for t in ts if 0.0 < t <= end):
         ax.axvline(t, color="0.75", lw=0.8, ls=":", zorder=0)
+    # a smooth formation transition (transition_s): the span its offsets move over, shaded
+    for f in sc["formation"]:
+        t0, length = float(f["t_s"]), float(f.get("transition_s", 0.0) or 0.0)
+        if length > 0.0 and t0 < end:
+            ax.axvspan(t0, min(t0 + length, end), color="0.75", alpha=0.2, lw=0, zorder=0)
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..leader import Leader, Schedule
-from ..scenario import FormationStep, Scenario
+from ..scenario import Scenario
 from .road import RoadFrame
 
 #: Time step of the reference's check over the run [s].
@@ -125,7 +125,7 @@ def to_network(sc: Scenario, frame: RoadFrame) -> Scenario:
     if lm.linear:
         k = lm.scale
         leader = tuple(replace(seg, y_m=tuple(c * k for c in seg.y_m)) for seg in sc.leader)
-        formation = tuple(FormationStep(st.t_s, tuple((dx, dy * k) for dx, dy in st.offsets_m))
+        formation = tuple(replace(st, offsets_m=tuple((dx, dy * k) for dx, dy in st.offsets_m))
                           for st in sc.formation)
         vehicles = tuple(replace(v, position_m=(v.position_m[0], v.position_m[1] * k),
                                  velocity_mps=(v.velocity_mps[0], v.velocity_mps[1] * k))
@@ -142,7 +142,7 @@ def to_network(sc: Scenario, frame: RoadFrame) -> Scenario:
         dl = lm.d(yl)
         leader = tuple(replace(seg, y_m=(dl,) + tuple(seg.y_m[1:])) if seg.y_m else seg
                        for seg in sc.leader)
-        formation = tuple(FormationStep(st.t_s, tuple((dx, lm.d(yl + dy) - dl)
+        formation = tuple(replace(st, offsets_m=tuple((dx, lm.d(yl + dy) - dl)
                                                       for dx, dy in st.offsets_m))
                           for st in sc.formation)
         vehicles = tuple(replace(v, position_m=(v.position_m[0], lm.d(v.position_m[1])),
@@ -196,14 +196,18 @@ def check_on_road(sc: Scenario, frame: RoadFrame) -> None:
         key = "fleet.copies" if i >= n_base else f"vehicles.{i}.position_m"
         raise ScenarioError(sc.source, key, f"vehicle {ex.vehicles[i].id} starts off the road: "
                             f"at {where(x0[i, 0], x0[i, 1])}")
-    # the references, as the simulation computes them (leader.py), at every sample time
+    # the references, as the simulation computes them (leader.py), at every sample time:
+    # the offsets in force, blended (Schedule.block) while a transition moves them through
+    # the lanes between its two phases' slots
     schedule = Schedule.from_scenario(ex)
+    ends = schedule.times + schedule.transitions
     ts = np.unique(np.concatenate([
         np.round(np.arange(0.0, sc.duration_s + 1e-9, CHECK_STEP_S), 9),
-        schedule.times[schedule.times <= sc.duration_s], [sc.duration_s]]))
+        schedule.times[schedule.times <= sc.duration_s], ends[ends <= sc.duration_s],
+        [sc.duration_s]]))
     lead, _ = Leader.from_scenario(ex).block(ts)
     phase = np.maximum(np.searchsorted(schedule.times, ts, side="right") - 1, 0)
-    ref = lead[:, None, :] + schedule.offsets[phase]  # (times, vehicles, 2) [m]
+    ref = lead[:, None, :] + schedule.block(ts)[0]  # (times, vehicles, 2) [m]
     off = _off_road(frame, ref[..., 0], ref[..., 1], lo_s, hi_s)
     if off.any():
         k, i = (int(a) for a in np.argwhere(off)[0])  # the first time, then vehicle
@@ -212,7 +216,10 @@ def check_on_road(sc: Scenario, frame: RoadFrame) -> None:
         off_route = "off the route" in problem
         key = "road.start_m" if off_route else f"formation.{p}.offsets_m"
         what = "the route is too short for the run" if off_route else "the slot leaves the road"
+        step = ex.formation[p]
+        moving = (f", moving from phase {p - 1}'s over its transition_s = "
+                  f"{step.transition_s:g} s" if t < step.t_s + step.transition_s else "")
         raise ScenarioError(sc.source, key,
                             f"{what}: at t = {t:.1f} s the slot of {ex.vehicles[i].id} "
-                            f"(formation phase {p}, from {ex.formation[p].t_s:g} s) is at "
+                            f"(formation phase {p}, from {step.t_s:g} s{moving}) is at "
                             f"{problem}")
