@@ -164,6 +164,20 @@ class Simulation:
         else:
             self._kernel = None
 
+    @property
+    def supervisor(self):
+        """What governs the references (a co-simulation's
+        :class:`~sumo_formation.supervisor.Supervisor`), or None; one with a ``schedule``
+        attribute left None is handed this simulation's :class:`Schedule` (its lane
+        changes then see the formation's smooth transitions)."""
+        return self._supervisor
+
+    @supervisor.setter
+    def supervisor(self, sup) -> None:
+        self._supervisor = sup
+        if sup is not None and getattr(sup, "schedule", False) is None:
+            sup.schedule = self.schedule
+
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference positions relative to ``origin`` [m] and velocities [m/s], (n, 2):
         the leader plus the offsets in force, and the leader's velocity plus the offsets'

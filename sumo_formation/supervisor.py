@@ -226,6 +226,11 @@ class Supervisor:
     held_rel: np.ndarray | None = None  # (n, 2) held slot, relative to origin [m]
     slot_rel: np.ndarray | None = None  # (n, 2) nominal slot last taken (relative) [m]
     want_dir: np.ndarray | None = None  # (n,) -1 right, 0, +1 left: lane-change intent
+    # the simulation's formation schedule (leader.Schedule, relative to origin; set by
+    # Simulation when the supervisor is attached): with smooth transitions a lane change
+    # is decided once per phase, on the phase's end slot (see update)
+    schedule: object = None
+    taken_rel: np.ndarray | None = None  # (n, 2) end slot of the phase last taken [m]
     episodes: list = field(default_factory=list)
     leader_rows: list = field(default_factory=list)
     courtesy: list = field(default_factory=list)  # ('yield'|'release', id, speed) to send
@@ -265,6 +270,21 @@ class Supervisor:
         if first:
             self.slot_rel = nominal_rel.copy()
         self.want_dir[:] = 0
+        # Smooth transitions (formation transition_s): the nominal slot moves every step
+        # of a transition, through the lanes between the phases' slots. The lane change
+        # is then decided on the phase's end slot, when the phase starts (and while the
+        # vehicle waits): taken, the vehicle follows the blend; refused, it keeps the slot
+        # it had (the previous phase's), not one half-way between two lanes. A step
+        # schedule (every transition 0) decides on the nominal slots, as it always did.
+        sched = self.schedule
+        smooth = sched is not None and getattr(sched, "smooth", False)
+        target_rel = nominal_rel
+        if smooth:
+            row = max(int(np.searchsorted(sched.times, t, side="right")) - 1, 0)
+            target_rel = sched.offsets[row]
+            if first or self.taken_rel is None:
+                self.taken_rel = target_rel.copy()
+                self.slot_rel = target_rel.copy()
         # every vehicle whose nominal slot is not in force is pending; those whose slot
         # lies in their own lane take it at once; those that must change lanes go from the
         # rear to the front of their target lane, each when its gaps are acceptable: the
@@ -272,18 +292,19 @@ class Supervisor:
         # the others must go (it is slower than that traffic)
         pending = []
         # only vehicles held or whose nominal slot changed (none on most steps)
+        taken = self.taken_rel if smooth else self.slot_rel
         if first:
             todo = np.arange(len(self.ids))
-        elif not self.held.any() and (self.slot_rel == nominal_rel).all():
+        elif not self.held.any() and (taken == target_rel).all():
             todo = np.arange(0)
         else:
-            todo = np.flatnonzero(self.held | (self.slot_rel != nominal_rel).any(axis=1))
+            todo = np.flatnonzero(self.held | (taken != target_rel).any(axis=1))
         lane_now = np.asarray(self.lane_of(x[:, 1])) if todo.size else None
-        nominal_abs = nominal_rel + self.origin if todo.size else None
+        nominal_abs = target_rel + self.origin if todo.size else None
         for i in todo.tolist():
             target_lane = int(self.lane_of(lead_d + nominal_abs[i, 1]))
             if target_lane == int(lane_now[i]):
-                self._take(i, nominal_rel, t)
+                self._take(i, target_rel, t)
             else:
                 pending.append((target_lane, nominal_abs[i, 0], i))
         waiting_behind: dict[int, str] = {}
@@ -301,7 +322,7 @@ class Supervisor:
             if not ok and target_lane not in waiting_behind:
                 self._courtesy(i, t, x, v, float(self.lane_centre(target_lane)), traffic)
             if ok:
-                self._take(i, nominal_rel, t)
+                self._take(i, target_rel, t)
                 continue
             waiting_behind.setdefault(target_lane, vid)
             if not self.held[i]:
@@ -372,6 +393,8 @@ class Supervisor:
         self._release_courtesy(i, t)
         self.held[i] = False
         self.slot_rel[i] = nominal_rel[i]
+        if self.taken_rel is not None:
+            self.taken_rel[i] = nominal_rel[i]
         self._close(self.ids[i], "lane_wait", t)
 
     def _govern(self, t, dt, v_allow, lead, gap, leader_vel, traffic) -> None:
