@@ -15,7 +15,8 @@ import pytest
 from conftest import PAPER, ROOT
 from sumo_formation import scenario as scn
 from sumo_formation.errors import ScenarioError
-from sumo_formation.leader import Schedule, ramp
+from sumo_formation import leader
+from sumo_formation.leader import Schedule
 from sumo_formation.simulation import Simulation
 
 COSIM = ROOT / "scenarios" / "paper.toml"
@@ -25,6 +26,7 @@ EARLY = ["formation.1.t_s=1.0", "formation.1.transition_s=0.8", "simulation.dura
 
 
 def test_ramp_is_the_quintic_with_flat_ends():
+    ramp = leader.ramp
     assert ramp(5.0, 5.0, 2.0) == (True, 0.0, 0.0, 0.0)
     assert ramp(7.0, 5.0, 2.0) == (False, 1.0, 0.0, 0.0)  # the phase's own offsets
     assert ramp(9.0, 5.0, 0.0) == (False, 1.0, 0.0, 0.0)  # the step

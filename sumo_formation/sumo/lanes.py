@@ -14,13 +14,15 @@ coordinates already are metres on the network.
 
 Offsets are relative to the leader: with lanes of equal width the map is linear and the
 leader's y polynomial and every dy scale by width / frame width; with lanes of different
-widths the leader's y must be constant, and each slot is mapped where it is.
+widths the leader's y must be constant, and each slot is mapped where it is. A phase's
+transition (``transition_s``) then blends the mapped slots, in metres of the road.
 
 **The on-road check.** :func:`check_on_road` refuses, before SUMO starts, a scenario
 whose vehicles start off the route's lanes, or whose reference (leader plus each phase's
-offsets, over the whole run) leaves them: a lane must exist at that route position (a
-lane drop, an on-ramp's acceleration lane that has not begun) and the route must be long
-enough for the leader.
+offsets, over the whole run; through a phase's smooth transition the blended offsets,
+which pass the lanes between its two slots) leaves them: a lane must exist at that route
+position (a lane drop, an on-ramp's acceleration lane that has not begun) and the route
+must be long enough for the leader.
 """
 
 from __future__ import annotations
