@@ -294,6 +294,7 @@ def _build(vehicle_range, fire, fp):
                 mass_e[e] = mass[i0 + (e >> 1)]
                 negk_e[e] = -drag_k[i0 + (e >> 1)]
             x_r_ = np.empty(E)
+            v_r_ = np.empty(E)
             alpha_ = np.empty(E)
             s_m_ = np.empty(E)
             f_hat_ = np.empty(E)
@@ -358,20 +359,25 @@ def _build(vehicle_range, fire, fp):
                         for q in range(m):
                             acc_f += W[q, e] * ex_out[q, e]
                         f_hat_[e] = acc_f / law_k[controller.K_G]
+                # the references of the block's entries (one branch per step)
+                if ref_given:
+                    for e in range(E):
+                        x_r_[e] = ref_x[s, g0 + e]
+                        v_r_[e] = ref_v[s, g0 + e]
+                elif moving:  # a transition: Schedule.at / rate, Simulation.reference
+                    for e in range(E):
+                        dlt = sched_deltas[row, g0 + e]
+                        x_r_[e] = ((lp0 if (e & 1) == 0 else lp1)
+                                   + (sched_offsets[row - 1, g0 + e] + dlt * rs))
+                        v_r_[e] = (lv0 if (e & 1) == 0 else lv1) + dlt * rsd
+                else:
+                    for e in range(E):
+                        x_r_[e] = (lp0 if (e & 1) == 0 else lp1) + sched_offsets[row, g0 + e]
+                        v_r_[e] = lv0 if (e & 1) == 0 else lv1
                 for e in range(E):
                     gi = g0 + e
-                    if ref_given:
-                        x_r = ref_x[s, gi]
-                        v_r = ref_v[s, gi]
-                    elif moving:  # a transition: Schedule.at / rate, Simulation.reference
-                        dlt = sched_deltas[row, gi]
-                        x_r = ((lp0 if (e & 1) == 0 else lp1)
-                               + (sched_offsets[row - 1, gi] + dlt * rs))
-                        v_r = (lv0 if (e & 1) == 0 else lv1) + dlt * rsd
-                    else:
-                        x_r = (lp0 if (e & 1) == 0 else lp1) + sched_offsets[row, gi]
-                        v_r = lv0 if (e & 1) == 0 else lv1
-                    x_r_[e] = x_r
+                    x_r = x_r_[e]
+                    v_r = v_r_[e]
                     alpha, s_m, z2, barrier, violated, U = controller.law_entry(
                         literal, law_k, x[gi], v[gi], x_r, v_r, psi1[gi], psi2[gi], xs[gi],
                         vs[gi], eta1[gi], eta2[gi], h_hat[gi], f_hat_[e])
