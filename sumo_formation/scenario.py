@@ -1373,8 +1373,9 @@ def memory_needs(sc: Scenario) -> dict[str, tuple[float, str, str]]:
         "delay": (twice * 16.0 * n * delay,
                   f"the delay line ({delay:,.0f} steps of plant.tau_s / simulation.dt_s x "
                   f"{n:,} vehicles)", "plant.tau_s"),
-        # Schedule.offsets tiled to (F, n, 2) and the metrics' per-phase (F, n, 2) int64
-        "schedule": (32.0 * f * n, f"the formation schedule ({f:,} phases x {n:,} vehicles)",
+        # Schedule.offsets and .deltas tiled to (F, n, 2) and the metrics' per-phase
+        # (F, n, 2) int64
+        "schedule": (48.0 * f * n, f"the formation schedule ({f:,} phases x {n:,} vehicles)",
                      "formation"),
         # about 30 arrays (n, 2) of state, counters and metrics; a kernel block's flags,
         # values (2n x block) and compacted events
