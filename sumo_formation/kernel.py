@@ -763,8 +763,8 @@ def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
         lag, rate, accel, t_update, held, held_rel = params()
         sch = sim.schedule
         _governed_block(k0, n_steps, float(sim.dt), lead.starts, lead.coeffs, lead.dcoeffs,
-                        sch.times, sch.offsets, sch.deltas, sch.transitions, float(lag), float(rate),
-                        float(accel), float(t_update), bool(rate or accel or lag),
+                        sch.times, sch.offsets, sch.deltas, sch.transitions, float(lag),
+                        float(rate), float(accel), float(t_update), bool(rate or accel or lag),
                         np.ascontiguousarray(held, dtype=np.bool_),
                         np.ascontiguousarray(held_rel, dtype=np.float64), ref_x, ref_v)
         return ref_x, ref_v
