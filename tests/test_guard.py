@@ -86,7 +86,8 @@ def test_sumo_dying_ends_as_a_failed_run_with_its_record(tmp_path, sig):
     # the streamed files kept up to their last complete line, under their own names
     assert not list(out.glob(".*.part"))
     veh = pd.read_csv(out / "vehicles.csv")
-    assert len(veh) >= 40 and len(veh) % 4 == 0
+    # at least one whole sample (the wait above: the first lines handed to the OS)
+    assert len(veh) >= 4 and len(veh) % 4 == 0
     assert not veh.isna().any().any()
     assert veh.time_s.max() <= summary["fault"]["time_s"] + 1e-9
     assert (out / "sumo" / "routes.rou.xml").is_file()
