@@ -235,9 +235,9 @@ def _kept_triggers(sc, out: Path) -> dict:
         events = pd.read_csv(out / "events.csv")
     except (OSError, ValueError):  # pragma: no cover - the files were kept by line
         return {}
-    if not len(times):
+    steps = int(round(float(times.max()) / sc.dt_s)) if len(times) else 0
+    if steps == 0:  # the first sample only: no step to count a Rate over
         return {}
-    steps = int(round(float(times.max()) / sc.dt_s))
     table = trigger_table_of(sc, events, steps)
     atomic_write(out / "triggers.csv", lambda f: table.to_csv(f, index=False))
     return {"steps": steps, "simulated_time_s": round(steps * sc.dt_s, 9),
