@@ -200,3 +200,16 @@ def test_ctrl_c_while_writing_a_cosimulation_loses_nothing(tmp_path, monkeypatch
                  "triggers.csv"):
         assert (out / name).is_file(), name
     assert not list(out.glob(".*.part"))
+
+
+@pytest.mark.parametrize("text", [b"", b"no newline", b"a,b\n", b"a,b\n1,2\n3,", b"h\n" + b"x" * 70_000,
+                                  b"h\n" + b"1,2\n" * 20_000 + b"3,4"],
+                         ids=["empty", "no-newline", "whole", "cut", "long-cut", "many-lines"])
+def test_keep_streamed_cuts_after_the_last_complete_line(tmp_path, text):
+    from sumo_formation.cli import guard
+
+    (tmp_path / ".vehicles.csv.part").write_bytes(text)
+    assert guard.keep_streamed(tmp_path) == ["vehicles.csv"]
+    kept = (tmp_path / "vehicles.csv").read_bytes()
+    assert kept == text[:text.rfind(b"\n") + 1]
+    assert not list(tmp_path.glob(".*.part"))

@@ -23,7 +23,6 @@ import mmap
 import os
 import signal
 import sys
-import time
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -164,22 +163,30 @@ def keep_streamed(out: Path) -> list[str]:
     for part in sorted(out.glob(".*.part")):
         name = part.name[1:-len(".part")]
         with open(part, "rb+") as f:
-            data = f.read()
-            end = data.rfind(b"\n") + 1
-            f.truncate(end)
+            f.truncate(_last_line_end(f))
         os.replace(part, out / name)
         kept.append(name)
     return kept
 
 
-def crash_message(signum: int, phase: str, t: float, kept: list[str]) -> str:
+def _last_line_end(f, chunk: int = 1 << 16) -> int:
+    """The offset just past the last newline of a file open for binary reading, read
+    backwards a chunk at a time (a streamed record may be gigabytes); 0 if none."""
+    end = f.seek(0, os.SEEK_END)
+    while end > 0:
+        start = max(end - chunk, 0)
+        f.seek(start)
+        at = f.read(end - start).rfind(b"\n")
+        if at >= 0:
+            return start + at + 1
+        end = start
+    return 0
+
+
+def crash_message(signum: int, phase: str, t: float) -> str:
     where = {"starting": "while SUMO was starting",
              "warm-up": f"in the warm-up, {t:.3f} s of SUMO time into it",
              "formation": f"at t = {t:.3f} s",
              "writing": "while the outputs were being written"}[phase]
     return (f"the simulation process (SUMO and the controller) died of signal {signum} "
             f"({signal_name(signum)}) {where}")
-
-
-def now() -> float:
-    return time.perf_counter()

@@ -7,6 +7,7 @@ import argparse
 import re
 import shutil
 import sys
+import time
 from pathlib import Path
 
 from ..errors import FormationError
@@ -147,7 +148,7 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
 
     bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
     ints = guard.Interrupts().install()
-    start = guard.now()
+    start = time.perf_counter()
     try:
         try:
             if sc.cosim:
@@ -178,7 +179,7 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
             else:
                 status, message = exc.status, exc.message
                 fields = {"phase": "warm-up", "sumo_time_s": round(exc.sumo_time_s, 9)}
-            write_stopped_summary(out, sc, status, message, guard.now() - start, **fields)
+            write_stopped_summary(out, sc, status, message, time.perf_counter() - start, **fields)
         ints.restore()
         if not args.quiet:
             print(f"{sc.name}: {status}; {message}; wrote {out}/ (summary.json, sumo/)")
@@ -254,7 +255,7 @@ def _crashed(sc, out: Path, signum: int, beat: guard.Heartbeat) -> int:
 
     phase, t = beat.at(sc.sumo.step_length_s)
     kept = guard.keep_streamed(out) if out.is_dir() else []
-    message = guard.crash_message(signum, phase, t, kept)
+    message = guard.crash_message(signum, phase, t)
     fault = {"signal": signum, "name": guard.signal_name(signum), "phase": phase}
     if phase == "formation":
         fault["time_s"] = round(t, 9)
