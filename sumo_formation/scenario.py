@@ -193,12 +193,18 @@ class SumoConfig:
     deferred: tuple[str, ...] = ()
     begin_s: float = 0.0  # SUMO's begin time: the config's, else 0 [s]
     package_options: tuple[tuple[str, Any], ...] = ()  # SumoOptions fields a study sets; no key
+    #: SUMO's emission device on every vehicle (HBEFA classes; tripinfo's emissions).
+    emissions: bool = False
+    #: FCD of every vehicle (False: the formation vehicles' only) and its period (0: every step).
+    fcd_all: bool = True
+    fcd_period_s: float = 0.0
 
 
 #: SumoConfig fields left out of ``Scenario.to_dict`` (and summary.json) at their
 #: defaults, so a scenario without a user's SUMO setup records what it always did.
 SUMO_OPTIONAL_FIELDS = {"config": "", "route_files": (), "additional_files": (),
-                        "deferred": (), "begin_s": 0.0, "package_options": ()}
+                        "deferred": (), "begin_s": 0.0, "package_options": (),
+                        "emissions": False, "fcd_all": True, "fcd_period_s": 0.0}
 
 
 @dataclass(frozen=True)
@@ -211,6 +217,9 @@ class TrafficConfig:
     lane_change: str  # SUMO lane-change model ('' : SUMO's default for the sublane setting)
     depart_speed: str  # SUMO departSpeed ('desired', 'max', ... or a number in m/s)
     min_gap_lat_m: float  # lateral gap SUMO's sublane model keeps (vType minGapLat) [m]
+    # an on-ramp's demand: its route (edges in driving order, joining road.route) [veh/h]
+    ramp_route: tuple[str, ...] = ()
+    ramp_demand_vph: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -225,6 +234,39 @@ class InsertionConfig:
     clear_ahead_m: float  # free road kept ahead of each formation vehicle's front [m]
     clear_behind_m: float  # free road kept behind each formation vehicle's rear [m]
     clear_lateral_m: float  # lateral clearance beyond the two half widths [m]
+
+
+#: How the vehicles of ``[formations]`` are driven: by this package's controller, or as
+#: SUMO vehicles of the same demand under SUMO's CACC or ACC (a penetration study's
+#: ``native`` variant: the same vehicles, platoons inserted the same way).
+FORMATION_CONTROL = ("controller", "cacc", "acc")
+FORMATION_LAYOUTS = ("column", "pairs")
+
+
+@dataclass(frozen=True)
+class FormationsConfig:
+    """Formations in the demand (``[formations]``, sumo/demand.py): each one a copy of
+    ``[[vehicles]]`` (masses; their order is the slot order) with its own cruising
+    virtual leader, controller state, triggers and lane-change decisions."""
+
+    control: str  # FORMATION_CONTROL
+    share: float  # of all demand vehicles (main + ramp) travelling in formations [-]
+    rate_vph: float  # formations per hour instead of share (0: use share) [1/h]
+    at_s: tuple[float, ...]  # explicit entry times instead (from the end of the warm-up) [s]
+    ramp_share: float  # of the formations entering from traffic.ramp_route [-]
+    arrivals: str  # 'uniform' or 'poisson' entry times (seeded by simulation.seed)
+    layout: str  # FORMATION_LAYOUTS: one lane, or two lanes side by side
+    lane: int  # main carriageway lane (0 = rightmost) of the formation (its right lane)
+    spacing_m: float  # front-to-front distance of consecutive slots [m]
+    cruise_mps: float  # the leader's set speed [m/s]
+    accel_mps2: float  # the cruising leader's acceleration limit [m/s^2]
+    decel_mps2: float  # and its deceleration limit [m/s^2]
+    transition_s: float  # a formation lane change or forming manoeuvre takes this [s]
+    merge_after_m: float  # from the acceleration lane's start, a ramp formation merges [m]
+    entry_speed_mps: float  # speed at insertion (0: the cruise speed, capped by the limit)
+    capacity: int  # formations under control at once (slots of the compiled kernel)
+    end: str  # at the route's end: 'release' to SUMO or 'remove'
+    end_m: float  # route position where control ends (0: 50 m before the route's end) [m]
 
 
 #: Above this many vehicle samples (vehicles x recorded samples; 112 bytes each in
@@ -337,6 +379,7 @@ class Scenario:
     on_nonfinite: str = "stop"  # a non-finite plant state: 'stop' (failed) or 'continue'
     on_barrier: str = "record"  # |z2| >= sigma2: 'record' and go on, or 'stop' (failed)
     stream: bool | str = "auto"  # the record to disk as it comes: True, False, 'auto'
+    formations: FormationsConfig | None = None  # formations in the demand (sumo/demand.py)
 
     @property
     def streams(self) -> bool:
@@ -378,6 +421,10 @@ class Scenario:
             table = out.get(section)
             if isinstance(table, dict) and table.get(key) == default:
                 del table[key]
+        if out.get("formations") is None:
+            out.pop("formations", None)
+        for (section, key), default in QUIET_DEFAULTS.items():
+            pass
         for step in out["formation"]:  # the paper's step: recorded as before the key came
             if step.get("transition_s") == 0.0:
                 del step["transition_s"]
@@ -548,12 +595,14 @@ def _at_most(r: "_Reader", name: str, value: float, limit: float, why: str) -> N
 #: what it was: (section, key) -> default.
 QUIET_DEFAULTS: dict[tuple[str, str], Any] = {
     ("road", "frame_lane_width_m"): 5.0,
+    ("traffic", "ramp_route"): (),
+    ("traffic", "ramp_demand_vph"): 0.0,
     **{("sumo", key): default for key, default in SUMO_OPTIONAL_FIELDS.items()},
 }
 
 SECTIONS = ("name", "description", "simulation", "vehicles", "leader", "formation",
             "controller", "trigger", "plant", "metrics", "fleet", "road", "sumo", "traffic",
-            "detectors", "insertion", "supervisor")
+            "detectors", "insertion", "supervisor", "formations")
 COLLISION_ACTIONS = ("warn", "teleport", "remove", "none")
 CAR_FOLLOWING = ("Krauss", "IDM", "EIDM", "ACC", "CACC", "KraussPS", "W99")
 LANE_CHANGE = ("", "LC2013", "SL2015")
@@ -813,17 +862,28 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     if not _multiple(rec, dt) or rec < dt:
         raise sim.fail("record_interval_s", f"must be a multiple of simulation.dt_s = {dt}, got {rec}")
 
-    vehicles = _vehicles(file, top.table_list("vehicles"))
-    leader = _leader(file, top.raw("leader"))
-    formation = _formation(file, top.table_list("formation"), len(vehicles), duration)
+    many = isinstance(raw.get("formations"), dict)  # formations in the demand
+    vehicles = _vehicles(file, top.table_list("vehicles"), placed=not many)
+    if many:  # every formation's leader cruises and its offsets follow its layout
+        for sec in ("leader", "formation", "fleet"):
+            if sec in raw:
+                top.used.add(sec)
+                raise top.fail(sec, "does not apply with [formations] (each formation's "
+                               "leader cruises, its layout is formations.layout)")
+        leader = (LeaderSegment(0.0, (0.0,), (0.0,)),)
+        formation = (FormationStep(0.0, tuple((0.0, 0.0) for _ in vehicles), 0.0),)
+    else:
+        leader = _leader(file, top.raw("leader"))
+        formation = _formation(file, top.table_list("formation"), len(vehicles), duration)
     controller = _controller(file, top.raw("controller", {}))
     trigger = _trigger(file, top.raw("trigger", {}), controller.preset)
     plant = _plant(file, top.raw("plant", {}), dt)
     metrics = _metrics(file, top.raw("metrics", {}), duration)
     fleet = _fleet(file, top.raw("fleet", {}))
     _check_sizes(file, vehicles, fleet, controller)
-    sumo_sections = ("road", "sumo", "traffic", "detectors", "insertion", "supervisor")
-    road = sumo = traffic = detectors = insertion = supervisor = None
+    sumo_sections = ("road", "sumo", "traffic", "detectors", "insertion", "supervisor",
+                     "formations")
+    road = sumo = traffic = detectors = insertion = supervisor = formations = None
     if "road" in raw:
         sumo_table = top.raw("sumo", {})
         user = _user_config(file, sumo_table)
@@ -837,6 +897,9 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
         detectors = _detectors(file, top.raw("detectors", {}))
         insertion = _insertion(file, top.raw("insertion", {}))
         supervisor = _supervisor(file, top.raw("supervisor", {}))
+        if "formations" in raw:
+            formations = _formations(file, top.raw("formations"), traffic, len(vehicles),
+                                     duration)
     else:
         for sec in sumo_sections[1:]:
             if sec in raw:
@@ -845,14 +908,19 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     top.done()
     sc = Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
                   formation, controller, trigger, plant, metrics, fleet, road, sumo,
-                  traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier, stream)
+                  traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier, stream,
+                  formations)
     _check_ids(sc)
     _check_memory(sc)
-    check_footprints(sc)
+    if formations is None:
+        check_footprints(sc)
     return sc
 
 
-def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:
+def _vehicles(file: str, items: list, placed: bool = True) -> tuple[Vehicle, ...]:
+    """``placed``: each vehicle has its start position and velocity; False (a
+    ``[formations]`` scenario, whose vehicles are the members of every formation) refuses
+    them: where and how fast a formation enters is the formations' business."""
     out, seen = [], set()
     for i, item in enumerate(items):
         r = _Reader(file, f"vehicles.{i}", item)
@@ -863,8 +931,14 @@ def _vehicles(file: str, items: list) -> tuple[Vehicle, ...]:
             raise r.fail("id", f"duplicate vehicle id {vid!r}")
         seen.add(vid)
         mass = r.number("mass_kg", check=_positive)
-        pos = r.vector("position_m", length=2)
-        vel = r.vector("velocity_mps", [0.0, 0.0], length=2)
+        if not placed:
+            for key in ("position_m", "velocity_mps"):
+                if key in item:
+                    r.used.add(key)
+                    raise r.fail(key, "does not apply with [formations] (each formation "
+                                 "enters where its route starts, at formations.entry_speed_mps)")
+        pos = r.vector("position_m", length=2) if placed else (0.0, 0.0)
+        vel = r.vector("velocity_mps", [0.0, 0.0], length=2) if placed else (0.0, 0.0)
         r.done()
         out.append(Vehicle(vid, mass, pos, vel))
     return tuple(out)
@@ -1070,7 +1144,13 @@ def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = Non
     drac = r.number("ssm_drac_mps2", 3.0, check=_positive)
     pet = r.number("ssm_pet_s", 2.0, check=_positive)
     extra = _string_list(r, "extra_args", [])
+    outputs = {"emissions": _boolean(r, "emissions", False),
+               "fcd_all": _boolean(r, "fcd_all", True),
+               "fcd_period_s": r.number("fcd_period_s", 0.0, check=_non_negative)}
     r.done()
+    if outputs["fcd_period_s"] and not _multiple(outputs["fcd_period_s"], step):
+        raise r.fail("fcd_period_s", f"must be a multiple of sumo.step_length_s = {step}, "
+                     f"got {outputs['fcd_period_s']:g}")
     sumo_time = "SUMO counts time in integer milliseconds"
     for key, value in (("step_length_s", step), ("warmup_s", warmup),
                        ("time_to_teleport_s", teleport)):
@@ -1092,7 +1172,7 @@ def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = Non
                      f"{MAX_SUMO_TIME_S:g} s ({sumo_time}), got {warmup:g}")
     if user is None:
         return SumoConfig(step, warmup, lat, action, junctions, teleport, precision, ttc, drac,
-                          pet, extra, route_files=routes, additional_files=adds)
+                          pet, extra, route_files=routes, additional_files=adds, **outputs)
     deferred = tuple(opt for key, opt in DEFERRABLE.items()
                      if key not in table and opt in opts)
     begin = _config_float(file, user, "begin") if "begin" in opts else 0.0
@@ -1102,7 +1182,7 @@ def _sumo(file: str, table: Any, dt: float, user: tuple[Path, dict] | None = Non
                             f"{MAX_SUMO_TIME_S:g} s ({sumo_time})")
     return SumoConfig(step, warmup, lat, action, junctions, teleport, precision, ttc, drac,
                       pet, extra, config=str(user[0]), route_files=routes,
-                      additional_files=adds, deferred=deferred, begin_s=begin)
+                      additional_files=adds, deferred=deferred, begin_s=begin, **outputs)
 
 
 #: ``[sumo]`` keys whose SUMO option the user's config may set instead: when the scenario
@@ -1232,7 +1312,14 @@ def _traffic(file: str, table: Any, user_config: bool = False) -> TrafficConfig:
     lc = r.text("lane_change", "", choices=LANE_CHANGE)
     depart = r.raw("depart_speed", "desired")
     gap_lat = r.number("min_gap_lat_m", 1.0, check=_non_negative)
+    ramp_route = tuple(_string_list(r, "ramp_route", []))
+    ramp_demand = r.number("ramp_demand_vph", 0.0, check=_non_negative)
     r.done()
+    if ramp_demand > MAX_LANE_DEMAND_VPH:
+        raise r.fail("ramp_demand_vph", f"must be <= {MAX_LANE_DEMAND_VPH:g} veh/h (a ramp "
+                     f"has one lane), got {ramp_demand:g}")
+    if ramp_demand and not ramp_route:
+        raise r.fail("ramp_demand_vph", "needs traffic.ramp_route (the on-ramp's edges)")
     if isinstance(depart, bool) or not isinstance(depart, (str, int, float)):
         raise r.fail("depart_speed", f"must be a SUMO departSpeed keyword or a number, got {_show(depart)}")
     if isinstance(depart, (int, float)):
@@ -1242,13 +1329,14 @@ def _traffic(file: str, table: Any, user_config: bool = False) -> TrafficConfig:
     elif depart not in ("desired", "max", "avg", "speedLimit", "random", "last"):
         raise r.fail("depart_speed", "must be one of desired, max, avg, speedLimit, random, "
                      f"last or a number; got {depart!r}")
-    return TrafficConfig(enabled, demand, lanes, share, cf, lc, depart, gap_lat)
+    return TrafficConfig(enabled, demand, lanes, share, cf, lc, depart, gap_lat, ramp_route,
+                         ramp_demand)
 
 
 def _detectors(file: str, table: Any) -> DetectorConfig:
     r = _Reader(file, "detectors", table)
     stations = r.vector("stations_m", [300.0, 700.0, 1100.0, 2000.0])
-    period = r.number("period_s", 10.0, check=_positive)
+    period = r.number("period_s", 60.0, check=_positive)
     r.done()
     if not MIN_SUMO_PERIOD_S <= period <= MAX_SUMO_TIME_S:
         raise r.fail("period_s", f"must be in [{MIN_SUMO_PERIOD_S:g}, {MAX_SUMO_TIME_S:g}] s "
@@ -1269,6 +1357,54 @@ def _insertion(file: str, table: Any) -> InsertionConfig:
     lateral = r.number("clear_lateral_m", 0.5, check=_non_negative)
     r.done()
     return InsertionConfig(policy, ahead, behind, lateral)
+
+
+def _formations(file: str, table: Any, traffic: TrafficConfig, n_vehicles: int,
+                duration: float) -> FormationsConfig:
+    r = _Reader(file, "formations", table)
+    control = r.text("control", "controller", choices=FORMATION_CONTROL)
+    unit = lambda x: None if 0 <= x <= 1 else "must be in [0, 1]"  # noqa: E731
+    share = r.number("share", 0.0, check=lambda x: None if 0 <= x < 1 else "must be in [0, 1)")
+    rate = r.number("rate_vph", 0.0, check=_non_negative)
+    at = r.vector("at_s", [], min_length=0)
+    ramp_share = r.number("ramp_share", -1.0 if traffic.ramp_route else 0.0,
+                          check=lambda x: None if x == -1.0 or 0 <= x <= 1 else "must be in [0, 1]")
+    arrivals = r.text("arrivals", "poisson", choices=("uniform", "poisson"))
+    layout = r.text("layout", "column", choices=FORMATION_LAYOUTS)
+    lane = r.integer("lane", 0, minimum=0)
+    spacing = r.number("spacing_m", 20.0, check=_positive)
+    cruise = r.number("cruise_mps", 30.0, check=_positive)
+    accel = r.number("accel_mps2", 1.0, check=_positive)
+    decel = r.number("decel_mps2", 3.0, check=_positive)
+    trans = r.number("transition_s", 5.0, check=_non_negative)
+    merge = r.number("merge_after_m", 30.0, check=_non_negative)
+    entry = r.number("entry_speed_mps", 0.0, check=_non_negative)
+    capacity = r.integer("capacity", 16, minimum=1)
+    end = r.text("end", "release", choices=("release", "remove"))
+    end_m = r.number("end_m", 0.0, check=_non_negative)
+    r.done()
+    given = [k for k, v in (("share", share), ("rate_vph", rate), ("at_s", at)) if v]
+    if len(given) != 1:
+        raise r.fail("share", "give exactly one of share, rate_vph and at_s (how many "
+                     f"formations enter), got {', '.join(given) or 'none'}")
+    if any(not 0 <= t <= duration for t in at):
+        raise r.fail("at_s", f"every entry time must be in [0, simulation.duration_s = "
+                     f"{duration:g}] s, got {list(at)}")
+    if ramp_share == -1.0:  # the ramp's part of the demand
+        total = traffic.demand_vph + traffic.ramp_demand_vph
+        ramp_share = traffic.ramp_demand_vph / total if total > 0 else 0.0
+    elif ramp_share > 0 and not traffic.ramp_route:
+        raise r.fail("ramp_share", "needs traffic.ramp_route (the on-ramp's edges)")
+    if layout == "pairs" and n_vehicles < 2:
+        raise r.fail("layout", "'pairs' needs at least 2 [[vehicles]]")
+    if capacity * n_vehicles > MAX_VEHICLES:
+        raise r.fail("capacity", f"gives {capacity * n_vehicles} controlled vehicles (capacity "
+                     f"x [[vehicles]]); at most {MAX_VEHICLES}")
+    if not 0 <= ramp_share <= 1:  # pragma: no cover - checked above
+        raise r.fail("ramp_share", unit(ramp_share))
+    return FormationsConfig(control, share, rate, tuple(at), ramp_share, arrivals, layout,
+                            lane, spacing, cruise, accel, decel, trans, merge, entry, capacity,
+                            end, end_m)
 
 
 def _supervisor(file: str, table: Any) -> SupervisorConfig:

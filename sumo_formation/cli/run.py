@@ -20,6 +20,8 @@ from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progre
 OUTPUT_NAMES = ("vehicles.csv", "triggers.csv", "events.csv", "summary.json", "flow.csv",
                 "spacing.csv", "conflicts.csv", "collisions.csv", "traffic.csv",
                 "supervisor.csv", "leader.csv", "sumo", "figures",
+                # formations in the demand (sumo/demand.py)
+                "formations.csv", "trips.csv",
                 # a streamed run's files while it runs (simulation.stream)
                 ".vehicles.csv.part", ".events.csv.part", ".spacing.csv.part")
 
@@ -151,7 +153,13 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
     start = time.perf_counter()
     try:
         try:
-            if sc.cosim:
+            if sc.formations is not None:  # formations in the demand
+                from ..sumo.demand import run_traffic
+
+                cosim = None
+                result = run_traffic(sc, out, progress=bar,
+                                     heartbeat=None if beat is None else beat.slots)
+            elif sc.cosim:
                 from ..sumo.cosim import run_cosim
 
                 cosim = run_cosim(sc, out, gui=args.gui, progress=bar,
@@ -208,7 +216,9 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
                                                   file=sys.stderr))
         except _Refused as exc:  # the run's own status decides the exit code
             print(f"sumo-formation: warning: --plot: {exc}", file=sys.stderr)
-    if not args.quiet:
+    if not args.quiet and sc.formations is not None:
+        _print_traffic_headline(result, out)
+    elif not args.quiet:
         _print_headline(result, out)
         if cosim is not None:
             _print_sumo_headline(cosim.sumo_summary())
@@ -296,6 +306,25 @@ def _print_headline(result, out: Path) -> None:
     if gap["gap_m"] is not None:
         print(f"  min footprint gap {gap['gap_m']:.3f} m ({'/'.join(gap['pair'])} at "
               f"{gap['time_s']:g} s); barrier violations {m['barrier_violations']['steps']}")
+
+
+def _print_traffic_headline(run, out: Path) -> None:
+    s = run.summary()
+    fm, col = s["formations"], s["collisions"]
+    files = sorted(p.name for p in out.iterdir() if p.is_file())
+    print(f"{run.sc.name}: {run.status}; wrote {out}/ ({', '.join(files)})")
+    print(f"  formations: {fm['due']} due, {fm['entered']} entered, {fm['completed']} "
+          f"completed the route; {fm['lane_changes']} lane changes")
+    c = s["comfort"]
+    if c and c.get("peak_lateral_speed_mps"):
+        print(f"  comfort: peak lateral speed {c['peak_lateral_speed_mps']['max']:.2f} m/s, "
+              f"peak heading {c['peak_heading_deg']['max']:.1f} deg, RMS jerk "
+              f"{c['rms_jerk_mps3']['mean'] or 0:.2f} m/s^3 (mean)")
+    for cls, v in s["classes"].items():
+        print(f"  {cls}: {v['vehicles']} trips, mean travel time {v['mean_travel_time_s'] or 0:.1f}"
+              f" s, time loss {v['mean_time_loss_s'] or 0:.1f} s")
+    print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
+          "formation vehicles")
 
 
 def _print_sumo_headline(s: dict) -> None:

@@ -25,6 +25,35 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scena
     return _load_file(path, overrides, checks=(check_network, check_sumo_options))
 
 
+def check_formations(sc: Scenario, frame: RoadFrame) -> None:
+    """``[formations]`` against the network: the lanes of its layout on the route's first
+    edge, the on-ramp's edges (consecutive, joining the route)."""
+    file, fm, tr = sc.source, sc.formations, sc.traffic
+    n = frame.lanes_at(0.0).widths_m.size
+    top = fm.lane + (1 if fm.layout == "pairs" else 0)
+    if top >= n:
+        raise ScenarioError(file, "formations.lane", f"layout {fm.layout!r} from lane "
+                            f"{fm.lane} needs lane {top}; the route's first edge has lanes "
+                            f"0..{n - 1}")
+    if tr.ramp_route:
+        from .netread import load_net
+
+        net = load_net(sc.road.network, list(tr.ramp_route))
+        missing = [e for e in tr.ramp_route if not net.hasEdge(e)]
+        if missing:
+            raise ScenarioError(file, "traffic.ramp_route", f"edges not in the network: "
+                                f"{missing}")
+        joined = [e for e in tr.ramp_route if e in frame.route_edges]
+        if not joined or tr.ramp_route[0] in frame.route_edges:
+            raise ScenarioError(file, "traffic.ramp_route", "must start off road.route and "
+                                f"join it; road.route is {list(frame.route_edges)}")
+        for a, b in zip(tr.ramp_route, tr.ramp_route[1:]):
+            if not any(c.getTo() is net.getEdge(b) for ln in net.getEdge(a).getLanes()
+                       for c in ln.getOutgoing()):
+                raise ScenarioError(file, "traffic.ramp_route", f"edge {b!r} does not follow "
+                                    f"{a!r}: route edges must be consecutive")
+
+
 def check_network(sc: Scenario) -> None:
     """What can only be checked against the network: the route's edges, the reference
     lane, the start and the stations on the route, one demand per lane."""
@@ -55,6 +84,9 @@ def check_network(sc: Scenario) -> None:
     if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
         raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
                             f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")
+    if sc.formations is not None:
+        check_formations(sc, frame)
+        return
     # the lateral coordinates on the real lanes, the whole reference on the road
     mapped = to_network(sc, frame)
     if mapped is not sc:  # lanes narrower than the frame's can bring slots together

@@ -53,6 +53,12 @@ def sumo_options(sc: Scenario) -> SumoOptions:
     ``SumoConfig.package_options`` (a study's) are SumoOptions fields."""
     su = sc.sumo
     extra = dict(su.package_options)
+    if su.emissions:
+        extra["emissions"] = True
+    if not su.fcd_all:
+        extra["fcd_all_vehicles"] = False
+    if su.fcd_period_s:
+        extra["fcd_period_s"] = su.fcd_period_s
     if su.config:
         n = steps(sc)[0] + steps(sc)[1] + 10
         extra.update(begin_s=su.begin_s, end_s=su.begin_s + n * su.step_length_s,
@@ -120,28 +126,38 @@ def _key_of(sc: Scenario, path: Path) -> str:
     return "sumo.config"
 
 
-def write_inputs(sc: Scenario, sumo_dir: Path) -> tuple[Path, Path, pd.DataFrame]:
-    """The route file (background flows, formation vType and route) and the detector
-    file (E1 loops on every lane at each station, edge data) for a scenario. With a
-    user's SUMO setup the background is theirs: no background vTypes are written (their
-    ids could be the user's)."""
+def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
+                 vtypes_more: tuple = ()) -> tuple[Path, Path, pd.DataFrame]:
+    """The route file (background flows, an on-ramp's flows, formation vType and route)
+    and the detector file (E1 loops on every lane at each station, edge data) for a
+    scenario. With a user's SUMO setup the background is theirs: no background vTypes
+    are written (their ids could be the user's). ``frame``: the route's RoadFrame (the
+    detectors' lane positions follow it, see ``detectors.write_detectors``); ``keep``:
+    the share of the background demand written (the rest travels in formations,
+    sumo/demand.py); ``vtypes_more``: further vTypes (native formation vehicles)."""
     tr, road = sc.traffic, sc.road
     n_lanes = len(det.read_route_lanes(road.network, road.route[:1]))
     flows: tuple = ()
+    ramp: tuple = ()
     if tr.enabled:
         # the scenario holds SUMO's word or a number as text ('25.0'): FlowSpec wants m/s
         kw = {"depart_speed": tr.depart_speed if tr.depart_speed in trf.DEPART_SPEED_KEYWORDS
               else float(tr.depart_speed)}
-        flows = (trf.per_lane_flows(list(tr.lane_demand_vph), **kw) if tr.lane_demand_vph
-                 else trf.per_lane_flows(tr.demand_vph / n_lanes, n_lanes, **kw))
+        flows = (trf.per_lane_flows([q * keep for q in tr.lane_demand_vph], **kw)
+                 if tr.lane_demand_vph
+                 else trf.per_lane_flows(tr.demand_vph * keep / n_lanes, n_lanes, **kw))
+        if tr.ramp_route and tr.ramp_demand_vph * keep > 0:
+            ramp = (("ramp", tr.ramp_route, (trf.FlowSpec(
+                tr.ramp_demand_vph * keep, depart_lane=0, id="ramp_0", **kw),)),)
     vtypes = (trf.default_background_vtypes(tr.car_share, tr.car_following,
                                             tr.lane_change or None, tr.min_gap_lat_m)
               if not sc.sumo.config else ())
     end = sc.sumo.warmup_s + sc.duration_s + 10 * sc.sumo.step_length_s
     routes = trf.write_routes(sumo_dir / ROUTES_FILE, road.route, flows, vtypes, begin_s=0.0,
-                              end_s=end)
+                              end_s=end, more_routes=ramp, vtypes_more=vtypes_more)
     layout = det.write_detectors(sumo_dir / DETECTORS_FILE, road.network, road.route,
-                                 sc.detectors.stations_m, sumo_dir, sc.detectors.period_s)
+                                 sc.detectors.stations_m, sumo_dir, sc.detectors.period_s,
+                                 frame=frame)
     return routes, sumo_dir / DETECTORS_FILE, layout
 
 
@@ -250,7 +266,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     lanes.check_on_road(lanes.to_network(sc, road), road)
     sumo_dir = Path(out_dir) / "sumo"
     sumo_dir.mkdir(parents=True, exist_ok=True)
-    routes, adds, layout = write_inputs(sc, sumo_dir)
+    routes, adds, layout = write_inputs(sc, sumo_dir, road)
     their_routes, their_adds = user_files(sc)
     check_user_ids(sc, [routes, adds], their_routes + their_adds)
     options = sumo_options(sc)

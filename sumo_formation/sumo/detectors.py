@@ -94,7 +94,7 @@ def write_detectors(path: str | os.PathLike, net_file: str | os.PathLike,
                     out_dir: str | os.PathLike, period_s: float = 60.0, *,
                     edgedata_period_s: float | None = None, lanes: Sequence[int] | None = None,
                     e1_file: str = E1_FILE, edgedata_file: str | None = EDGEDATA_FILE,
-                    vtypes: Sequence[str] | None = None) -> pd.DataFrame:
+                    vtypes: Sequence[str] | None = None, frame=None) -> pd.DataFrame:
     """Write an additional file: E1 loops on every lane at each station, plus edgeData.
 
     Parameters
@@ -122,6 +122,14 @@ def write_detectors(path: str | os.PathLike, net_file: str | os.PathLike,
         edgeData output file name in ``out_dir``; ``None``: no edgeData.
     vtypes : sequence of str, optional
         Count only these vTypes (E1 ``vTypes``); default all vehicles.
+    frame : RoadFrame, optional
+        The route's frame (:class:`~sumo_formation.sumo.road.RoadFrame` of these edges):
+        then an edge's lanes start where the frame's reference path enters the edge
+        (junction lanes included), whatever their SUMO index, and a station's position
+        on a lane is scaled by the lane's length against the reference lane's (a curve's
+        outer lane is longer). Without it each lane index sums the lengths of the lanes
+        of that index before it, which is right only where every edge has the same lanes
+        (an acceleration lane or a lane drop shifts SUMO's indices).
 
     Returns
     -------
@@ -137,6 +145,17 @@ def write_detectors(path: str | os.PathLike, net_file: str | os.PathLike,
     if not period_s > 0:
         raise ValueError(f"period_s must be > 0, got {period_s}")
     table = read_route_lanes(net_file, route_edges)
+    if frame is not None:
+        starts = dict(zip(frame.route_edges, frame.edge_start_path_m.tolist()))
+        ref_len = {}
+        for e, nxt in zip(frame.route_edges, list(frame.route_edges[1:]) + [None]):
+            end = starts[nxt] if nxt is not None else float(frame.path_pos_m[-1])
+            ref_len[e] = end - starts[e]
+        table = table.assign(offset_m=table["edge"].map(starts).astype(float))
+        table = table.assign(scale=table["length_m"] / table["edge"].map(
+            {e: min(ref_len[e], float(table.loc[table.edge == e, "length_m"].max()))
+             if ref_len[e] > 0 else 1.0 for e in ref_len}).astype(float))
+        table = table.assign(length_m=table["length_m"] / table["scale"])
     if lanes is not None:
         table = table[table["lane_index"].isin(list(lanes))]
     out = Path(out_dir).resolve()
@@ -155,6 +174,8 @@ def write_detectors(path: str | os.PathLike, net_file: str | os.PathLike,
                 continue
             r = hit.iloc[0]
             pos = min(max(s - float(r["offset_m"]), 0.0), float(r["length_m"]))
+            if frame is not None:
+                pos = pos * float(r["scale"])
             rows.append((E1_ID_FORMAT.format(station=k, lane=int(idx)), k, s, r["edge"],
                          r["lane_id"], int(idx), pos))
             found = True

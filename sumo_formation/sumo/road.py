@@ -360,21 +360,34 @@ class RoadFrame:
         frame.edge_start_path_m = frame.path_pos_m[[starts[i] for i in edge_shape_index]]
         frame.net_file = os.fspath(net_file)
         frame.edge_lanes = []
-        for edge, ref in zip(edges, ref_lanes):
-            frame.edge_lanes.append(frame._lane_table(edge, ref.getIndex(), check_lanes_tol_m))
+        for k, (edge, ref) in enumerate(zip(edges, ref_lanes)):
+            lo = float(frame.edge_start_path_m[k])
+            part = (lo, lo + float(ref.getLength()))
+            frame.edge_lanes.append(frame._lane_table(edge, ref.getIndex(), check_lanes_tol_m,
+                                                      part))
         return frame
 
-    def _lane_table(self, edge, ref_index: int, tol: float | None) -> "EdgeLanes":
+    def _lane_table(self, edge, ref_index: int, tol: float | None,
+                    part: tuple[float, float] | None = None) -> "EdgeLanes":
         """The lanes of a route edge in the frame: their ``d`` implied by the widths (the
-        reference lane at 0), checked against the lane shapes within ``tol`` [m]."""
+        reference lane at 0), checked against the lane shapes within ``tol`` [m]. With
+        ``part`` (the path positions of the edge's own stretch of the reference lane [m])
+        only the vertices that project onto that stretch are checked: a vertex at the
+        edge's end may project onto the next edge's part of the path, where a lane drop's
+        S-curve (an acceleration lane ending) bends the reference path away."""
         lanes = edge.getLanes()
         widths = np.array([lane.getWidth() for lane in lanes], dtype=float)
         centres = _centres(widths, ref_index)
         if tol is not None:
             for lane in lanes:
                 shape = np.asarray(lane.getShape(), dtype=float)
-                _, d = self.to_road(shape[:, 0], shape[:, 1])
+                s_v, d = self.to_road(shape[:, 0], shape[:, 1])
                 d = np.atleast_1d(np.asarray(d, dtype=float))
+                if part is not None:
+                    p = np.atleast_1d(np.asarray(s_v, dtype=float)) + self.s_origin_m
+                    d = d[(p >= part[0] - 1e-6) & (p <= part[1] + 1e-6)]
+                    if d.size == 0:
+                        continue
                 expected = centres[lane.getIndex()]
                 worst = float(d[np.argmax(np.abs(d - expected))])
                 if abs(worst - expected) > tol:

@@ -201,6 +201,10 @@ class SumoOptions:
     tripinfo_write_undeparted : bool
         Also the vehicles still waiting to enter at the end
         (``--tripinfo-output.write-undeparted``; the studies set it).
+    emissions : bool
+        Equip every vehicle with SUMO's emission device (``--device.emissions.probability
+        1``): tripinfo.xml gains each vehicle's ``<emissions>`` (CO2, NOx, fuel, ... of
+        its vType's emission class, HBEFA by default).
     no_warnings : bool
         Suppress SUMO warnings (``--no-warnings``).
     extra_args : tuple of str
@@ -238,6 +242,7 @@ class SumoOptions:
     fcd_acceleration: bool = True
     tripinfo_output: bool = True
     tripinfo_write_undeparted: bool = False
+    emissions: bool = False
     no_warnings: bool = False
     extra_args: tuple[str, ...] = field(default_factory=tuple)
     deferred: tuple[str, ...] = ()
@@ -349,6 +354,8 @@ class SumoOptions:
                   "--tripinfo-output.write-unfinished", "true"]
             if self.tripinfo_write_undeparted:
                 a += ["--tripinfo-output.write-undeparted", "true"]
+        if self.emissions:  # every vehicle's emissions in tripinfo (HBEFA classes)
+            a += ["--device.emissions.probability", "1"]
         a += ["--error-log", str(out / OUTPUT_FILES["log"]), "--no-step-log", "true",
               "--duration-log.disable", "true"]
         if self.no_warnings:

@@ -340,7 +340,9 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
                  distribution_id: str = "background_mix",
                  formation_type: VehicleTypeSpec | None = None,
                  formation_route_id: str = "formation",
-                 formation_route_edges: Sequence[str] | None = None) -> Path:
+                 formation_route_edges: Sequence[str] | None = None,
+                 more_routes: Sequence[tuple[str, Sequence[str], Sequence[FlowSpec]]] = (),
+                 vtypes_more: Sequence[VehicleTypeSpec] = ()) -> Path:
     """Write a SUMO route file: background vTypes, flows, formation vType and route.
 
     Parameters
@@ -366,6 +368,12 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
         Id of the formation route.
     formation_route_edges : sequence of str, optional
         Edges of the formation route; default ``route_edges``.
+    more_routes : sequence of (route id, edges, flows)
+        Further background routes (an on-ramp's) and their flows (flow ids must differ
+        from the main route's).
+    vtypes_more : sequence of VehicleTypeSpec
+        Further vTypes outside the background distribution (e.g. the vehicles of a
+        penetration study's native formations).
 
     Returns
     -------
@@ -378,7 +386,8 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
         raise ValueError(f"end_s must be > begin_s, got {end_s} <= {begin_s}")
     vtypes = tuple(default_background_vtypes() if vtypes is None else vtypes)
     formation_type = formation_type or formation_vtype()
-    ids = [t.id for t in vtypes] + [formation_type.id, distribution_id]
+    ids = [t.id for t in vtypes] + [formation_type.id, distribution_id] + [
+        t.id for t in vtypes_more]
     if len(set(ids)) != len(ids):
         raise ValueError(f"vType / distribution ids must be unique, got {ids}")
     if flows and not vtypes:
@@ -387,7 +396,7 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
              "<!-- written by sumo_formation.sumo.traffic.write_routes -->",
              "<routes xmlns:xsi=\"http://www.w3.org/2001/XMLSchema-instance\" "
              "xsi:noNamespaceSchemaLocation=\"http://sumo.dlr.de/xsd/routes_file.xsd\">",
-             formation_type.to_xml()]
+             formation_type.to_xml()] + [t.to_xml() for t in vtypes_more]
     if vtypes:
         lines.append(f"    <vTypeDistribution id={quoteattr(distribution_id)}>")
         lines += [t.to_xml(indent="        ", in_distribution=True) for t in vtypes]
@@ -400,8 +409,12 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
     if formation_route_id != background_route_id:
         lines.append(f"    <route id={quoteattr(formation_route_id)} "
                      f"edges={quoteattr(' '.join(f_edges))}/>")
+    for rid, edges, _ in more_routes:
+        lines.append(f"    <route id={quoteattr(rid)} edges={quoteattr(' '.join(edges))}/>")
     seen = set()
-    for n, fl in enumerate(flows):
+    routed = [(background_route_id, fl) for fl in flows] + [
+        (rid, fl) for rid, _, fls in more_routes for fl in fls]
+    for n, (route_of, fl) in enumerate(routed):
         if fl.id:
             fid = fl.id
         elif isinstance(fl.depart_lane, int):
@@ -418,7 +431,7 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
         speed = fl.depart_speed if isinstance(fl.depart_speed, str) else _num(fl.depart_speed)
         lines.append(
             f"    <flow id={quoteattr(fid)} type={quoteattr(fl.vtype or distribution_id)} "
-            f"route={quoteattr(background_route_id)} begin=\"{_num(begin_s)}\" "
+            f"route={quoteattr(route_of)} begin=\"{_num(begin_s)}\" "
             f"end=\"{_num(end_s)}\" {rate} departLane=\"{fl.depart_lane}\" "
             f"departPos={quoteattr(fl.depart_pos)} departSpeed=\"{speed}\"/>")
     lines.append("</routes>")

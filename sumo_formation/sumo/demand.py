@@ -1,0 +1,1043 @@
+"""Formations in the demand: many formations enter a SUMO road over time, each with its own
+cruising virtual leader, controller state, triggers and lane-change decisions, and leave
+the controller at the route's end (``[formations]``, README "Formations in the demand").
+
+How it runs, every SUMO step (after SUMO computed it):
+
+1. **Observe**: one context subscription on each formation's first vehicle (the road
+   within :data:`CONTEXT_RANGE_M` around it) gives the traffic around every formation,
+   other formations included, in road coordinates.
+2. **Decide**, per formation: the leader's speed for the coming step (the supervisor's
+   speed governor, :func:`sumo_formation.supervisor.allowed_speed`, over every member,
+   capped by the set speed, the road's speed limit and, on an acceleration lane, the
+   distance left to its end), and whether a pending lane change may start (the
+   supervisor's gap acceptance, :func:`sumo_formation.supervisor.refusing_vehicle`, for
+   every member that moves laterally). A lane change moves the offsets along the quintic
+   of :func:`sumo_formation.leader.ramp` over ``transition_s``.
+3. **Control**: the references of every slot for the coming step's control steps, and
+   one call of the compiled kernel (``Simulation.advance``) for all formations at once.
+4. **Place** every formation vehicle through ``vehicle.moveToXY`` (the actuator).
+5. **Leave / enter**: a formation past ``end_m`` is released to SUMO (or removed) and its
+   slot freed; a formation due to enter is inserted at its route's start when its
+   footprints and the gaps the supervisor's gap rule asks ahead and behind are free of
+   traffic, else it waits (it is never placed on top of traffic).
+
+The kernel holds ``capacity`` slots of ``len([[vehicles]])`` vehicles each; an idle slot
+sits at rest at the origin (its arithmetic is kept, its result unused). The formation
+vehicles' route coordinates are those of ``road.route``'s frame: an on-ramp
+(``traffic.ramp_route``) must run parallel to the main carriageway where formations
+enter it (its lane then lies at a negative ``d``, right of lane 0).
+
+``control = "cacc"`` / ``"acc"`` inserts the same vehicles at the same times and places
+as SUMO vehicles under SUMO's CACC / ACC model (a penetration study's native variant);
+SUMO then drives them and this module only inserts them and keeps their books.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+from traci import constants as tc
+
+from .. import controller as ctl
+from ..errors import ScenarioError
+from ..fileio import atomic_write, jsonable, versions
+from ..scenario import (FormationStep, LeaderSegment, Scenario, Vehicle)
+from ..supervisor import Traffic, allowed_speed, refusing_vehicle, required_gap
+from . import SumoError, SumoStepError
+from . import detectors as det
+from . import traffic as trf
+from .actuator import FormationActuator
+from .road import RoadFrame
+
+#: Range of the context subscription on each formation's first vehicle [m].
+CONTEXT_RANGE_M = 250.0
+#: Time constant of the cruising leader's speed control [s].
+SPEED_TAU_S = 1.0
+#: A ramp formation aims to have merged this far before its acceleration lane ends [m].
+LANE_END_MARGIN_M = 20.0
+#: Below this speed the heading follows the road [m/s].
+HEADING_MIN_SPEED_MPS = 0.5
+#: The columns of formations.csv.
+FORMATION_COLUMNS = (
+    "formation", "vehicles", "origin", "due_s", "entered_s", "insert_wait_s", "formed_s",
+    "left_s", "status", "travel_time_s", "distance_m", "mean_speed_mps", "time_loss_s",
+    "triggers", "rate_10ms_pct", "lane_changes", "lane_change_waits", "governed_s",
+    "rms_jerk_mps3", "peak_jerk_mps3", "peak_lateral_speed_mps", "peak_heading_deg",
+    "switches_per_s", "min_gap_m")
+#: The columns of vehicles.csv in a run with formations in the demand.
+VEHICLE_COLUMNS = ("time_s", "formation", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps",
+                   "ref_x_m", "ref_y_m", "ux_mps2", "uy_mps2", "X_m", "Y_m", "angle_deg",
+                   "lane")
+#: The columns of trips.csv (one row per vehicle that drove, SUMO's tripinfo).
+TRIP_COLUMNS = ("vehicle", "class", "formation", "vtype", "depart_s", "arrival_s",
+                "travel_time_s", "route_length_m", "time_loss_s", "waiting_time_s",
+                "depart_delay_s", "co2_g", "nox_g", "fuel_g")
+
+
+# --------------------------------------------------------------------------- planning
+def entry_times(sc: Scenario) -> list[tuple[float, str]]:
+    """When each formation is due (formation clock: 0 = the end of the warm-up) and
+    where it enters ('main' or 'ramp'), from ``share`` / ``rate_vph`` / ``at_s``; Poisson
+    or uniform arrivals drawn with ``simulation.seed``."""
+    fm, tr = sc.formations, sc.traffic
+    rng = np.random.default_rng(sc.seed + 7919)
+    if fm.at_s:
+        times = sorted(fm.at_s)
+    else:
+        size = len(sc.vehicles)
+        rate = fm.rate_vph or fm.share * (tr.demand_vph + tr.ramp_demand_vph) / size
+        times = []
+        if rate > 0:
+            if fm.arrivals == "uniform":
+                gap = 3600.0 / rate
+                times = list(np.arange(gap / 2, sc.duration_s, gap))
+            else:
+                t = float(rng.exponential(3600.0 / rate))
+                while t < sc.duration_s:
+                    times.append(t)
+                    t += float(rng.exponential(3600.0 / rate))
+    origin = rng.random(len(times)) < fm.ramp_share
+    return [(round(float(t), 9), "ramp" if o else "main") for t, o in zip(times, origin)]
+
+
+def layout_offsets(sc: Scenario, lane_w: float) -> np.ndarray:
+    """Each slot's offset from the leader (front bumper) in the final layout [m], (n, 2)."""
+    fm, n = sc.formations, len(sc.vehicles)
+    k = np.arange(n, dtype=float)
+    if fm.layout == "column":
+        return np.stack([-k * fm.spacing_m, np.zeros(n)], axis=1)
+    return np.stack([-(k // 2) * fm.spacing_m, (k % 2) * lane_w], axis=1)
+
+
+@dataclass
+class Formation:
+    """One formation's state and books."""
+
+    index: int
+    id: str
+    origin: str
+    due_s: float
+    ids: tuple[str, ...]
+    slot: int = -1
+    status: str = "waiting"  # waiting, driving, left, not entered
+    entered_s: float = math.nan
+    formed_s: float = math.nan
+    left_s: float = math.nan
+    s: float = 0.0  # leader's route position [m] (front bumper of slot 0's reference)
+    v: float = 0.0  # leader's speed [m/s]
+    a: float = 0.0  # leader's acceleration over the coming step [m/s^2]
+    prev: np.ndarray | None = None  # offsets before the transition in progress [m]
+    cur: np.ndarray | None = None  # offsets after it [m]
+    t0: float = 0.0  # start of the transition [s]
+    T: float = 0.0  # its duration [s]
+    pending: list = field(default_factory=list)  # (kind, target offsets) still to do
+    merge_s: float = math.nan  # ramp: route position from which it may merge [m]
+    lane_end_s: float = math.nan  # ramp: where its acceleration lane ends [m]
+    lane_changes: int = 0
+    waits: int = 0
+    governed_steps: int = 0
+    distance_m: float = 0.0
+    time_loss_s: float = 0.0
+    counts0: np.ndarray | None = None  # trigger counts of its slot at entry
+    actuator: Any = None
+    # comfort: per member
+    last_acc: np.ndarray | None = None
+    jerk_sq: np.ndarray | None = None
+    jerk_n: int = 0
+    peak_jerk: float = 0.0
+    peak_lat: float = 0.0
+    peak_heading: float = 0.0
+    min_gap: float = math.inf
+    triggers: int = 0
+    steps_driven: int = 0
+    last_v: np.ndarray | None = None
+    started: np.ndarray | None = None  # members whose transition of this phase started
+
+
+class _References:
+    """The kernel's references for all slots (``Simulation.supervisor``): the cruising
+    leaders and the offsets of every formation, one block at a time."""
+
+    intervening = True  # never a nominal block: every reference comes from here
+    schedule = False
+
+    def __init__(self, demand: "Demand"):
+        self.demand = demand
+
+    def adjust(self, t, pos, vel, offsets):
+        x, v = self.demand.reference_at(np.array([t]))
+        return x[0], v[0], np.zeros_like(x[0])
+
+    def block_reference(self, sim, k0: int, n_steps: int):
+        ts = (k0 + np.arange(n_steps)) * sim.dt
+        return self.demand.reference_at(ts)
+
+
+class Demand:
+    """The formations of a run with ``[formations]``: insertion, decisions, references,
+    placing, leaving and their records (see the module notes)."""
+
+    def __init__(self, sc: Scenario, conn: Any, road: RoadFrame, step_length_s: float):
+        from ..simulation import Simulation
+
+        self.sc, self.conn, self.road = sc, conn, road
+        fm = self.cfg = sc.formations
+        self.sup_cfg = sc.supervisor
+        self.size = n = len(sc.vehicles)
+        self.step = step_length_s
+        self.per_step = int(round(step_length_s / sc.dt_s))
+        self.length_m, self.width_m = sc.metrics.footprint_m
+        lanes0 = road.lanes_at(0.0)
+        self.lane_w = float(lanes0.widths_m[min(fm.lane, len(lanes0.widths_m) - 1)])
+        self.final = layout_offsets(sc, self.lane_w)
+        if sc.traffic.ramp_route and fm.layout != "column":
+            # a ramp formation forms from single file: the layout shifted so that its
+            # slots move by as much forwards as backwards (the virtual leader moves,
+            # the vehicles least): half the largest longitudinal move
+            column = -np.arange(n, dtype=float) * fm.spacing_m
+            self.final_ramp = self.final.copy()
+            self.final_ramp[:, 0] -= float(np.mean(self.final[:, 0] - column))
+        else:
+            self.final_ramp = self.final
+        self.lane_d = float(road.lane_centre_d(fm.lane))
+        self.end_m = fm.end_m or (float(road.path_pos_m[-1]) - road.s_origin_m - 50.0)
+        self.speed_limit = _edge_speeds(road)
+        self.ramp = self._ramp_geometry() if sc.traffic.ramp_route else None
+        # the kernel's vehicles: capacity slots x members, at rest at the origin
+        cap = fm.capacity
+        ids = [f"slot{j}.{m}" for j in range(cap) for m in range(n)]
+        vehicles = tuple(Vehicle(vid, sc.vehicles[m].mass_kg, (0.0, 0.0), (0.0, 0.0))
+                         for vid, m in zip(ids, list(range(n)) * cap))
+        inner = dataclasses.replace(
+            sc, vehicles=vehicles,
+            leader=(LeaderSegment(0.0, (0.0,), (0.0,)),),
+            formation=(FormationStep(0.0, tuple((0.0, 0.0) for _ in ids), 0.0),),
+            record_interval_s=sc.duration_s, stream=False, formations=None,
+            fleet=dataclasses.replace(sc.fleet, copies=1))
+        self.sim = Simulation(inner)
+        self.sim.supervisor = _References(self)
+        self.slot_of = -np.ones(cap, dtype=np.int64)  # formation index per slot
+        self.formations = [Formation(k, f"F{k}", origin, due,
+                                     tuple(f"F{k}.{m}" for m in range(n)))
+                           for k, (due, origin) in enumerate(entry_times(sc))]
+        self.queue = list(self.formations)  # by due time
+        self.t0_sumo = math.nan
+        self.rows: list = []  # vehicles.csv rows (lists of arrays)
+        self.record_every = max(int(round(sc.record_interval_s / step_length_s)), 1)
+        self.sumo_steps = 0
+        self.dims: dict[str, tuple[float, float]] = {}
+        self.native = fm.control != "controller"
+        self.collisions_seen = 0
+        self.wall_s = 0.0
+        self.t_lead = 0.0  # the time of every formation's leader state (s, v) [s]
+        self.arrived: set = set()
+
+    # ------------------------------------------------------------------ geometry
+    def _ramp_geometry(self) -> dict:
+        """Where the on-ramp joins the frame: the first ramp edge on road.route (its
+        acceleration lane: index 0 there), the ramp edge before it, the lane's d."""
+        tr, road = self.sc.traffic, self.road
+        joined = [e for e in tr.ramp_route if e in road.route_edges]
+        if not joined:
+            raise ScenarioError(self.sc.source, "traffic.ramp_route",
+                                f"shares no edge with road.route {list(road.route_edges)}")
+        merge = joined[0]
+        k = list(tr.ramp_route).index(merge)
+        if k == 0:
+            raise ScenarioError(self.sc.source, "traffic.ramp_route",
+                                "must start before it joins road.route")
+        entry_edge = tr.ramp_route[k - 1]
+        s_merge = road.edge_start_s(merge)
+        lanes = road.lanes_at(s_merge + 1.0)
+        d_ramp = float(lanes.centres_d[0])
+        from .netread import load_net
+
+        net = load_net(road.net_file, [entry_edge, merge])
+        entry_len = float(net.getEdge(entry_edge).getLanes()[0].getLength())
+        accel_len = float(net.getEdge(merge).getLanes()[0].getLength())
+        return {"edge": entry_edge, "merge": merge, "d": d_ramp,
+                "start_s": s_merge - entry_len, "merge_s": s_merge,
+                "end_s": s_merge + accel_len,
+                "route": tuple(tr.ramp_route[k - 1:])}
+
+    # ------------------------------------------------------------------ references
+    def reference_at(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """References of every slot at the times ``ts`` [s] (within the coming SUMO
+        step), (K, n, 2) each: the cruising leader (constant acceleration over the step)
+        plus each formation's offsets (blended along leader.ramp while a transition
+        runs); an idle slot's reference is the origin at rest."""
+        sim = self.sim
+        K, n = len(ts), sim.n
+        ref_x = np.zeros((K, n, 2))
+        ref_v = np.zeros((K, n, 2))
+        t_now = self.t_lead
+        for slot in np.flatnonzero(self.slot_of >= 0).tolist():
+            f = self.formations[int(self.slot_of[slot])]
+            rows = slice(slot * self.size, (slot + 1) * self.size)
+            h = ts - t_now
+            s = f.s + f.v * h + 0.5 * f.a * h * h
+            v = f.v + f.a * h
+            q, dq = _quintic(ts[:, None], f.t0[None, :], f.T)  # (K, n) each
+            delta = f.cur - f.prev
+            off = f.prev[None] + delta[None] * q[..., None]
+            ref_x[:, rows, 0] = s[:, None] + off[..., 0]
+            ref_x[:, rows, 1] = off[..., 1]
+            ref_v[:, rows] = delta[None] * dq[..., None]
+            ref_v[:, rows, 0] += v[:, None]
+        return ref_x, ref_v
+
+    def offsets_at(self, f: Formation, t: float) -> np.ndarray:
+        """A formation's offsets at time ``t`` [s], (n, 2) [m]."""
+        q, _ = _quintic(np.array([t])[:, None], f.t0[None, :], f.T)
+        return f.prev + (f.cur - f.prev) * q[0][:, None]
+
+    @staticmethod
+    def _settled(f: Formation, t: float) -> bool:
+        """No member's transition is waiting or running at ``t``."""
+        return bool(np.all(t >= f.t0 + f.T - 1e-9))
+
+    # ------------------------------------------------------------------ the step
+    def start(self) -> None:
+        self.t0_sumo = float(self.conn.simulation.getTime())
+
+    @property
+    def t(self) -> float:
+        """The formation clock [s] (0: the end of the warm-up)."""
+        return self.sim.k * self.sim.dt
+
+    def on_step(self) -> None:
+        """After every SUMO step: observe, decide, control, place, leave, enter."""
+        start = time.perf_counter()
+        try:
+            self._on_step()
+        finally:
+            self.wall_s += time.perf_counter() - start
+
+    def _on_step(self) -> None:
+        conn, sim = self.conn, self.sim
+        self.sumo_steps += 1
+        t = self.t
+        if self.native:
+            self._native_books(t)
+            sim.k += self.per_step  # the clock (SUMO drives the vehicles)
+        else:
+            active = [self.formations[int(j)] for j in self.slot_of[self.slot_of >= 0]]
+            if active:
+                self._check_present(active)
+                ctx = conn.vehicle.getAllContextSubscriptionResults()
+                for f in active:
+                    self._decide(f, t, self._traffic(f, ctx))
+                if self.sumo_steps % self.record_every == 0:
+                    self._record(t, active)
+            self.t_lead = t
+            if sim.k < sim.n_steps:
+                sim.advance(min(self.per_step, sim.n_steps - sim.k))
+            t = self.t
+            for f in active:
+                h = t - self.t_lead
+                f.s += f.v * h + 0.5 * f.a * h * h
+                f.v = max(f.v + f.a * h, 0.0)
+            self.t_lead = t
+            self._comfort(active)
+            for f in active:
+                if f.s >= self.end_m:
+                    self._leave(f, t)
+            active = [f for f in active if f.status == "driving"]
+            if active:
+                self._place(active)
+        self._enter(self.t)
+
+    # -- observation ----------------------------------------------------------------
+    def _dims(self, vid: str) -> tuple[float, float]:
+        d = self.dims.get(vid)
+        if d is None:
+            veh = self.conn.vehicle
+            d = self.dims[vid] = (float(veh.getLength(vid)), float(veh.getWidth(vid)))
+        return d
+
+    def _traffic(self, f: Formation, ctx: dict) -> Traffic:
+        """The vehicles around a formation (its first vehicle's context subscription),
+        other formations' included, its own not."""
+        around = ctx.get(f.ids[0], {})
+        own = set(f.ids)
+        ids = [v for v in around if v not in own]
+        if not ids:
+            return Traffic.empty()
+        pos, spd = tc.VAR_POSITION, tc.VAR_SPEED
+        a = np.array([(*around[v][pos], around[v][spd], *self._dims(v)) for v in ids],
+                     dtype=float).T
+        s, d = (np.atleast_1d(np.asarray(c, dtype=float)) for c in self.road.to_road(a[0], a[1]))
+        return Traffic(ids, s, d, a[2], a[3], a[4])
+
+    def _check_present(self, active: list) -> None:
+        """SUMO took no formation vehicle out (a collision's removal, a teleport)."""
+        sim = self.conn.simulation
+        gone = set(sim.getArrivedIDList()) | set(sim.getStartingTeleportIDList())
+        if not gone:
+            return
+        for f in active:
+            lost = [v for v in f.ids if v in gone]
+            if lost:
+                raise SumoStepError(f"SUMO removed formation vehicle(s) {', '.join(lost)} at "
+                                    f"SUMO time {sim.getTime() - self.step:g} s")
+
+    # -- decisions ------------------------------------------------------------------
+    def _members(self, f: Formation) -> tuple[np.ndarray, np.ndarray]:
+        rows = slice(f.slot * self.size, (f.slot + 1) * self.size)
+        return self.sim.ps.x[rows], self.sim.ps.v[rows]
+
+    def _decide(self, f: Formation, t: float, traffic: Traffic) -> None:
+        fm, cfg = self.cfg, self.sup_cfg
+        x, v = self._members(f)
+        # a pending lane change or forming manoeuvre: when the previous one is done,
+        # where it may start, and the gaps of every member that moves laterally
+        if f.pending and (f.started is not None or self._settled(f, t)):
+            kind, target = f.pending[0]
+            if f.started is None:  # the phase begins: every member's transition waits
+                f.prev, f.cur = self.offsets_at(f, t), target
+                f.t0 = np.full(self.size, np.inf)
+                f.T = fm.transition_s
+                f.started = np.zeros(self.size, dtype=bool)
+                f.lane_changes += 1
+            # each member starts when it may: a merge once it is on the acceleration
+            # lane, and only where the supervisor's gap acceptance passes its corridor
+            waiting = False
+            for i in np.flatnonzero(~f.started).tolist():
+                if kind == "merge" and (x[i, 0] < f.merge_s or (i and not f.started[i - 1])):
+                    waiting = True  # on the acceleration lane, after the one ahead
+                    continue
+                if kind == "close" and f.v < 0.5 * fm.cruise_mps:
+                    waiting = True  # closing up moves slots backwards: at speed only
+                    continue
+                if abs(f.cur[i, 1] - f.prev[i, 1]) > 0.01:
+                    j, _ = refusing_vehicle(float(x[i, 0]), float(v[i, 0]), self.length_m,
+                                            self.width_m, float(x[i, 1]),
+                                            float(f.cur[i, 1]), traffic, cfg)
+                    if j >= 0:
+                        waiting = True
+                        continue
+                f.started[i] = True
+                f.t0[i] = t
+            f.waits += waiting
+            if f.started.all():
+                f.pending.pop(0)
+                f.started = None
+                if not f.pending:
+                    f.formed_s = float(f.t0.max() + f.T)
+        # the leader's speed: set speed, the road's limit, the governor over every
+        # member (its corridor from where it is to its slot), an acceleration lane's end
+        target = min(fm.cruise_mps, self.speed_limit(f.s))
+        governed = False
+        if traffic.s.size:
+            off = self.offsets_at(f, t)
+            centre = (x[:, 1] + off[:, 1]) / 2
+            width = np.abs(off[:, 1] - x[:, 1]) + self.width_m
+            v_allow, _, _ = allowed_speed(x[:, 0], centre, width, traffic, cfg)
+            lim = float(v_allow.min())
+            if lim < target:
+                target, governed = lim, True
+        if f.pending and f.pending[0][0] == "merge" and not math.isnan(f.lane_end_s):
+            # the foremost member still on the acceleration lane stops before its end
+            left = (np.ones(self.size, dtype=bool) if f.started is None else ~f.started)
+            room = f.lane_end_s - LANE_END_MARGIN_M - float(x[left, 0].max()) if left.any() \
+                else math.inf
+            stop = math.sqrt(2 * fm.decel_mps2 * max(room, 0.0))
+            if stop < target:
+                target, governed = stop, True
+        a = (target - f.v) / SPEED_TAU_S
+        f.a = min(max(a, -(cfg.slow_rate_mps2 if governed else fm.decel_mps2)),
+                  fm.accel_mps2)
+        if f.v + f.a * self.step < 0:
+            f.a = -f.v / self.step
+        f.governed_steps += governed
+
+    # -- placing --------------------------------------------------------------------
+    def _pose(self, x: np.ndarray, v: np.ndarray):
+        from . import roadjit
+
+        return roadjit.pose(self.road, x, v, HEADING_MIN_SPEED_MPS)
+
+    def _place(self, active: list) -> None:
+        for f in active:
+            x, v = self._members(f)
+            X, Y, ang, spd = self._pose(x, v)
+            f.actuator.place(X, Y, ang, spd)
+
+    # -- records --------------------------------------------------------------------
+    def _record(self, t: float, active: list) -> None:
+        sim = self.sim
+        held = sim.delay.peek() if sim.plant.delay_steps else sim.ctrl.u
+        ref_x, _ = self.reference_at(np.array([t]))
+        for f in active:
+            rows = slice(f.slot * self.size, (f.slot + 1) * self.size)
+            x, v = sim.ps.x[rows], sim.ps.v[rows]
+            X, Y, ang, _ = self._pose(x, v)
+            lanes = self.road.lane_index_at(x[:, 1])
+            u = np.clip(held[rows], -sim.plant.q_star, sim.plant.q_star)
+            self.rows.append((t, f.id, f.ids, x.copy(), v.copy(), ref_x[0, rows].copy(),
+                              u.copy(), np.asarray(X), np.asarray(Y), np.asarray(ang),
+                              np.asarray(lanes)))
+
+    def _comfort(self, active: list) -> None:
+        """Jerk of the motion each vehicle drives (its acceleration from one SUMO step to
+        the next), its lateral speed and heading, its footprint gaps to the members."""
+        for f in active:
+            x, v = self._members(f)
+            if f.last_acc is not None:
+                acc = (v - f.last_v) / self.step
+                if f.jerk_n:  # jerk from the second acceleration on
+                    j = (acc - f.last_acc) / self.step
+                    f.jerk_sq += (j ** 2).sum(axis=1)
+                    f.peak_jerk = max(f.peak_jerk, float(np.sqrt((j ** 2).sum(axis=1)).max()))
+                f.jerk_n += 1
+                f.last_acc = acc
+            else:
+                f.last_acc = np.zeros_like(v)
+            f.last_v = v.copy()
+            f.peak_lat = max(f.peak_lat, float(np.abs(v[:, 1]).max()))
+            moving = np.abs(v[:, 0]) > HEADING_MIN_SPEED_MPS
+            if moving.any():
+                head = np.degrees(np.arctan2(np.abs(v[moving, 1]), np.abs(v[moving, 0])))
+                f.peak_heading = max(f.peak_heading, float(head.max()))
+            if self.size > 1:
+                dx = np.abs(x[:, None, 0] - x[None, :, 0]) - self.length_m
+                dy = np.abs(x[:, None, 1] - x[None, :, 1]) - self.width_m
+                gap = np.where((dx > 0) & (dy > 0), np.hypot(dx, dy), np.maximum(dx, dy))
+                np.fill_diagonal(gap, np.inf)
+                f.min_gap = min(f.min_gap, float(gap.min()))
+            speed = float(v[:, 0].mean())
+            ideal = min(self.cfg.cruise_mps, self.speed_limit(f.s))
+            f.distance_m += speed * self.step
+            f.time_loss_s += max(1.0 - speed / ideal, 0.0) * self.step
+            f.steps_driven += 1
+
+    # -- leaving and entering -------------------------------------------------------
+    def _leave(self, f: Formation, t: float) -> None:
+        rows = slice(f.slot * self.size, (f.slot + 1) * self.size)
+        counts = self.sim.result.trigger_counts[rows]
+        f.triggers = int((counts - f.counts0).sum())
+        if self.cfg.end == "release":
+            f.actuator.release()
+        else:
+            f.actuator.remove()
+        f.status, f.left_s = "left", t
+        self._park(f.slot)
+        self.slot_of[f.slot] = -1
+
+    def _park(self, slot: int) -> None:
+        """An idle slot at rest at the origin (its state reset)."""
+        sim = self.sim
+        rows = slice(slot * self.size, (slot + 1) * self.size)
+        for arr in sim.fleet.arrays()[:-1]:
+            arr[rows] = 0.0
+        sim.delay.buffer[:, rows] = 0.0
+
+    def _free(self, f: Formation, s_front: float, d: np.ndarray, speed: float,
+              ids: list, S: np.ndarray, D: np.ndarray, V: np.ndarray, L: np.ndarray,
+              W: np.ndarray) -> bool:
+        """Whether a formation entering with its front at ``s_front`` and its slots at
+        lateral ``d`` leaves every vehicle beside its slots the gap the supervisor's rule
+        asks: a vehicle that overlaps any slot laterally must be ahead of the foremost
+        of those slots (from its front to the vehicle's rear) or behind the rearmost
+        (from the vehicle's front to its rear), each gap at least
+        :func:`~sumo_formation.supervisor.required_gap` of the closing speed; one between
+        or beside them (in the formation's footprint) is never free."""
+        if not len(ids):
+            return True
+        cfg = self.sup_cfg
+        front = s_front + self.entry_offsets(f)[:, 0]
+        lat = np.abs(D[None, :] - d[:, None]) < (W[None, :] + self.width_m) / 2 + 0.3
+        near = lat.any(axis=0)
+        if not near.any():
+            return True
+        big = np.where(lat, front[:, None], -np.inf).max(axis=0)[near]
+        small = np.where(lat, front[:, None], np.inf).min(axis=0)[near] - self.length_m
+        S, L, V = S[near], L[near], V[near]
+        ok_ahead = (S - L - big) >= required_gap(speed - V, cfg)
+        ok_behind = (small - S) >= required_gap(V - speed, cfg)
+        return bool((ok_ahead | ok_behind).all())
+
+    def entry_offsets(self, f: Formation) -> np.ndarray:
+        """The offsets a formation enters with: a ramp formation in single file in the
+        ramp's lane, a main one in its final layout in its lane."""
+        n = self.size
+        if f.origin == "ramp":
+            k = np.arange(n, dtype=float)
+            return np.stack([-k * self.cfg.spacing_m, np.full(n, self.ramp["d"])], axis=1)
+        off = self.final.copy()
+        off[:, 1] += self.lane_d
+        return off
+
+    def _enter(self, t: float) -> None:
+        if not self.queue or self.queue[0].due_s > t + 1e-9:
+            return
+        free_slots = np.flatnonzero(self.slot_of < 0).tolist()
+        veh = self.conn.vehicle
+        others = None
+        waiting = []
+        for f in list(self.queue):
+            if f.due_s > t + 1e-9:
+                break
+            if not free_slots and not self.native:
+                waiting.append(f)
+                continue
+            if others is None:
+                ids = list(veh.getIDList())
+                xy = np.array([veh.getPosition(v) for v in ids], dtype=float).reshape(-1, 2)
+                S, D = (np.atleast_1d(np.asarray(c, dtype=float)) for c in
+                        self.road.to_road(xy[:, 0], xy[:, 1])) if ids else (np.zeros(0),) * 2
+                V = np.array([veh.getSpeed(v) for v in ids], dtype=float)
+                LW = np.array([self._dims(v) for v in ids], dtype=float).reshape(-1, 2)
+                others = [ids, S, D, V, LW[:, 0], LW[:, 1]]
+            offs = self.entry_offsets(f)
+            s_front = (self.ramp["start_s"] if f.origin == "ramp" else 0.0) - offs[-1, 0] \
+                + self.length_m + 1.0
+            limit = self.speed_limit(s_front)
+            speed = min(self.cfg.entry_speed_mps or self.cfg.cruise_mps, limit)
+            if not self._free(f, s_front, offs[:, 1], speed, *others):
+                waiting.append(f)
+                continue
+            self.queue.remove(f)
+            slot = free_slots.pop(0) if not self.native else -1
+            self._insert(f, slot, s_front, offs, speed, t)
+            # the new vehicles are traffic for the next one entering this step
+            X = s_front + offs[:, 0]
+            others[0] = others[0] + list(f.ids)
+            others[1] = np.concatenate([others[1], X])
+            others[2] = np.concatenate([others[2], offs[:, 1]])
+            others[3] = np.concatenate([others[3], np.full(self.size, speed)])
+            others[4] = np.concatenate([others[4], np.full(self.size, self.length_m)])
+            others[5] = np.concatenate([others[5], np.full(self.size, self.width_m)])
+
+    def _insert(self, f: Formation, slot: int, s_front: float, offs: np.ndarray,
+                speed: float, t: float) -> None:
+        sim, conn = self.sim, self.conn
+        f.entered_s, f.status = t, "driving"
+        f.jerk_sq = np.zeros(self.size)
+        self.t_lead = t
+        f.s, f.v, f.a = s_front, speed, 0.0
+        f.prev = f.cur = offs
+        f.t0, f.T = np.full(self.size, t), 0.0
+        target = (self.final_ramp if f.origin == "ramp" else self.final).copy()
+        target[:, 1] += self.lane_d
+        if f.origin == "ramp":
+            # merge in single file into lane 0 (front to back), spread into the layout's
+            # lanes where it keeps its places, then close up (at speed)
+            merged = offs.copy()
+            merged[:, 1] = float(self.road.lane_centre_d(0))
+            spread = merged.copy()
+            spread[:, 1] = target[:, 1]
+            f.pending = [("merge", merged)]
+            if not np.allclose(spread, merged):
+                f.pending.append(("spread", spread))
+            if not np.allclose(target, spread):
+                f.pending.append(("close", target))
+            f.merge_s = self.ramp["merge_s"] + self.cfg.merge_after_m
+            f.lane_end_s = self.ramp["end_s"]
+        else:
+            f.pending = []
+            f.formed_s = t
+        route = "formation_ramp" if f.origin == "ramp" else "formation"
+        x = np.stack([s_front + offs[:, 0], offs[:, 1]], axis=1)
+        v = np.zeros((self.size, 2))
+        v[:, 0] = speed
+        X, Y, ang, spd = self._pose(x, v)
+        lanes = [0 if f.origin == "ramp" else int(self.road.lane_index_at(float(d)))
+                 for d in offs[:, 1]]
+        if self.native:
+            self._insert_native(f, route, X, Y, ang, speed, lanes)
+            return
+        f.slot = slot
+        self.slot_of[slot] = f.index
+        rows = slice(slot * self.size, (slot + 1) * self.size)
+        sim.ps.x[rows] = x
+        sim.ps.v[rows] = v
+        ref_x, ref_v = self.reference_at(np.array([t]))
+        st = ctl.init_state(x, v, ref_x[0, rows], ref_v[0, rows], len(sim.law.centres), sim.law)
+        for name in ("psi1", "psi2", "xs", "vs", "eta1", "eta2", "h_hat", "w_hat", "u"):
+            getattr(sim.ctrl, name)[rows] = getattr(st, name)
+        # the held command and the delay line start at what holds the speed (drag)
+        hold = np.zeros((self.size, 2))
+        hold[:, 0] = sim.plant.drag_k[rows, 0] * speed * speed
+        sim.ctrl.u[rows] = hold
+        sim.delay.buffer[:, rows] = hold
+        f.counts0 = sim.result.trigger_counts[rows].copy()
+        act = FormationActuator(conn, f.ids, "formation", route)
+        act.insert(X, Y, ang, spd, lane=np.asarray(lanes))
+        f.actuator = act
+        veh = conn.vehicle
+        for vid in f.ids:
+            self.dims[vid] = (self.length_m, self.width_m)
+        veh.subscribeContext(f.ids[0], tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M,
+                             (tc.VAR_POSITION, tc.VAR_SPEED))
+
+    # -- native (SUMO-driven) formations ---------------------------------------------
+    def _insert_native(self, f: Formation, route: str, X, Y, ang, speed: float,
+                       lanes: list) -> None:
+        veh = self.conn.vehicle
+        vtype = f"formation_{self.cfg.control}"
+        for i, vid in enumerate(f.ids):
+            veh.add(vid, route, typeID=vtype, depart="now", departLane=str(lanes[i]),
+                    departPos="base", departSpeed=repr(float(speed)))
+            veh.moveToXY(vid, "", -1, float(X[i]), float(Y[i]), float(ang[i]), keepRoute=1)
+            veh.setMaxSpeed(vid, self.cfg.cruise_mps)
+            self.dims[vid] = (self.length_m, self.width_m)
+        f.pending = []
+        f.formed_s = f.entered_s
+
+    def _native_books(self, t: float) -> None:
+        self.arrived.update(self.conn.simulation.getArrivedIDList())
+        for f in self.formations:
+            if f.status == "driving" and all(v in self.arrived for v in f.ids):
+                f.status, f.left_s = "left", t
+
+    # ------------------------------------------------------------------ the end
+    def finish(self, t: float) -> None:
+        for f in self.formations:
+            if f.status == "driving" and not self.native:
+                rows = slice(f.slot * self.size, (f.slot + 1) * self.size)
+                f.triggers = int((self.sim.result.trigger_counts[rows] - f.counts0).sum())
+            elif f.status == "waiting":
+                f.status = "not entered"
+
+    def formations_table(self) -> pd.DataFrame:
+        rows = []
+        for f in self.formations:
+            left = f.left_s if f.status == "left" else math.nan
+            travel = left - f.entered_s if f.status == "left" else math.nan
+            drive_s = f.steps_driven * self.step
+            rms = (math.sqrt(float(f.jerk_sq.sum()) / (self.size * max(f.jerk_n - 1, 1)))
+                   if f.jerk_sq is not None and f.jerk_n > 1 else math.nan)
+            rows.append({
+                "formation": f.id, "vehicles": self.size, "origin": f.origin,
+                "due_s": f.due_s, "entered_s": f.entered_s,
+                "insert_wait_s": f.entered_s - f.due_s, "formed_s": f.formed_s,
+                "left_s": left, "status": f.status, "travel_time_s": travel,
+                "distance_m": f.distance_m if not self.native else math.nan,
+                "mean_speed_mps": f.distance_m / drive_s if drive_s and not self.native
+                else math.nan,
+                "time_loss_s": f.time_loss_s if not self.native else math.nan,
+                "triggers": f.triggers if not self.native else math.nan,
+                "rate_10ms_pct": (100.0 * (1.0 - f.triggers / (2 * self.size * drive_s / 0.01))
+                                  if drive_s and not self.native else math.nan),
+                "lane_changes": f.lane_changes, "lane_change_waits": f.waits,
+                "governed_s": round(f.governed_steps * self.step, 9),
+                "rms_jerk_mps3": rms,
+                "peak_jerk_mps3": f.peak_jerk if f.jerk_n > 1 else math.nan,
+                "peak_lateral_speed_mps": f.peak_lat if f.steps_driven else math.nan,
+                "peak_heading_deg": f.peak_heading if f.steps_driven else math.nan,
+                "switches_per_s": (f.triggers / (self.size * drive_s) if drive_s
+                                   and not self.native else math.nan),
+                "min_gap_m": f.min_gap if math.isfinite(f.min_gap) else math.nan})
+        return pd.DataFrame(rows, columns=list(FORMATION_COLUMNS))
+
+    def vehicles_table(self) -> pd.DataFrame:
+        if not self.rows:
+            return pd.DataFrame(columns=list(VEHICLE_COLUMNS))
+        parts = []
+        for t, fid, ids, x, v, ref, u, X, Y, ang, lanes in self.rows:
+            n = len(ids)
+            parts.append(np.column_stack([np.full(n, t), x, v, ref, u, X, Y, ang, lanes]))
+        arr = np.concatenate(parts)
+        meta_f = [fid for t, fid, ids, *_ in self.rows for _ in ids]
+        meta_v = [vid for t, fid, ids, *_ in self.rows for vid in ids]
+        df = pd.DataFrame(arr, columns=["time_s", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x_m",
+                                        "ref_y_m", "ux_mps2", "uy_mps2", "X_m", "Y_m",
+                                        "angle_deg", "lane"])
+        df.insert(1, "formation", meta_f)
+        df.insert(2, "vehicle", meta_v)
+        df["lane"] = df["lane"].astype(int)
+        df["time_s"] = df["time_s"].round(9)
+        return df[list(VEHICLE_COLUMNS)]
+
+
+def _quintic(t, t0, T: float):
+    """``leader.ramp``'s path ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` and its rate,
+    element-wise over arrays of times ``t`` and starts ``t0`` (inf: not started), one
+    duration ``T`` [s] (0: a step at ``t0``)."""
+    if not T > 0:
+        q = (t >= t0).astype(float)
+        return q, np.zeros_like(q)
+    with np.errstate(invalid="ignore"):
+        tau = np.clip((t - t0) / T, 0.0, 1.0)
+    tau = np.nan_to_num(tau, nan=0.0)
+    q = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+    dq = np.where((tau > 0) & (tau < 1), tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / T, 0.0)
+    return q, dq
+
+
+def _edge_speeds(road: RoadFrame) -> Callable[[float], float]:
+    """The road's speed limit at a route position [m/s] (the fastest lane of the edge)."""
+    from .netread import load_net
+
+    net = load_net(road.net_file, list(road.route_edges))
+    speeds = [max(ln.getSpeed() for ln in net.getEdge(e).getLanes()) for e in road.route_edges]
+
+    def limit(s: float) -> float:
+        return float(speeds[int(road.edge_index_at(s))])
+
+    return limit
+
+
+# --------------------------------------------------------------------------- the run
+@dataclass
+class TrafficRun:
+    """What :func:`run_traffic` returns: the tables and the summary, written by
+    :meth:`write`."""
+
+    sc: Scenario
+    status: str
+    message: str
+    formations: pd.DataFrame
+    vehicles: pd.DataFrame
+    triggers: pd.DataFrame
+    trips: pd.DataFrame
+    flow: pd.DataFrame
+    traffic: pd.DataFrame
+    collisions: pd.DataFrame
+    sumo_dir: Path
+    wall_time_s: float
+    timing: dict
+    entries: int
+    sumo_time_s: float
+
+    def summary(self) -> dict:
+        fm, trips = self.formations, self.trips
+        entered = fm[fm.status != "not entered"]
+        done = fm[fm.status == "left"]
+        per_class = {}
+        for cls, g in trips.groupby("class"):
+            per_class[cls] = {
+                "vehicles": int(len(g)),
+                "mean_travel_time_s": _r(g.travel_time_s.mean()),
+                "mean_time_loss_s": _r(g.time_loss_s.mean()),
+                "co2_g_per_km": _r(1000.0 * g.co2_g.sum() / g.route_length_m.sum())
+                if g.route_length_m.sum() > 0 else None,
+                "nox_g_per_km": _r(1000.0 * g.nox_g.sum() / g.route_length_m.sum())
+                if g.route_length_m.sum() > 0 else None,
+                "fuel_g_per_km": _r(1000.0 * g.fuel_g.sum() / g.route_length_m.sum())
+                if g.route_length_m.sum() > 0 else None}
+        col = self.collisions
+        ids_f = set(self.vehicles.vehicle) if len(self.vehicles) else set()
+        form_ids = {f"F{k}.{m}" for k in range(len(fm)) for m in range(int(fm.vehicles.max())
+                                                                          if len(fm) else 0)}
+        involving = 0
+        if len(col):
+            involving = int((col.collider.isin(form_ids) | col.victim.isin(form_ids)).sum())
+        comfort = {}
+        for key in ("rms_jerk_mps3", "peak_jerk_mps3", "peak_lateral_speed_mps",
+                    "peak_heading_deg", "switches_per_s"):
+            vals = entered[key].dropna()
+            comfort[key] = {"mean": _r(vals.mean()), "max": _r(vals.max())} if len(vals) else None
+        del ids_f
+        return {
+            "scenario": self.sc.name, "status": self.status, "message": self.message,
+            "mode": "formations in the demand", "control": self.sc.formations.control,
+            "simulated_time_s": self.sc.duration_s, "sumo_end_time_s": self.sumo_time_s,
+            "formations": {"due": int(len(fm)), "entered": int(len(entered)),
+                           "completed": int(len(done)),
+                           "mean_insert_wait_s": _r(entered.insert_wait_s.mean()),
+                           "mean_travel_time_s": _r(done.travel_time_s.mean()),
+                           "mean_speed_mps": _r(done.mean_speed_mps.mean()),
+                           "lane_changes": int(entered.lane_changes.sum()),
+                           "lane_change_waits": int(entered.lane_change_waits.sum()),
+                           "governed_s": _r(entered.governed_s.sum()),
+                           "min_gap_m": _r(entered.min_gap_m.min())},
+            "comfort": comfort, "classes": per_class,
+            "stop_and_go": stop_and_go(self.flow),
+            "collisions": {"total": int(len(col)), "involving_formation": involving},
+            "wall_time_s": round(self.wall_time_s, 3), "timing": self.timing,
+            "versions": versions()}
+
+    def write(self, out: str | Path) -> Path:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, frame in (("formations.csv", self.formations),
+                            ("vehicles.csv", self.vehicles), ("triggers.csv", self.triggers),
+                            ("trips.csv", self.trips), ("flow.csv", self.flow),
+                            ("traffic.csv", self.traffic), ("collisions.csv", self.collisions)):
+            atomic_write(out / name, lambda f, frame=frame: frame.to_csv(f, index=False))
+        atomic_write(out / "summary.json",
+                     lambda f: f.write(json.dumps(jsonable(self.summary()), indent=2) + "\n"))
+        return out
+
+
+def _r(x) -> float | None:
+    x = float(x)
+    return None if not math.isfinite(x) else round(x, 6)
+
+
+def stop_and_go(flow: pd.DataFrame, threshold_mps: float = 60 / 3.6) -> dict:
+    """Per station: the spread of the interval speeds over all lanes (flow-weighted mean
+    speed per interval; standard deviation over the intervals) and the number of speed
+    drops: intervals whose speed falls below ``threshold_mps`` (60 km/h) after one at or
+    above it (a breakdown of the flow)."""
+    out = {}
+    if not len(flow):
+        return out
+    for st, g in flow.groupby("station"):
+        per = g.groupby("begin_s").apply(
+            lambda h: np.average(h.speed_mps.clip(lower=0), weights=h.flow_vph)
+            if (h.flow_vph > 0).any() and (h.speed_mps >= 0).any() else np.nan,
+            include_groups=False).dropna()
+        drops = int(((per.shift(1) >= threshold_mps) & (per < threshold_mps)).sum())
+        out[str(int(st))] = {"station_m": float(g.station_m.iloc[0]),
+                             "mean_speed_mps": _r(per.mean()) if len(per) else None,
+                             "speed_std_mps": _r(per.std()) if len(per) > 1 else None,
+                             "drops_below_60kmh": drops,
+                             "mean_flow_vph": _r(g.groupby("begin_s").flow_vph.sum().mean())}
+    return out
+
+
+def trips_table(tripinfo: Path, formation_ids: dict[str, str]) -> pd.DataFrame:
+    """One row per vehicle of SUMO's tripinfo.xml (emissions with the emission device)."""
+    import xml.etree.ElementTree as ET
+
+    rows = []
+    if tripinfo.is_file():
+        for _, el in ET.iterparse(tripinfo, events=("end",)):
+            if el.tag != "tripinfo":
+                continue
+            em = el.find("emissions")
+            vid = el.get("id")
+            vtype = el.get("vType", "")
+            fid = formation_ids.get(vid, "")
+            cls = ("formation" if fid else "truck" if "truck" in vtype else "car")
+            g = (lambda k: float(em.get(k)) / 1000.0 if em is not None and em.get(k) else
+                 math.nan)  # mg -> g
+            rows.append((vid, cls, fid, vtype, float(el.get("depart")),
+                         float(el.get("arrival", "-1")), float(el.get("duration")),
+                         float(el.get("routeLength")), float(el.get("timeLoss")),
+                         float(el.get("waitingTime")), float(el.get("departDelay")),
+                         g("CO2_abs"), g("NOx_abs"), g("fuel_abs")))
+            el.clear()
+    return pd.DataFrame(rows, columns=list(TRIP_COLUMNS))
+
+
+def run_traffic(sc: Scenario, out_dir: str | Path, *,
+                progress: Callable[[float], None] | None = None,
+                heartbeat: np.ndarray | None = None) -> TrafficRun:
+    """Run a scenario with ``[formations]``: SUMO with its background (and ramp) demand,
+    the warm-up, then ``simulation.duration_s`` with formations entering and leaving."""
+    from .cosim import (StoppedInWarmup, flow_table, shifted, steps, sumo_options,
+                        traffic_table, write_inputs)
+    from .session import SumoSession, stderr_to_file
+
+    start = time.perf_counter()
+    fm = sc.formations
+    road = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,
+                              sc.road.start_m)
+    sumo_dir = Path(out_dir) / "sumo"
+    sumo_dir.mkdir(parents=True, exist_ok=True)
+    size = len(sc.vehicles)
+    due = entry_times(sc)
+    tr = sc.traffic
+    total = tr.demand_vph + tr.ramp_demand_vph
+    # a share of the demand travels in formations: the background keeps the rest
+    keep = 1.0 - (len(due) * size * 3600.0 / sc.duration_s) / total \
+        if fm.share and total > 0 else 1.0
+    keep = min(max(keep, 0.0), 1.0)
+    length, width = sc.metrics.footprint_m
+    natives = ()
+    if fm.control != "controller":
+        # SUMO's CACC / ACC on the same vehicles; the CACC's time gap as the study's
+        # native variant sets it (0.6 s), the ACC's SUMO's default (1 s)
+        natives = (trf.VehicleTypeSpec(
+            id=f"formation_{fm.control}", length_m=length, width_m=width,
+            min_gap_m=1.5 if fm.control == "cacc" else 2.5, max_speed_mps=fm.cruise_mps,
+            tau_s=0.6 if fm.control == "cacc" else 1.0, sigma=0.0, speed_dev=0.0,
+            car_follow_model=fm.control.upper(), color="0,0.6,1",
+            params={"has.fcd.device": "true"}),)
+    routes, adds, layout = write_inputs(sc, sumo_dir, road, keep=keep, vtypes_more=natives)
+    _add_formation_routes(routes, sc, road)
+    options = sumo_options(sc)
+    n_warm, n_run = steps(sc)
+    session = SumoSession(sc.road.network, [routes], [adds], options, sumo_dir)
+    beat = heartbeat if heartbeat is not None else np.zeros(2)
+    status, message = "finished", ""
+    demand = None
+    t_run = time.perf_counter()
+    with stderr_to_file(sumo_dir / "console.log"), session as sess:
+        try:
+            beat[0], beat[1] = 1, 0
+            for k in range(n_warm):
+                sess.step()
+                beat[1] = k + 1
+                if progress is not None and k % 50 == 0:
+                    progress(k / (n_warm + n_run))
+            demand = Demand(sc, sess.conn, road, options.step_length_s)
+            demand.start()
+            demand._enter(0.0)
+            t_run = time.perf_counter()
+            beat[0], beat[1] = 2, 0
+            for k in range(n_run - 1):
+                sess.step()
+                demand.on_step()
+                beat[1] = k + 1
+                if progress is not None and k % 50 == 0:
+                    progress((n_warm + k) / (n_warm + n_run))
+        except KeyboardInterrupt:
+            status = "interrupted"
+            if demand is None:
+                raise StoppedInWarmup(status, "interrupted in the warm-up", 0.0,
+                                      time.perf_counter() - start)
+            message = f"interrupted at t = {demand.t:.3f} s"
+        except SumoError as exc:
+            if demand is None:
+                raise
+            status, message = "failed", f"{exc} (at t = {demand.t:.3f} s)"
+        sumo_t = float(sess.conn.simulation.getTime()) if demand is not None else 0.0
+    t_end = time.perf_counter()
+    demand.finish(demand.t)
+    t0 = demand.t0_sumo
+    fids = {vid: f.id for f in demand.formations for vid in f.ids}
+    trips = trips_table(sumo_dir / "tripinfo.xml", fids)
+    trig = _triggers_table(demand)
+    return TrafficRun(
+        sc, status, message, demand.formations_table(), demand.vehicles_table(), trig,
+        trips, flow_table(sumo_dir, layout, t0), traffic_table(sumo_dir, t0),
+        shifted(det.read_collisions(sumo_dir / "collisions.xml"), t0, ("time_s",)),
+        sumo_dir, time.perf_counter() - start,
+        {"warmup_s": round(t_run - start, 3), "formation_steps_s": round(t_end - t_run, 3),
+         "formations_s": round(demand.wall_s, 3)},
+        sum(f.status != "not entered" for f in demand.formations), sumo_t)
+
+
+def _triggers_table(demand: Demand) -> pd.DataFrame:
+    rows = []
+    for f in demand.formations:
+        if f.counts0 is None:
+            continue
+        rows.append({"formation": f.id, "triggers": f.triggers,
+                     "driven_s": round(f.steps_driven * demand.step, 9)})
+    return pd.DataFrame(rows, columns=["formation", "triggers", "driven_s"])
+
+
+def _add_formation_routes(routes: Path, sc: Scenario, road: RoadFrame) -> None:
+    """The ramp formations' route (from the last ramp edge before the join) in the route
+    file, beside the main formations' ('formation')."""
+    tr = sc.traffic
+    if not tr.ramp_route:
+        return
+    joined = [e for e in tr.ramp_route if e in road.route_edges]
+    k = list(tr.ramp_route).index(joined[0]) if joined else 1
+    edges = " ".join(tr.ramp_route[max(k - 1, 0):])
+    text = routes.read_text()
+    text = text.replace("</routes>", f'    <route id="formation_ramp" edges="{edges}"/>\n'
+                        "</routes>")
+    routes.write_text(text)
+
+
+__all__ = ["Demand", "TrafficRun", "run_traffic", "entry_times", "stop_and_go",
+           "FORMATION_COLUMNS", "VEHICLE_COLUMNS", "TRIP_COLUMNS"]
+_unused = (contextlib,)
