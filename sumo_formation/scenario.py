@@ -238,8 +238,9 @@ class InsertionConfig:
 
 #: How the vehicles of ``[formations]`` are driven: by this package's controller, or as
 #: SUMO vehicles of the same demand under SUMO's CACC or ACC (a penetration study's
-#: ``native`` variant: the same vehicles, platoons inserted the same way).
-FORMATION_CONTROL = ("controller", "cacc", "acc")
+#: ``native`` variant: the same vehicles, platoons inserted the same way), or ``none``:
+#: they stay ordinary background vehicles of the same demand (no formation at all).
+FORMATION_CONTROL = ("controller", "cacc", "acc", "none")
 FORMATION_LAYOUTS = ("column", "pairs")
 
 
@@ -1384,9 +1385,9 @@ def _formations(file: str, table: Any, traffic: TrafficConfig, n_vehicles: int,
     end_m = r.number("end_m", 0.0, check=_non_negative)
     r.done()
     given = [k for k, v in (("share", share), ("rate_vph", rate), ("at_s", at)) if v]
-    if len(given) != 1:
-        raise r.fail("share", "give exactly one of share, rate_vph and at_s (how many "
-                     f"formations enter), got {', '.join(given) or 'none'}")
+    if len(given) > 1:
+        raise r.fail("share", "give one of share, rate_vph and at_s (how many formations "
+                     f"enter), got {', '.join(given)}")
     if any(not 0 <= t <= duration for t in at):
         raise r.fail("at_s", f"every entry time must be in [0, simulation.duration_s = "
                      f"{duration:g}] s, got {list(at)}")

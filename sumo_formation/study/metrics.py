@@ -74,10 +74,24 @@ class MetricsConfig:
                 + ["collisions", "tracking_rms_m", "trigger_savings_pct"])
 
 
+class TrafficMetricsConfig(MetricsConfig):
+    """:class:`MetricsConfig` of a study of formations in the demand (every variant of
+    kind ``traffic``): the same settings, the traffic engineer's headline."""
+
+    def headline(self) -> list[str]:
+        return (["throughput_vph", "travel_time_per_veh_s", "time_loss_per_veh_s",
+                 "formation_time_loss_per_veh_s", "speed_drops", "speed_std_mps",
+                 "co2_g_per_km", "nox_g_per_km", "fuel_g_per_km"] + self.conflict_names()
+                + ["collisions", "collisions_own"])
+
+
 #: Units of the headline metrics, for tables and plot axes.
 UNITS = {"throughput_vph": "veh/h", "bg_mean_speed_mps": "m/s", "bg_time_loss_s": "s",
          "bg_time_loss_per_veh_s": "s", "collisions": "", "tracking_rms_m": "m",
-         "trigger_savings_pct": "%"}
+         "trigger_savings_pct": "%", "travel_time_per_veh_s": "s", "time_loss_per_veh_s": "s",
+         "formation_time_loss_per_veh_s": "s", "speed_drops": "", "speed_std_mps": "m/s",
+         "co2_g_per_km": "g/km", "nox_g_per_km": "g/km", "fuel_g_per_km": "g/km",
+         "collisions_own": ""}
 
 
 _TIMESTEP_RE = re.compile(rb'<timestep time="([^"]+)"')
@@ -201,4 +215,39 @@ def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
         if len(col) and own else 0
     out["cleared"] = len(cleared)
     out["warmup_sha"] = digest
+    if vr.kind == "traffic":
+        out.update(traffic_measures(vr, t0, t_end, k))
+    return out
+
+
+def traffic_measures(vr: VariantRun, t0: float, t_end: float, station: int) -> dict[str, Any]:
+    """A ``traffic`` case's measures over every vehicle of the demand (formation vehicles,
+    native ones or plain background alike, so that variants of the same demand compare):
+    ``travel_time_per_veh_s`` and ``time_loss_per_veh_s`` (tripinfo duration and timeLoss
+    plus departDelay, vehicles departing in the window), ``formation_time_loss_per_veh_s``
+    (the formation class's, NaN without one), ``speed_drops`` and ``speed_std_mps`` at the
+    throughput station (sumo.demand.stop_and_go over its 60 s intervals), the emissions
+    of SUMO's emission device per km driven (``co2_g_per_km``, ``nox_g_per_km``,
+    ``fuel_g_per_km``; NaN without ``sumo.emissions``)."""
+    from ..sumo.demand import stop_and_go
+
+    out: dict[str, Any] = {}
+    trips = pd.read_csv(vr.out_dir / "trips.csv")
+    win = trips[(trips.depart_s >= t0 - 1e-6) & (trips.depart_s <= t_end + 1e-6)]
+    loss = win.time_loss_s + win.depart_delay_s.clip(lower=0.0)
+    out["travel_time_per_veh_s"] = float(win.travel_time_s.mean()) if len(win) else math.nan
+    out["time_loss_per_veh_s"] = float(loss.mean()) if len(win) else math.nan
+    own = win["class"] == "formation"
+    out["formation_time_loss_per_veh_s"] = float(loss[own].mean()) if own.any() else math.nan
+    km = float(win.route_length_m.sum()) / 1000.0
+    for col, name in (("co2_g", "co2_g_per_km"), ("nox_g", "nox_g_per_km"),
+                      ("fuel_g", "fuel_g_per_km")):
+        vals = win[col]
+        out[name] = float(vals.sum()) / km if km > 0 and vals.notna().any() else math.nan
+    flow = pd.read_csv(vr.out_dir / "flow.csv")
+    sg = stop_and_go(flow).get(str(station), {})
+    out["speed_drops"] = int(sg.get("drops_below_60kmh", 0))
+    std = sg.get("speed_std_mps")
+    out["speed_std_mps"] = math.nan if std is None else float(std)
+    out["formation_vehicles"] = int(own.sum())
     return out

@@ -380,8 +380,14 @@ def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
             or not all(isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0
                        for t in thr)):
         raise fail("metrics.ttc_thresholds_s", f"must be an array of times > 0 [s], got {thr!r}")
-    metrics = MetricsConfig(None if station is None else float(station),
-                            tuple(float(t) for t in thr))
+    kinds = {v.kind for v in variants}
+    if "traffic" in kinds and kinds != {"traffic"}:
+        raise fail("variants", "a study of formations in the demand runs every variant as "
+                   "kind 'traffic' (set formations.control per variant)")
+    from .metrics import TrafficMetricsConfig
+
+    metrics = (TrafficMetricsConfig if kinds == {"traffic"} else MetricsConfig)(
+        None if station is None else float(station), tuple(float(t) for t in thr))
 
     plot_x = raw.get("plot_x", grid[0][0] if grid else None)
     if plot_x is not None and plot_x not in [k for k, _ in grid]:

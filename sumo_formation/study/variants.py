@@ -19,7 +19,12 @@ formation's start (SUMO time ``T0 = sumo.warmup_s``):
     enough;
 ``formation``
     our controller, :func:`sumo_formation.sumo.cosim.run_cosim` (with the scenario's
-    supervisor settings).
+    supervisor settings);
+``traffic``
+    a scenario with formations in the demand (``[formations]``), run as it is
+    (:func:`sumo_formation.sumo.demand.run_traffic`); its variants differ by their
+    ``set`` (e.g. ``formations.control = "cacc"``: the same vehicles under SUMO's CACC,
+    ``"none"``: as ordinary background vehicles of the same demand).
 
 Every variant runs with the same inputs (:func:`~sumo_formation.sumo.cosim.write_inputs`:
 routes, vTypes, detectors), the same SUMO options and seed
@@ -49,7 +54,7 @@ import pandas as pd
 
 from ..scenario import Scenario
 
-KINDS = ("background", "native", "formation")
+KINDS = ("background", "native", "formation", "traffic")
 #: SUMO options every case runs with: an SSM device on every vehicle (so that conflicts
 #: are counted for the background traffic in every variant) and tripinfo of vehicles
 #: still waiting to enter at the end (so that an insertion backlog counts as time lost).
@@ -172,6 +177,8 @@ def run_variant(kind: str, sc: Scenario, out_dir: str | Path,
     out.mkdir(parents=True, exist_ok=True)
     if kind == "formation":
         return _run_formation(sc, out)
+    if kind == "traffic":
+        return _run_traffic(sc, out)
     if kind == "native":
         return _run_plain(sc, out, native if native is not None else NativeConfig())
     return _run_plain(sc, out, None)
@@ -185,6 +192,20 @@ def _run_formation(sc: Scenario, out: Path) -> VariantRun:
     return VariantRun("formation", sc, out, res.sumo_dir, res.sumo_start_s, tuple(res.run.ids),
                       tuple(res.insertion.get("cleared_ids", ())),
                       status=res.run.status, message=res.run.message, run=res.run,
+                      wall_time_s=res.wall_time_s)
+
+
+def _run_traffic(sc: Scenario, out: Path) -> VariantRun:
+    from ..sumo.demand import run_traffic
+
+    if sc.formations is None:
+        raise ValueError("a 'traffic' variant needs a scenario with [formations]")
+    res = run_traffic(sc, out)
+    res.write(out)
+    own = tuple(v for f in res.formations.formation for v in
+                (f"{f}.{m}" for m in range(len(sc.vehicles))))
+    return VariantRun("traffic", sc, out, res.sumo_dir, res.sumo_start_s, own, (),
+                      status=res.status, message=res.message, notes=res.summary()["formations"],
                       wall_time_s=res.wall_time_s)
 
 

@@ -127,14 +127,15 @@ def _key_of(sc: Scenario, path: Path) -> str:
 
 
 def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
-                 vtypes_more: tuple = ()) -> tuple[Path, Path, pd.DataFrame]:
+                 vtypes_more: tuple = (), formation_type=None) -> tuple[Path, Path, pd.DataFrame]:
     """The route file (background flows, an on-ramp's flows, formation vType and route)
     and the detector file (E1 loops on every lane at each station, edge data) for a
     scenario. With a user's SUMO setup the background is theirs: no background vTypes
     are written (their ids could be the user's). ``frame``: the route's RoadFrame (the
     detectors' lane positions follow it, see ``detectors.write_detectors``); ``keep``:
     the share of the background demand written (the rest travels in formations,
-    sumo/demand.py); ``vtypes_more``: further vTypes (native formation vehicles)."""
+    sumo/demand.py); ``vtypes_more``: further vTypes (native formation vehicles);
+    ``formation_type``: the formation vType (default ``traffic.formation_vtype()``)."""
     tr, road = sc.traffic, sc.road
     n_lanes = len(det.read_route_lanes(road.network, road.route[:1]))
     flows: tuple = ()
@@ -154,7 +155,8 @@ def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
               if not sc.sumo.config else ())
     end = sc.sumo.warmup_s + sc.duration_s + 10 * sc.sumo.step_length_s
     routes = trf.write_routes(sumo_dir / ROUTES_FILE, road.route, flows, vtypes, begin_s=0.0,
-                              end_s=end, more_routes=ramp, vtypes_more=vtypes_more)
+                              end_s=end, more_routes=ramp, vtypes_more=vtypes_more,
+                              formation_type=formation_type)
     layout = det.write_detectors(sumo_dir / DETECTORS_FILE, road.network, road.route,
                                  sc.detectors.stations_m, sumo_dir, sc.detectors.period_s,
                                  frame=frame)

@@ -40,7 +40,7 @@ import dataclasses
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -63,6 +63,15 @@ from .road import RoadFrame
 CONTEXT_RANGE_M = 250.0
 #: Time constant of the cruising leader's speed control [s].
 SPEED_TAU_S = 1.0
+#: The kinematic brake asks this much more than matching the leader's speed exactly.
+BRAKE_MARGIN = 1.25
+#: The most the cruising leader is ever slowed [m/s^2] (SUMO's cars' emergency: 9).
+EMERGENCY_DECEL_MPS2 = 7.0
+#: A member's lane change is slow enough that its heading stays within this of the
+#: road's at its speed when it starts [deg] (a lane change from standstill creeps).
+MAX_HEADING_DEG = 10.0
+#: How much faster than its slot a held-back member closes up again [m/s].
+RELEASE_MPS = 2.0
 #: A ramp formation aims to have merged this far before its acceleration lane ends [m].
 LANE_END_MARGIN_M = 20.0
 #: Below this speed the heading follows the road [m/s].
@@ -73,7 +82,7 @@ FORMATION_COLUMNS = (
     "left_s", "status", "travel_time_s", "distance_m", "mean_speed_mps", "time_loss_s",
     "triggers", "rate_10ms_pct", "lane_changes", "lane_change_waits", "governed_s",
     "rms_jerk_mps3", "peak_jerk_mps3", "peak_lateral_speed_mps", "peak_heading_deg",
-    "switches_per_s", "min_gap_m")
+    "switches_per_s", "min_gap_m", "held_s")
 #: The columns of vehicles.csv in a run with formations in the demand.
 VEHICLE_COLUMNS = ("time_s", "formation", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps",
                    "ref_x_m", "ref_y_m", "ux_mps2", "uy_mps2", "X_m", "Y_m", "angle_deg",
@@ -91,6 +100,8 @@ def entry_times(sc: Scenario) -> list[tuple[float, str]]:
     or uniform arrivals drawn with ``simulation.seed``."""
     fm, tr = sc.formations, sc.traffic
     rng = np.random.default_rng(sc.seed + 7919)
+    if fm.control == "none":  # the same demand, every vehicle a background one
+        return []
     if fm.at_s:
         times = sorted(fm.at_s)
     else:
@@ -162,6 +173,9 @@ class Formation:
     steps_driven: int = 0
     last_v: np.ndarray | None = None
     started: np.ndarray | None = None  # members whose transition of this phase started
+    lag: np.ndarray | None = None  # how far each member is held back behind its slot [m]
+    lag_rate: np.ndarray | None = None  # and how fast that grows over the coming step [m/s]
+    intrusions: int = 0  # SUMO steps with a member held back (a cut-in, a lane's end)
 
 
 class _References:
@@ -236,7 +250,7 @@ class Demand:
         self.record_every = max(int(round(sc.record_interval_s / step_length_s)), 1)
         self.sumo_steps = 0
         self.dims: dict[str, tuple[float, float]] = {}
-        self.native = fm.control != "controller"
+        self.native = fm.control in ("cacc", "acc")
         self.collisions_seen = 0
         self.wall_s = 0.0
         self.t_lead = 0.0  # the time of every formation's leader state (s, v) [s]
@@ -287,18 +301,19 @@ class Demand:
             h = ts - t_now
             s = f.s + f.v * h + 0.5 * f.a * h * h
             v = f.v + f.a * h
-            q, dq = _quintic(ts[:, None], f.t0[None, :], f.T)  # (K, n) each
+            q, dq = _quintic(ts[:, None], f.t0[None, :], f.T[None, :])  # (K, n) each
             delta = f.cur - f.prev
             off = f.prev[None] + delta[None] * q[..., None]
-            ref_x[:, rows, 0] = s[:, None] + off[..., 0]
+            back = f.lag[None, :] + f.lag_rate[None, :] * h[:, None]  # held back [m]
+            ref_x[:, rows, 0] = s[:, None] + off[..., 0] - back
             ref_x[:, rows, 1] = off[..., 1]
             ref_v[:, rows] = delta[None] * dq[..., None]
-            ref_v[:, rows, 0] += v[:, None]
+            ref_v[:, rows, 0] += v[:, None] - f.lag_rate[None, :]
         return ref_x, ref_v
 
     def offsets_at(self, f: Formation, t: float) -> np.ndarray:
         """A formation's offsets at time ``t`` [s], (n, 2) [m]."""
-        q, _ = _quintic(np.array([t])[:, None], f.t0[None, :], f.T)
+        q, _ = _quintic(np.array([t])[:, None], f.t0[None, :], f.T[None, :])
         return f.prev + (f.cur - f.prev) * q[0][:, None]
 
     @staticmethod
@@ -347,6 +362,8 @@ class Demand:
                 h = t - self.t_lead
                 f.s += f.v * h + 0.5 * f.a * h * h
                 f.v = max(f.v + f.a * h, 0.0)
+                f.lag = np.maximum(f.lag + f.lag_rate * h, 0.0)
+                self._order_lags(f)
             self.t_lead = t
             self._comfort(active)
             for f in active:
@@ -406,7 +423,7 @@ class Demand:
             if f.started is None:  # the phase begins: every member's transition waits
                 f.prev, f.cur = self.offsets_at(f, t), target
                 f.t0 = np.full(self.size, np.inf)
-                f.T = fm.transition_s
+                f.T = np.full(self.size, fm.transition_s)
                 f.started = np.zeros(self.size, dtype=bool)
                 f.lane_changes += 1
             # each member starts when it may: a merge once it is on the acceleration
@@ -428,38 +445,112 @@ class Demand:
                         continue
                 f.started[i] = True
                 f.t0[i] = t
+                # slow enough sideways that the heading stays within MAX_HEADING_DEG of
+                # the road at the member's speed (the quintic's peak rate: 1.875 d / T)
+                move = abs(f.cur[i, 1] - f.prev[i, 1])
+                if fm.transition_s > 0 and move > 0.01:
+                    f.T[i] = max(fm.transition_s, 1.875 * move / (
+                        max(float(v[i, 0]), 0.5) * math.tan(math.radians(MAX_HEADING_DEG))))
             f.waits += waiting
             if f.started.all():
                 f.pending.pop(0)
                 f.started = None
                 if not f.pending:
-                    f.formed_s = float(f.t0.max() + f.T)
-        # the leader's speed: set speed, the road's limit, the governor over every
-        # member (its corridor from where it is to its slot), an acceleration lane's end
+                    f.formed_s = float((f.t0 + f.T).max())
+        # the leader's speed: the set speed, the road's limit, the governor over the
+        # members (each one's corridor from where it is to its slot); a member behind a
+        # vehicle cut in between members, or (not the first) still on an acceleration
+        # lane that ends, does not slow the formation: its slot is held back instead
         target = min(fm.cruise_mps, self.speed_limit(f.s))
         governed = False
+        brake = 0.0  # the deceleration a member needs not to close on its leader [m/s^2]
+        cap = np.full(self.size, np.inf)  # the most a member may drive [m/s]
+        lead = np.full(self.size, -1, dtype=np.int64)
+        v_allow = np.full(self.size, np.inf)
+        gap = np.full(self.size, np.inf)
         if traffic.s.size:
             off = self.offsets_at(f, t)
             centre = (x[:, 1] + off[:, 1]) / 2
             width = np.abs(off[:, 1] - x[:, 1]) + self.width_m
-            v_allow, _, _ = allowed_speed(x[:, 0], centre, width, traffic, cfg)
-            lim = float(v_allow.min())
-            if lim < target:
-                target, governed = lim, True
-        if f.pending and f.pending[0][0] == "merge" and not math.isnan(f.lane_end_s):
-            # the foremost member still on the acceleration lane stops before its end
-            left = (np.ones(self.size, dtype=bool) if f.started is None else ~f.started)
-            room = f.lane_end_s - LANE_END_MARGIN_M - float(x[left, 0].max()) if left.any() \
-                else math.inf
-            stop = math.sqrt(2 * fm.decel_mps2 * max(room, 0.0))
-            if stop < target:
-                target, governed = stop, True
+            v_allow, lead, gap = allowed_speed(x[:, 0], centre, width, traffic, cfg)
+            for i in np.flatnonzero(self._cut_in(f, x, lead, traffic)).tolist():
+                room = max(float(gap[i]) - cfg.standstill_m, 0.0)
+                cap[i] = min(room / max(cfg.headway_s, 1e-3), math.sqrt(
+                    float(traffic.v[lead[i]]) ** 2 + 2.0 * cfg.slow_rate_mps2 * room))
+        if not math.isnan(f.lane_end_s) and f.s < f.lane_end_s + self.size * fm.spacing_m:
+            # a member still (by more than half) on the acceleration lane stops before
+            # its end, also while its lane change runs
+            on = x[:, 1] < self.ramp["d"] / 2
+            room = np.maximum(f.lane_end_s - LANE_END_MARGIN_M - x[:, 0], 0.0)
+            cap = np.where(on, np.minimum(cap, np.sqrt(2.0 * fm.decel_mps2 * room)), cap)
+        held = np.isfinite(cap)
+        held[0] = False  # the first member's limits are the leader's
+        if np.isfinite(cap[0]) and cap[0] < target:
+            target, governed = float(cap[0]), True
+        free = ~held
+        lim = float(v_allow[free].min())
+        if lim < target:
+            target, governed = lim, True
+        has = (lead >= 0) & free
+        if has.any():  # kinematics: match the leader's speed within the gap left
+            vi, vl = v[has, 0], traffic.v[lead[has]]
+            room = np.maximum(gap[has] - cfg.standstill_m, 0.5)
+            need = np.where(vi > vl, (vi * vi - vl * vl) / (2.0 * room), 0.0)
+            brake = float(need.max()) * BRAKE_MARGIN
         a = (target - f.v) / SPEED_TAU_S
         f.a = min(max(a, -(cfg.slow_rate_mps2 if governed else fm.decel_mps2)),
                   fm.accel_mps2)
+        if brake > 0.0 and brake > -f.a:  # more than the governor asks: what the gap needs
+            f.a = -min(brake, EMERGENCY_DECEL_MPS2)
+            governed = True
         if f.v + f.a * self.step < 0:
             f.a = -f.v / self.step
         f.governed_steps += governed
+        self._hold_back(f, x, np.where(held, cap, np.inf))
+
+    def _order_lags(self, f: Formation) -> None:
+        """A member is held back at least as far as any member ahead of it in its lane
+        (so that one falling back never closes on the one behind)."""
+        x, _ = self._members(f)
+        order = np.argsort(-x[:, 0]).tolist()
+        for a, i in enumerate(order):
+            for k in order[a + 1:]:
+                if abs(x[k, 1] - x[i, 1]) < self.width_m and f.lag[k] < f.lag[i]:
+                    f.lag[k] = f.lag[i]
+
+    def _cut_in(self, f: Formation, x: np.ndarray, lead: np.ndarray,
+                traffic: Traffic) -> np.ndarray:
+        """Members whose leader is a foreign vehicle that has another member of this
+        formation ahead of it in its lane (a vehicle cut in between members)."""
+        cut = np.zeros(self.size, dtype=bool)
+        for i in np.flatnonzero(lead >= 0).tolist():
+            j = int(lead[i])
+            ahead = (x[:, 0] > traffic.s[j]) & (np.abs(x[:, 1] - traffic.d[j])
+                                                 < (self.width_m + traffic.width[j]) / 2)
+            cut[i] = bool(ahead.any())
+        return cut
+
+    def _hold_back(self, f: Formation, x: np.ndarray, cap: np.ndarray) -> None:
+        """The coming step's rate at which each member's slot is held back behind the
+        formation's: a member with a speed cap (``cap`` [m/s], inf: none) drives at most
+        that, every member behind it in its lane falls back with it; a free one closes up
+        again (at most RELEASE_MPS faster than its slot) until its slot is its own."""
+        step, cfg = self.step, self.sup_cfg
+        v_next = f.v + f.a * step  # the formation's speed at the end of the coming step
+        want = np.where(np.isfinite(cap), np.maximum(v_next - cap, 0.0),
+                        -np.minimum(RELEASE_MPS, f.lag / step))
+        order = np.argsort(-x[:, 0]).tolist()
+        for a, i in enumerate(order):  # members behind a held one fall back with it
+            if want[i] > 0:
+                for k in order[a + 1:]:
+                    if abs(x[k, 1] - x[i, 1]) < self.width_m:
+                        want[k] = max(want[k], want[i])
+        # slowing at most at the emergency rate, giving back at the governor's release
+        up = EMERGENCY_DECEL_MPS2 * step
+        down = cfg.release_rate_mps2 * step
+        f.lag_rate = np.clip(want, f.lag_rate - down, f.lag_rate + up)
+        f.lag_rate = np.maximum(f.lag_rate, -f.lag / step)
+        f.intrusions += bool(np.isfinite(cap).any())
 
     # -- placing --------------------------------------------------------------------
     def _pose(self, x: np.ndarray, v: np.ndarray):
@@ -624,10 +715,11 @@ class Demand:
         sim, conn = self.sim, self.conn
         f.entered_s, f.status = t, "driving"
         f.jerk_sq = np.zeros(self.size)
+        f.lag, f.lag_rate = np.zeros(self.size), np.zeros(self.size)
         self.t_lead = t
         f.s, f.v, f.a = s_front, speed, 0.0
         f.prev = f.cur = offs
-        f.t0, f.T = np.full(self.size, t), 0.0
+        f.t0, f.T = np.full(self.size, t), np.zeros(self.size)
         target = (self.final_ramp if f.origin == "ramp" else self.final).copy()
         target[:, 1] += self.lane_d
         if f.origin == "ramp":
@@ -721,7 +813,8 @@ class Demand:
             rows.append({
                 "formation": f.id, "vehicles": self.size, "origin": f.origin,
                 "due_s": f.due_s, "entered_s": f.entered_s,
-                "insert_wait_s": f.entered_s - f.due_s, "formed_s": f.formed_s,
+                "insert_wait_s": f.entered_s - f.due_s,
+                "formed_s": f.formed_s if not f.formed_s > left else math.nan,
                 "left_s": left, "status": f.status, "travel_time_s": travel,
                 "distance_m": f.distance_m if not self.native else math.nan,
                 "mean_speed_mps": f.distance_m / drive_s if drive_s and not self.native
@@ -738,7 +831,8 @@ class Demand:
                 "peak_heading_deg": f.peak_heading if f.steps_driven else math.nan,
                 "switches_per_s": (f.triggers / (self.size * drive_s) if drive_s
                                    and not self.native else math.nan),
-                "min_gap_m": f.min_gap if math.isfinite(f.min_gap) else math.nan})
+                "min_gap_m": f.min_gap if math.isfinite(f.min_gap) else math.nan,
+                "held_s": round(f.intrusions * self.step, 9)})
         return pd.DataFrame(rows, columns=list(FORMATION_COLUMNS))
 
     def vehicles_table(self) -> pd.DataFrame:
@@ -761,18 +855,21 @@ class Demand:
         return df[list(VEHICLE_COLUMNS)]
 
 
-def _quintic(t, t0, T: float):
+def _quintic(t, t0, T):
     """``leader.ramp``'s path ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` and its rate,
-    element-wise over arrays of times ``t`` and starts ``t0`` (inf: not started), one
-    duration ``T`` [s] (0: a step at ``t0``)."""
-    if not T > 0:
-        q = (t >= t0).astype(float)
-        return q, np.zeros_like(q)
-    with np.errstate(invalid="ignore"):
-        tau = np.clip((t - t0) / T, 0.0, 1.0)
+    element-wise over arrays of times ``t``, starts ``t0`` (inf: not started) and
+    durations ``T`` [s] (0: a step at ``t0``)."""
+    T = np.broadcast_to(np.asarray(T, dtype=float), np.broadcast(t, t0).shape)
+    step = ~(T > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = np.clip((t - t0) / np.where(step, 1.0, T), 0.0, 1.0)
     tau = np.nan_to_num(tau, nan=0.0)
     q = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
-    dq = np.where((tau > 0) & (tau < 1), tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / T, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dq = np.where((tau > 0) & (tau < 1) & ~step,
+                      tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / np.where(step, 1.0, T),
+                      0.0)
+    q = np.where(step, (t >= t0).astype(float), q)
     return q, dq
 
 
@@ -810,6 +907,7 @@ class TrafficRun:
     timing: dict
     entries: int
     sumo_time_s: float
+    sumo_start_s: float = 0.0  # SUMO's time at the formations' t = 0 [s]
 
     def summary(self) -> dict:
         fm, trips = self.formations, self.trips
@@ -944,8 +1042,8 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
     tr = sc.traffic
     total = tr.demand_vph + tr.ramp_demand_vph
     # a share of the demand travels in formations: the background keeps the rest
-    keep = 1.0 - (len(due) * size * 3600.0 / sc.duration_s) / total \
-        if fm.share and total > 0 else 1.0
+    # (control "none": the same share stays in the background: keep = 1)
+    keep = 1.0 - fm.share if fm.share and fm.control != "none" else 1.0
     keep = min(max(keep, 0.0), 1.0)
     length, width = sc.metrics.footprint_m
     natives = ()
@@ -958,7 +1056,12 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
             tau_s=0.6 if fm.control == "cacc" else 1.0, sigma=0.0, speed_dev=0.0,
             car_follow_model=fm.control.upper(), color="0,0.6,1",
             params={"has.fcd.device": "true"}),)
-    routes, adds, layout = write_inputs(sc, sumo_dir, road, keep=keep, vtypes_more=natives)
+    # the formation vehicles as SUMO's drivers should expect them to brake: 4.5 m/s^2 as
+    # a car (a lane changer judges its gap in front of one by its vType's decel)
+    ftype = replace(trf.formation_vtype(length_m=length, width_m=width),
+                    decel_mps2=4.5, emergency_decel_mps2=EMERGENCY_DECEL_MPS2)
+    routes, adds, layout = write_inputs(sc, sumo_dir, road, keep=keep, vtypes_more=natives,
+                                        formation_type=ftype)
     _add_formation_routes(routes, sc, road)
     options = sumo_options(sc)
     n_warm, n_run = steps(sc)
@@ -1010,7 +1113,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
         sumo_dir, time.perf_counter() - start,
         {"warmup_s": round(t_run - start, 3), "formation_steps_s": round(t_end - t_run, 3),
          "formations_s": round(demand.wall_s, 3)},
-        sum(f.status != "not entered" for f in demand.formations), sumo_t)
+        sum(f.status != "not entered" for f in demand.formations), sumo_t, t0)
 
 
 def _triggers_table(demand: Demand) -> pd.DataFrame:

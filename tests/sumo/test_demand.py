@@ -1,0 +1,212 @@
+"""Formations in the demand (sumo/demand.py): the scenario section, the entry times, the
+insertion rule, the quintic, and real runs on the motorway (one formation merging from
+the on-ramp; SUMO's CACC on the same vehicles; no formation at all)."""
+
+from __future__ import annotations
+
+import json
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sumo_formation import load
+from sumo_formation.leader import ramp
+from sumo_formation.sumo import demand as dm
+from sumo_formation.sumo.road import RoadFrame
+
+ROOT = Path(__file__).resolve().parents[2]
+MOTORWAY = ROOT / "scenarios" / "motorway.toml"
+PENETRATION = ROOT / "scenarios" / "motorway-penetration.toml"
+NET = ROOT / "networks" / "motorway.net.xml"
+
+
+def test_sections_load():
+    sc = load(MOTORWAY)
+    fm = sc.formations
+    assert fm.at_s == (5.0,) and fm.layout == "column" and fm.ramp_share == 1.0
+    assert sc.traffic.ramp_route == ("ramp0", "ramp1", "merge", "main1")
+    assert sc.sumo.emissions
+    pen = load(PENETRATION)
+    assert pen.formations.share == 0.1 and pen.formations.at_s == ()
+    assert pen.duration_s == 3600.0 and not pen.sumo.fcd_all
+
+
+def test_paper_scenario_records_no_new_keys():
+    """summary.json of the paper's scenarios records what it always did."""
+    d = load(ROOT / "scenarios" / "paper.toml").to_dict()
+    assert "formations" not in d
+    assert "ramp_route" not in d["traffic"] and "emissions" not in d["sumo"]
+
+
+def test_entry_times_poisson_seeded_and_share():
+    sc = load(PENETRATION)
+    a, b = dm.entry_times(sc), dm.entry_times(sc)
+    assert a == b  # seeded
+    c = dm.entry_times(replace(sc, seed=sc.seed + 1))
+    assert a != c
+    # 10 % of 5000 veh/h in formations of 4: 125 an hour, Poisson
+    n = np.array([len(dm.entry_times(replace(sc, seed=s))) for s in range(40)])
+    assert abs(n.mean() - 125) < 3 * math.sqrt(125 / 40)
+    ramp = np.mean([o == "ramp" for s in range(10) for _, o in dm.entry_times(replace(sc, seed=s))])
+    assert abs(ramp - 0.12) < 0.04
+    times = [t for t, _ in a]
+    assert times == sorted(times) and 0 <= times[0] and times[-1] < sc.duration_s
+
+
+def test_entry_times_uniform_and_none():
+    sc = load(PENETRATION, ["formations.arrivals=\"uniform\""])
+    t = np.array([x for x, _ in dm.entry_times(sc)])
+    assert len(t) == 125 and np.allclose(np.diff(t), 3600 / 125)
+    assert dm.entry_times(load(PENETRATION, ["formations.control=\"none\""])) == []
+
+
+def test_quintic_is_leader_ramp():
+    ts = np.linspace(-1.0, 9.0, 101)
+    q, dq = dm._quintic(ts[:, None], np.array([[0.5, np.inf]]), 6.0)
+    for k, t in enumerate(ts):
+        moving, s, sd, _ = ramp(float(t), 0.5, 6.0)
+        assert q[k, 0] == pytest.approx(s if moving or t >= 0.5 + 6.0 else 0.0, abs=1e-12)
+        assert dq[k, 0] == pytest.approx(sd if moving else 0.0, abs=1e-12)
+    assert not q[:, 1].any() and not dq[:, 1].any()  # not started: the previous offsets
+
+
+def test_ramp_route_frame_builds():
+    """The lane check looks at each edge's own stretch: the acceleration lane's end (its
+    S-curve into main1's right lane) no longer refuses the ramp route."""
+    fr = RoadFrame.from_net(NET, ["ramp0", "ramp1", "merge", "main1"], 0, 0.0)
+    assert [e.widths_m.size for e in fr.edge_lanes] == [1, 1, 4, 3]
+    main = RoadFrame.from_net(NET, ["main0", "merge", "main1"], 0, 0.0)
+    assert main.lanes_at(1600.0).centres_d[0] == pytest.approx(-3.75)  # the acceleration lane
+
+
+def test_detectors_follow_the_frame(tmp_path):
+    from sumo_formation.sumo.detectors import write_detectors
+
+    fr = RoadFrame.from_net(NET, ["main0", "merge", "main1"], 0, 0.0)
+    lay = write_detectors(tmp_path / "d.add.xml", NET, ["main0", "merge", "main1"],
+                          [1000.0, 1750.0, 2500.0], tmp_path, 60.0, frame=fr)
+    merge = lay[lay.station == 1]
+    assert sorted(merge.lane_id) == ["merge_0", "merge_1", "merge_2", "merge_3"]
+    start = fr.edge_start_path_m[1]
+    assert np.allclose(merge.pos_m, 1750.0 - start)  # every lane of the edge alike
+    main1 = lay[lay.station == 2]
+    assert np.allclose(main1.pos_m, 2500.0 - fr.edge_start_path_m[2])
+    # without the frame each SUMO index sums its own lanes: the merge's lane 3 has no
+    # predecessor of index 3, its loop would lie 1750 m down a 300 m lane: it is missed
+    old = write_detectors(tmp_path / "o.add.xml", NET, ["main0", "merge", "main1"],
+                          [1750.0], tmp_path, 60.0)
+    assert sorted(old.lane_id) == ["merge_0", "merge_1", "merge_2"]
+
+
+def _demand_for(sc):
+    """A Demand's insertion rule without SUMO (nothing but its geometry is used)."""
+    d = dm.Demand.__new__(dm.Demand)
+    d.sc, d.cfg, d.sup_cfg = sc, sc.formations, sc.supervisor
+    d.size = len(sc.vehicles)
+    d.length_m, d.width_m = sc.metrics.footprint_m
+    d.final = dm.layout_offsets(sc, 3.75)
+    d.lane_d = 0.0
+    d.ramp = {"d": -3.75}
+    return d
+
+
+def test_insertion_refuses_a_vehicle_between_slots():
+    sc = load(MOTORWAY, ["formations.layout=\"column\"", "formations.ramp_share=0.0"])
+    d = _demand_for(sc)
+    f = dm.Formation(0, "F0", "main", 0.0, ("F0.0", "F0.1", "F0.2", "F0.3"))
+    lane = np.zeros(4)
+    one = lambda s, v=30.0, dd=0.0: (["x"], np.array([s]), np.array([dd]), np.array([v]),
+                                     np.array([4.5]), np.array([1.8]))  # noqa: E731
+    front = 100.0  # slots' fronts at 100, 80, 60, 40 m
+    assert d._free(f, front, lane, 30.0, [], *[np.zeros(0)] * 5)
+    assert not d._free(f, front, lane, 30.0, *one(70.0))  # between slots 1 and 2
+    assert d._free(f, front, lane, 30.0, *one(300.0))  # far ahead
+    assert not d._free(f, front, lane, 30.0, *one(106.0))  # just ahead: 1.5 m gap
+    assert d._free(f, front, lane, 30.0, *one(70.0, dd=3.75))  # beside, in the next lane
+    assert not d._free(f, front, lane, 30.0, *one(25.0, v=45.0))  # closing fast from behind
+    assert d._free(f, front, lane, 30.0, *one(-100.0, v=30.0))  # well behind, same speed
+
+
+def test_stop_and_go_counts_drops():
+    rows = []
+    speeds = [30, 30, 10, 12, 30, 8, 30]
+    for k, v in enumerate(speeds):
+        for lane in range(2):
+            rows.append({"station": 0, "station_m": 1000.0, "lane": lane, "begin_s": 60.0 * k,
+                         "flow_vph": 1000.0, "speed_mps": float(v)})
+    out = dm.stop_and_go(pd.DataFrame(rows))["0"]
+    assert out["drops_below_60kmh"] == 2
+    assert out["speed_std_mps"] == pytest.approx(float(np.std(speeds, ddof=1)))
+
+
+@pytest.fixture(scope="module")
+def motorway_run(tmp_path_factory):
+    from sumo_formation.sumo.demand import run_traffic
+
+    out = tmp_path_factory.mktemp("motorway")
+    res = run_traffic(load(MOTORWAY), out)
+    res.write(out)
+    return out, res
+
+
+def test_motorway_formation_merges_and_forms(motorway_run):
+    out, res = motorway_run
+    assert res.status == "finished"
+    fm = pd.read_csv(out / "formations.csv")
+    assert list(fm.columns) == list(dm.FORMATION_COLUMNS)
+    f = fm.iloc[0]
+    assert f.status == "left" and f.lane_changes == 2  # merge, then into the middle lane
+    assert 5.0 <= f.formed_s < f.left_s
+    # a lane change, not a swerve: below 2 m/s sideways and 10 degrees off the road
+    assert 0.3 < f.peak_lateral_speed_mps < 2.0 and f.peak_heading_deg < 10.0
+    assert f.min_gap_m > 5.0  # 10 m bumper gaps in the column
+    v = pd.read_csv(out / "vehicles.csv")
+    formed = v[(v.time_s > f.formed_s) & (v.time_s < f.left_s)]
+    assert len(formed) and (formed.lane == 1).all()  # the column in the middle lane
+    assert np.abs(formed.y_m - 3.75).max() < 0.2
+    s = json.loads((out / "summary.json").read_text())
+    assert s["collisions"]["total"] == 0
+    assert s["formations"] == {**s["formations"], "due": 1, "entered": 1, "completed": 1}
+    assert s["classes"]["formation"]["vehicles"] == 4
+    assert s["classes"]["car"]["co2_g_per_km"] > 50  # the emission device ran
+    trips = pd.read_csv(out / "trips.csv")
+    assert (trips[trips["class"] == "formation"].formation == "F0").all()
+
+
+def test_motorway_fcd_matches_vehicles(motorway_run):
+    out, res = motorway_run
+    v = pd.read_csv(out / "vehicles.csv")
+    rows = []
+    for _, el in ET.iterparse(out / "sumo" / "fcd.xml"):
+        if el.tag == "timestep":
+            t = round(float(el.get("time")) - res.sumo_start_s, 3)
+            rows += [(t, x.get("id"), float(x.get("x")), float(x.get("y"))) for x in el
+                     if x.get("id", "").startswith("F0.")]
+            el.clear()
+    f = pd.DataFrame(rows, columns=["time_s", "vehicle", "fx", "fy"])
+    v["time_s"] = v.time_s.round(3)
+    m = v.merge(f, on=["time_s", "vehicle"])
+    assert len(m) == len(v) > 1000
+    assert np.hypot(m.X_m - m.fx, m.Y_m - m.fy).max() < 0.01
+
+
+@pytest.mark.parametrize("control", ["cacc", "none"])
+def test_native_and_none(tmp_path, control):
+    from sumo_formation.sumo.demand import run_traffic
+
+    sc = load(MOTORWAY, [f"formations.control=\"{control}\"", "simulation.duration_s=60.0"])
+    res = run_traffic(sc, tmp_path)
+    res.write(tmp_path)
+    fm = pd.read_csv(tmp_path / "formations.csv")
+    trips = pd.read_csv(tmp_path / "trips.csv")
+    if control == "none":
+        assert fm.empty and not (trips["class"] == "formation").any()
+    else:
+        assert len(fm) == 1 and fm.status.iloc[0] in ("driving", "left")
+        own = trips[trips["class"] == "formation"]
+        assert len(own) == 4 and own.vtype.str.startswith("formation_cacc").all()
