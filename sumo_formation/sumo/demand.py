@@ -1047,7 +1047,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
     keep = min(max(keep, 0.0), 1.0)
     length, width = sc.metrics.footprint_m
     natives = ()
-    if fm.control != "controller":
+    if fm.control in ("cacc", "acc"):
         # SUMO's CACC / ACC on the same vehicles; the CACC's time gap as the study's
         # native variant sets it (0.6 s), the ACC's SUMO's default (1 s)
         natives = (trf.VehicleTypeSpec(
