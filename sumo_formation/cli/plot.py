@@ -42,10 +42,18 @@ def _warn(line: str) -> None:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from ..plots import plot_run
+    from ..plots.traffic import is_traffic_run, traffic_figures
 
     try:
-        paths = plot_run(args.run_dir, args.out, comparison_dir=args.comparison,
-                         animation=args.animate, warn=_warn)
+        if is_traffic_run(args.run_dir):  # formations in the demand (plots/traffic.py)
+            if args.animate or args.comparison:
+                error("--animate and --comparison are for a single formation's run; "
+                      f"{args.run_dir} has formations in the demand")
+                return EXIT_USAGE
+            paths = traffic_figures(args.run_dir, args.out)
+        else:
+            paths = plot_run(args.run_dir, args.out, comparison_dir=args.comparison,
+                             animation=args.animate, warn=_warn)
     except FileNotFoundError as exc:  # "...: not a run folder (missing ...)"
         error(str(exc))
         return EXIT_USAGE

@@ -65,13 +65,20 @@ CONTEXT_RANGE_M = 250.0
 SPEED_TAU_S = 1.0
 #: The kinematic brake asks this much more than matching the leader's speed exactly.
 BRAKE_MARGIN = 1.25
-#: The most the cruising leader is ever slowed [m/s^2] (SUMO's cars' emergency: 9).
-EMERGENCY_DECEL_MPS2 = 7.0
+#: The most the cruising leader (and a held-back slot) is ever slowed, as a share of the
+#: plant's input bound q* (plant.saturation_mps2): a reference braking harder than the
+#: vehicle can leaves it ahead of its slot, and the law then drives it backwards.
+DECEL_SHARE_OF_QSTAR = 0.9
 #: A member's lane change is slow enough that its heading stays within this of the
 #: road's at its speed when it starts [deg] (a lane change from standstill creeps).
 MAX_HEADING_DEG = 10.0
+#: The rearmost slot of an entering formation starts this far past its route's start [m].
+ENTRY_CLEAR_M = 30.0
+#: A lane change's gaps (lead and lag) also hold this share of the governor's time
+#: headway at the member's speed, beyond the supervisor's standstill gap.
+LANE_CHANGE_HEADWAY_SHARE = 0.5
 #: How much faster than its slot a held-back member closes up again [m/s].
-RELEASE_MPS = 2.0
+RELEASE_MPS = 4.0
 #: A ramp formation aims to have merged this far before its acceleration lane ends [m].
 LANE_END_MARGIN_M = 20.0
 #: Below this speed the heading follows the road [m/s].
@@ -254,6 +261,7 @@ class Demand:
         self.collisions_seen = 0
         self.wall_s = 0.0
         self.t_lead = 0.0  # the time of every formation's leader state (s, v) [s]
+        self.decel_limit = DECEL_SHARE_OF_QSTAR * sc.plant.saturation_mps2
         self.arrived: set = set()
 
     # ------------------------------------------------------------------ geometry
@@ -363,7 +371,6 @@ class Demand:
                 f.s += f.v * h + 0.5 * f.a * h * h
                 f.v = max(f.v + f.a * h, 0.0)
                 f.lag = np.maximum(f.lag + f.lag_rate * h, 0.0)
-                self._order_lags(f)
             self.t_lead = t
             self._comfort(active)
             for f in active:
@@ -437,20 +444,28 @@ class Demand:
                     waiting = True  # closing up moves slots backwards: at speed only
                     continue
                 if abs(f.cur[i, 1] - f.prev[i, 1]) > 0.01:
+                    # the supervisor's gap rule, its standstill gap grown by half the
+                    # governor's time headway at the member's speed: in moving traffic
+                    # the lag vehicle closes up while the lane change runs
+                    # (and a vehicle closing in must not reach it in the first half of its
+                    # lane change, however long that takes at its speed)
+                    T_i = self._lane_change_s(abs(f.cur[i, 1] - f.prev[i, 1]), float(v[i, 0]))
+                    moving = replace(cfg, min_gap_m=cfg.min_gap_m + LANE_CHANGE_HEADWAY_SHARE
+                                     * cfg.headway_s * max(float(v[i, 0]), 0.0),
+                                     gap_time_s=max(cfg.gap_time_s, T_i / 2))
                     j, _ = refusing_vehicle(float(x[i, 0]), float(v[i, 0]), self.length_m,
                                             self.width_m, float(x[i, 1]),
-                                            float(f.cur[i, 1]), traffic, cfg)
+                                            float(f.cur[i, 1]), traffic, moving)
+                    if j < 0:
+                        j = self._alongside_beyond(x[i], float(f.cur[i, 1]), traffic)
                     if j >= 0:
                         waiting = True
                         continue
                 f.started[i] = True
                 f.t0[i] = t
-                # slow enough sideways that the heading stays within MAX_HEADING_DEG of
-                # the road at the member's speed (the quintic's peak rate: 1.875 d / T)
                 move = abs(f.cur[i, 1] - f.prev[i, 1])
                 if fm.transition_s > 0 and move > 0.01:
-                    f.T[i] = max(fm.transition_s, 1.875 * move / (
-                        max(float(v[i, 0]), 0.5) * math.tan(math.radians(MAX_HEADING_DEG))))
+                    f.T[i] = self._lane_change_s(move, float(v[i, 0]))
             f.waits += waiting
             if f.started.all():
                 f.pending.pop(0)
@@ -501,22 +516,36 @@ class Demand:
         f.a = min(max(a, -(cfg.slow_rate_mps2 if governed else fm.decel_mps2)),
                   fm.accel_mps2)
         if brake > 0.0 and brake > -f.a:  # more than the governor asks: what the gap needs
-            f.a = -min(brake, EMERGENCY_DECEL_MPS2)
+            f.a = -min(brake, self.decel_limit)
             governed = True
         if f.v + f.a * self.step < 0:
             f.a = -f.v / self.step
         f.governed_steps += governed
         self._hold_back(f, x, np.where(held, cap, np.inf))
 
-    def _order_lags(self, f: Formation) -> None:
-        """A member is held back at least as far as any member ahead of it in its lane
-        (so that one falling back never closes on the one behind)."""
-        x, _ = self._members(f)
-        order = np.argsort(-x[:, 0]).tolist()
-        for a, i in enumerate(order):
-            for k in order[a + 1:]:
-                if abs(x[k, 1] - x[i, 1]) < self.width_m and f.lag[k] < f.lag[i]:
-                    f.lag[k] = f.lag[i]
+    def _lane_change_s(self, move: float, speed: float) -> float:
+        """How long a member's lateral move of ``move`` [m] takes at ``speed`` [m/s]:
+        ``transition_s``, longer where needed to keep its heading within
+        MAX_HEADING_DEG of the road's (the quintic's peak rate is 1.875 move / T)."""
+        fm = self.cfg
+        if not fm.transition_s > 0:
+            return 0.0
+        return max(fm.transition_s, 1.875 * move / (
+            max(speed, 0.5) * math.tan(math.radians(MAX_HEADING_DEG))))
+
+    def _alongside_beyond(self, xi: np.ndarray, d_to: float, traffic: Traffic) -> int:
+        """A vehicle alongside (within two lengths) in the lane beyond the target lane:
+        it may be changing into the same gap from the other side (SUMO's sublane drivers
+        move over gradually), so the lane change waits; -1 when there is none."""
+        if not traffic.s.size:
+            return -1
+        side = 1.0 if d_to > xi[1] else -1.0
+        near = np.abs(traffic.s - traffic.length / 2 - (xi[0] - self.length_m / 2)) \
+            < 2.0 * self.length_m
+        beyond = side * (traffic.d - d_to)
+        hit = near & (beyond > 0.0) & (beyond - traffic.width / 2 < self.lane_w * 1.5)
+        idx = np.flatnonzero(hit)
+        return int(idx[0]) if idx.size else -1
 
     def _cut_in(self, f: Formation, x: np.ndarray, lead: np.ndarray,
                 traffic: Traffic) -> np.ndarray:
@@ -545,11 +574,12 @@ class Demand:
                 for k in order[a + 1:]:
                     if abs(x[k, 1] - x[i, 1]) < self.width_m:
                         want[k] = max(want[k], want[i])
-        # slowing at most at the emergency rate, giving back at the governor's release
-        up = EMERGENCY_DECEL_MPS2 * step
+        # the slot's braking and the formation's together within the plant's bound, giving
+        # back at the governor's release rate, never a slot that drives backwards
+        up = max(self.decel_limit - max(-f.a, 0.0), 0.0) * step
         down = cfg.release_rate_mps2 * step
         f.lag_rate = np.clip(want, f.lag_rate - down, f.lag_rate + up)
-        f.lag_rate = np.maximum(f.lag_rate, -f.lag / step)
+        f.lag_rate = np.clip(f.lag_rate, -f.lag / step, max(v_next, 0.0))
         f.intrusions += bool(np.isfinite(cap).any())
 
     # -- placing --------------------------------------------------------------------
@@ -691,8 +721,10 @@ class Demand:
                 LW = np.array([self._dims(v) for v in ids], dtype=float).reshape(-1, 2)
                 others = [ids, S, D, V, LW[:, 0], LW[:, 1]]
             offs = self.entry_offsets(f)
+            # the rearmost slot ENTRY_CLEAR_M past the route's start: clear of where SUMO
+            # inserts its own vehicles in the same step (unseen by the check below)
             s_front = (self.ramp["start_s"] if f.origin == "ramp" else 0.0) - offs[-1, 0] \
-                + self.length_m + 1.0
+                + self.length_m + ENTRY_CLEAR_M
             limit = self.speed_limit(s_front)
             speed = min(self.cfg.entry_speed_mps or self.cfg.cruise_mps, limit)
             if not self._free(f, s_front, offs[:, 1], speed, *others):
@@ -939,7 +971,7 @@ class TrafficRun:
             comfort[key] = {"mean": _r(vals.mean()), "max": _r(vals.max())} if len(vals) else None
         del ids_f
         return {
-            "scenario": self.sc.name, "status": self.status, "message": self.message,
+            "status": self.status, "message": self.message,
             "mode": "formations in the demand", "control": self.sc.formations.control,
             "simulated_time_s": self.sc.duration_s, "sumo_end_time_s": self.sumo_time_s,
             "formations": {"due": int(len(fm)), "entered": int(len(entered)),
@@ -955,7 +987,8 @@ class TrafficRun:
             "stop_and_go": stop_and_go(self.flow),
             "collisions": {"total": int(len(col)), "involving_formation": involving},
             "wall_time_s": round(self.wall_time_s, 3), "timing": self.timing,
-            "versions": versions()}
+            "sumo": {"sumo_start_s": self.sumo_start_s, "sumo_dir": "sumo"},
+            "scenario": self.sc.to_dict(), "versions": versions()}
 
     def write(self, out: str | Path) -> Path:
         out = Path(out)
@@ -1056,10 +1089,12 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
             tau_s=0.6 if fm.control == "cacc" else 1.0, sigma=0.0, speed_dev=0.0,
             car_follow_model=fm.control.upper(), color="0,0.6,1",
             params={"has.fcd.device": "true"}),)
-    # the formation vehicles as SUMO's drivers should expect them to brake: 4.5 m/s^2 as
-    # a car (a lane changer judges its gap in front of one by its vType's decel)
+    # the formation vehicles as SUMO's drivers should expect them to brake: as hard as the
+    # leader may (DECEL_SHARE_OF_QSTAR q*), at most q* (a lane changer judges its gap in
+    # front of one by its vType's decel)
+    q_star = sc.plant.saturation_mps2
     ftype = replace(trf.formation_vtype(length_m=length, width_m=width),
-                    decel_mps2=4.5, emergency_decel_mps2=EMERGENCY_DECEL_MPS2)
+                    decel_mps2=DECEL_SHARE_OF_QSTAR * q_star, emergency_decel_mps2=q_star)
     routes, adds, layout = write_inputs(sc, sumo_dir, road, keep=keep, vtypes_more=natives,
                                         formation_type=ftype)
     _add_formation_routes(routes, sc, road)
