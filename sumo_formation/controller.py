@@ -6,7 +6,7 @@ self-consistent set; equation numbers are the paper's). Every quantity is an arr
 ``(n_vehicles, 2, n_nodes)``; every operation is element-wise, so that the law of one
 vehicle does not depend on how many others are computed beside it.
 
-Two presets:
+Three presets:
 
 ``consistent`` (default)
     command-filtered backstepping in its standard form: the filtered virtual control is
@@ -15,6 +15,10 @@ Two presets:
 ``literal``
     the paper's text at face value: ``xi2 = v - v* - v^r - psi2``, ``eta1`` driven by
     ``v* - alpha``, U's feed-forward ``+v^r``, the unlimited filter of eq. (9).
+``comfort``
+    consistent's equations with softer gains and a finer trigger (its constants in
+    ``scenario.PRESET_DEFAULTS`` and ``PRESET_TRIGGER_DEFAULTS``), chosen from the explored
+    design space (docs/design-space.md); every form but ``literal``'s is consistent's.
 
 No SUMO import here: the law is pure functions over arrays, the state is explicit.
 """

@@ -10,14 +10,16 @@ A scenario file has these sections (units in the key names or in the comments)::
     [[formation]]             t_s, offsets_m = [[dx, dy] per vehicle]: offsets from the
                               leader, in force from t_s on; transition_s: reached from
                               the previous phase's along a quintic path over that time
-    [controller]              preset ('consistent' | 'literal') and any constant of it
+    [controller]              preset ('consistent' | 'literal' | 'comfort') and any
+                              constant of it
     [trigger]                 rule ('dynamic' | 'static' | 'continuous') and its constants
     [plant]                   tau_s, saturation_mps2, drag constants, [[plant.disturbance]]
     [metrics]                 error_times_s, settle_band_m, footprint_m
     [fleet]                   copies, shift_m: the formation repeated on other offsets
 
 Every key not given takes the default below (controller and trigger constants: the
-preset's). Unknown keys, wrong types, non-finite numbers and out-of-range values raise
+preset's, PRESET_DEFAULTS and PRESET_TRIGGER_DEFAULTS). Unknown keys, wrong types,
+non-finite numbers and out-of-range values raise
 :class:`~sumo_formation.errors.ScenarioError` naming the file and the key. Scenario files
 are data: nothing in them is executed.
 
@@ -46,7 +48,7 @@ from .triggers import RULES
 # Vocabularies and the controller presets' constants (defined here once)
 # ---------------------------------------------------------------------------------------
 
-PRESETS = ("consistent", "literal")
+PRESETS = ("consistent", "literal", "comfort")
 
 #: Defaults of every controller constant, per preset. Units: o1, o2, b1, b2, g, s, l,
 #: c [1/s]; delta, rho, eps [-]; sigma1 [m]; sigma2, vm [m/s]; rate_limit [m/s^2];
@@ -64,6 +66,24 @@ PRESET_DEFAULTS: dict[str, dict[str, float | int]] = {
         delta=0.8, rbf_nodes=11, rbf_v_min=-15.0, rbf_v_max=15.0, rbf_width=3.0,
         rho_bar=6.0,
     ),
+    # consistent's equations and filter limits with softer gains and a finer trigger,
+    # chosen from the explored front (docs/design-space.md): on the paper's scenario
+    # every AV saves more than the paper reports, tracks within 0.02 m at the error
+    # times, and the applied input's RMS jerk after 10 s is about a ninth of consistent's
+    "comfort": dict(
+        o1=3.2, o2=3.8, b1=1.5, b2=1.5, g=1.2, s=8.0, l=5.0,
+        sigma1=20.0, sigma2=8.0, vm=1.0, rate_limit=4.2, c=40.0, delta=0.8,
+        rbf_nodes=11, rbf_v_min=-15.0, rbf_v_max=15.0, rbf_width=3.0,
+        rho_bar=4.5,
+    ),
+}
+
+#: Defaults of the trigger's constants, per preset (rho_bar is in PRESET_DEFAULTS; a
+#: rule's fixed ``threshold`` defaults to phi). Units: rho, eps [-]; phi [m/s^2].
+PRESET_TRIGGER_DEFAULTS: dict[str, dict[str, float]] = {
+    "consistent": dict(rho=0.01, phi=3.0, eps1=4.0, eps2=4.0),
+    "literal": dict(rho=0.01, phi=3.0, eps1=4.0, eps2=4.0),
+    "comfort": dict(rho=0.01, phi=0.4, eps1=3.0, eps2=3.0),
 }
 
 # ---------------------------------------------------------------------------------------
@@ -97,7 +117,7 @@ class FormationStep:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    preset: str  # 'consistent' | 'literal'
+    preset: str  # 'consistent' | 'literal' | 'comfort'
     o1: float  # position gain [1/s]
     o2: float  # velocity gain [1/s]
     b1: float  # auxiliary-system gain [1/s]
@@ -944,12 +964,13 @@ def _controller(file: str, table: Any) -> ControllerConfig:
 
 def _trigger(file: str, table: Any, preset: str) -> TriggerConfig:
     r = _Reader(file, "trigger", table)
+    d = PRESET_TRIGGER_DEFAULTS[preset]
     rule = r.text("rule", "dynamic", choices=RULES)
-    rho = r.number("rho", 0.01, check=lambda x: None if 0 < x < 1 else "must be in (0, 1)")
-    phi = r.number("phi", 3.0, check=_positive)
+    rho = r.number("rho", d["rho"], check=lambda x: None if 0 < x < 1 else "must be in (0, 1)")
+    phi = r.number("phi", d["phi"], check=_positive)
     rho_bar = r.number("rho_bar", PRESET_DEFAULTS[preset]["rho_bar"], check=_positive)
-    eps1 = r.number("eps1", 4.0, check=_positive)
-    eps2 = r.number("eps2", 4.0, check=_positive)
+    eps1 = r.number("eps1", d["eps1"], check=_positive)
+    eps2 = r.number("eps2", d["eps2"], check=_positive)
     threshold = r.number("threshold", phi, check=_positive)
     r.done()
     if not rho_bar > phi / (1 - rho):

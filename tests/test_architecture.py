@@ -25,7 +25,7 @@ LAYERS = (
     ("record", ("record",)),
     ("simulation", ("simulation",)),
     ("sumo", ("sumo",)),
-    ("study and plots", ("study", "plots")),
+    ("study and plots", ("study", "plots", "explore")),
     ("cli", ("cli",)),
 )
 FACE = ("__init__", "__main__")

@@ -1,10 +1,10 @@
-"""The paper's reported figures beside ours, for both presets.
+"""The paper's reported figures beside ours, for every preset.
 
     python tools/fidelity.py [--write docs/paper-fidelity.md]
 
-Runs ``scenarios/paper-standalone.toml`` with the ``consistent`` and ``literal`` presets
-(dynamic trigger) and with the ``static`` rule, and prints a Markdown table; with
-``--write`` it replaces the generated block of the given file.
+Runs ``scenarios/paper-standalone.toml`` with the ``consistent``, ``literal`` and
+``comfort`` presets (dynamic trigger) and with the ``static`` rule, and prints a Markdown
+table; with ``--write`` it replaces the generated block of the given file.
 """
 
 from __future__ import annotations
@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # the package of this checkout
@@ -39,26 +41,38 @@ def _settle(m: dict, phase: int, axis: str, ids) -> str:
     return f"{max(vals):.1f} s"
 
 
+def _jerk(res, after_s: float = 10.0) -> float:
+    """RMS over the vehicles, axes and recorded samples from ``after_s`` on of the applied
+    input's finite differences [m/s^3] (as ``sumo-formation explore``'s jerk_rms_mps3)."""
+    sel = res.times >= after_s - 1e-9
+    a, t = res.a[sel], res.times[sel]
+    return float(np.sqrt(np.mean((np.diff(a, axis=0) / np.diff(t).mean()) ** 2)))
+
+
 def table() -> str:
     runs = {"consistent": _run(), "literal": _run("controller.preset=literal"),
+            "comfort": _run("controller.preset=comfort"),
             "static": _run("trigger.rule=static")}
     tabs = {k: r.trigger_table().set_index(["vehicle", "axis"]) for k, r in runs.items()}
     lines = [
-        "| AV | paper x / y | consistent x / y | literal x / y | paper Rate | consistent "
-        "Rate (10 ms / own) | literal Rate (10 ms / own) | paper Rate* | static rule Rate "
-        "(10 ms) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| AV | paper x / y | consistent x / y | literal x / y | comfort x / y | paper Rate | "
+        "consistent Rate (10 ms / own) | literal Rate (10 ms / own) | comfort Rate (10 ms / "
+        "own) | paper Rate* | static rule Rate (10 ms) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for vid, (px, py, prate, pstar) in PAPER_TRIGGERS.items():
-        c, lt, st = tabs["consistent"], tabs["literal"], tabs["static"]
+        c, lt, cf, st = tabs["consistent"], tabs["literal"], tabs["comfort"], tabs["static"]
         lines.append(
             f"| {vid} | {px} / {py} | {c.triggers[vid, 'x']} / {c.triggers[vid, 'y']} | "
-            f"{lt.triggers[vid, 'x']} / {lt.triggers[vid, 'y']} | {prate:.2f} % | "
+            f"{lt.triggers[vid, 'x']} / {lt.triggers[vid, 'y']} | "
+            f"{cf.triggers[vid, 'x']} / {cf.triggers[vid, 'y']} | {prate:.2f} % | "
             f"{c.rate_10ms_pct[vid, 'both']:.2f} / {c.rate_pct[vid, 'both']:.2f} % | "
             f"{lt.rate_10ms_pct[vid, 'both']:.2f} / {lt.rate_pct[vid, 'both']:.2f} % | "
+            f"{cf.rate_10ms_pct[vid, 'both']:.2f} / {cf.rate_pct[vid, 'both']:.2f} % | "
             f"{pstar:.2f} % | {st.rate_10ms_pct[vid, 'both']:.2f} % |")
-    lines += ["", "| figure | paper | consistent | literal |", "| --- | --- | --- | --- |"]
-    mets = {k: runs[k].metrics() for k in ("consistent", "literal")}
+    lines += ["", "| figure | paper | consistent | literal | comfort |",
+              "| --- | --- | --- | --- | --- |"]
+    mets = {k: runs[k].metrics() for k in ("consistent", "literal", "comfort")}
     ids = runs["consistent"].ids
     band = runs["consistent"].scenario.metrics.settle_band_m
     rows = [
@@ -83,6 +97,10 @@ def table() -> str:
            + " m" for k in mets)),
         ("barrier violations (steps with abs z2 >= sigma2)", "none (by design)",
          *(str(mets[k]["barrier_violations"]["steps"]) for k in mets)),
+        ("RMS jerk of the applied input after 10 s (10 ms samples)", "not reported",
+         *(f"{_jerk(runs[k]):.1f} m/s^3" for k in mets)),
+        ("max abs lateral speed", "not reported",
+         *(f"{np.abs(runs[k].v[:, :, 1]).max():.2f} m/s" for k in mets)),
     ]
     lines += [f"| {' | '.join(r)} |" for r in rows]
     dyn = tabs["consistent"].xs("both", level="axis").triggers.sum()

@@ -1,4 +1,4 @@
-"""Command line: ``sumo-formation run | validate | plot | sweep | report``
+"""Command line: ``sumo-formation run | validate | plot | sweep | report | explore``
 (also ``python -m sumo_formation ...``).
 
 Bad input is reported as one line naming the file, the key and the problem, with exit
@@ -6,7 +6,7 @@ code 2 and no traceback. SIGTERM stops a command as Ctrl-C does: a run keeps its
 and says it was interrupted, a sweep stops its cases and can be rerun to resume.
 
 One module per subcommand (:mod:`.run`, :mod:`.validate`, :mod:`.plot`, :mod:`.sweep`,
-:mod:`.report`), each with its arguments and its command; :mod:`.console` holds the exit
+:mod:`.report`, :mod:`.explore`), each with its arguments and its command; :mod:`.console` holds the exit
 codes, the one-line errors and the progress bar, :mod:`.bundled` the scenarios shipped
 with the repository. The library (:mod:`sumo_formation` and its packages) never imports
 this package.
@@ -20,7 +20,7 @@ import sys
 
 from .. import __version__
 from ..errors import FormationError
-from . import plot, report, run, sweep, validate
+from . import explore, plot, report, run, sweep, validate
 from .bundled import DEFAULT_SCENARIO, bundled_scenario
 from .console import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress, error
 
@@ -35,6 +35,7 @@ Examples:
   sumo-formation plot runs/paper --animate
   sumo-formation sweep scenarios/study-switch-impact.toml --out runs/switch-impact --workers 2
   sumo-formation report runs/switch-impact
+  sumo-formation explore scenarios/explore-paper.toml --out runs/explore --workers 2
 """
 
 
@@ -59,13 +60,17 @@ def make_parser() -> argparse.ArgumentParser:
         description="Print the Markdown tables of a finished sweep: the headline metrics' "
         "levels (mean over the seeds) and the paired effects with 95 % intervals. See "
         "docs/studies.md."))
+    explore.arguments(sub.add_parser(
+        "explore", help="a standalone design sweep of the controller's constants (Pareto "
+        "front of savings, error and jerk)", description=explore.DESCRIPTION))
     validate.arguments(sub.add_parser(
         "validate", help="check a scenario file and print what it resolves to"))
     return p
 
 
 COMMANDS = {"run": run.cmd_run, "validate": validate.cmd_validate, "plot": plot.cmd_plot,
-            "sweep": sweep.cmd_sweep, "report": report.cmd_report}
+            "sweep": sweep.cmd_sweep, "report": report.cmd_report,
+            "explore": explore.cmd_explore}
 
 
 def _sigterm(signum, frame):  # pragma: no cover - exercised in a subprocess test
