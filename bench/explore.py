@@ -6,9 +6,9 @@ same run.
     python bench/explore.py [--spec scenarios/explore-paper.toml] [--workers 2]
                             [--out DIR] [--numpy-runs 2] [--write bench/RESULTS-explore.md]
 
-The explore's figures: its whole wall time (loading and validating every candidate, the
-batches, the tables, the figures and the report), the batches' own time and candidates
-per second over them. The NumPy loop's: the fastest of ``--numpy-runs`` runs of the
+The explore's figures: the whole command's wall time (imports, loading and validating
+every candidate, the batches, the tables, the figures and the report), the batches' own
+time and candidates per second over them (from its explore.json). The NumPy loop's: the fastest of ``--numpy-runs`` runs of the
 paper's scenario (the measures of a candidate not included), and from it the time the
 same candidates would take on the same number of processes (candidates x loop time /
 workers: an estimate, stated as such).
@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -41,20 +42,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--write", type=Path, help="also write the result as Markdown here")
     args = p.parse_args(argv)
 
-    from sumo_formation.explore import explore, load_explore
+    from sumo_formation.explore import load_explore
 
-    load1 = os.getloadavg()[0]
-    t0 = time.perf_counter()
     spec = load_explore(args.spec)
     out = args.out or Path(tempfile.mkdtemp(prefix="bench-explore-"))
     if (out / "results").exists() and any((out / "results").iterdir()):
         print(f"{out}: holds an explore already (the bench measures a fresh one)",
               file=sys.stderr)
         return 2
-    res = explore(spec, out, workers=args.workers)
+    load1 = os.getloadavg()[0]
+    cmd = [sys.executable, "-m", "sumo_formation", "explore", args.spec, "--out", str(out),
+           "--workers", str(args.workers), "--quiet"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, env=env)
     wall = time.perf_counter() - t0
-    n = res.ran
-    rate = n / res.run_time_s
+    if proc.returncode != 0:
+        print(f"the explore exited with {proc.returncode}", file=sys.stderr)
+        return 1
+    last = json.loads((out / "explore.json").read_text())["last_run"]
+    n, failed, batches = last["ran"], last["failed"], last["run_time_s"]
+    rate = n / batches
 
     from numpy_loop import run_numpy_loop
 
@@ -69,31 +78,34 @@ def main(argv: list[str] | None = None) -> int:
     numpy_s = min(loop)
     numpy_total = n * numpy_s / args.workers
     result = {"spec": Path(args.spec).name, "candidates_run": n, "workers": args.workers,
-              "wall_s": round(wall, 2), "batches_s": round(res.run_time_s, 2),
+              "wall_s": round(wall, 2), "batches_s": round(batches, 2),
               "candidates_per_s": round(rate, 2), "numpy_loop_s": round(numpy_s, 3),
               "numpy_estimate_s": round(numpy_total, 1),
-              "ratio": round(numpy_total / res.run_time_s, 1), "failed": res.failed,
+              "ratio": round(numpy_total / batches, 1), "failed": failed,
               "load_before": round(load1, 2), "out": str(out)}
     print(json.dumps(result, indent=2))
     if args.write:
         text = (
             "# Explore speed (bench/explore.py)\n\n"
-            f"`python bench/explore.py --workers {args.workers}` on {platform.node()} "
+            f"`python bench/explore.py --workers {args.workers}` (it runs `sumo-formation "
+            f"explore {Path(args.spec).relative_to(ROOT) if Path(args.spec).is_relative_to(ROOT) else args.spec} "
+            f"--out DIR --workers {args.workers}` into a fresh folder) on {platform.node()} "
             f"({os.cpu_count()} CPUs, {platform.machine()}, Python "
             f"{platform.python_version()}); 1-minute load average before the run: "
             f"{load1:.1f} (the machine is shared).\n\n"
             "| figure | value |\n| --- | --- |\n"
-            f"| candidates run (markers included) | {n} ({res.failed} failed) |\n"
+            f"| scenarios run (candidates and markers; the scenario as given and the "
+            f"consistent preset on it are one) | {n} ({failed} failed) |\n"
             f"| worker processes | {args.workers} |\n"
             f"| whole command: load and validate, batches, tables, figures, report | {wall:.1f} s |\n"
-            f"| the batches | {res.run_time_s:.1f} s |\n"
+            f"| the batches | {batches:.1f} s |\n"
             f"| candidates per second (over the batches) | {rate:.1f} |\n"
             f"| one run of the NumPy step loop (bench/numpy_loop.py, fastest of "
             f"{args.numpy_runs}) | {numpy_s:.2f} s |\n"
             f"| the same candidates on the NumPy loop, {args.workers} processes "
             f"(estimate: candidates x loop / workers) | {numpy_total:.0f} s "
             f"({numpy_total / 60:.0f} min) |\n"
-            f"| NumPy estimate / explore's batches | {numpy_total / res.run_time_s:.0f}x |\n")
+            f"| NumPy estimate / explore's batches | {numpy_total / batches:.0f}x |\n")
         args.write.write_text(text, encoding="utf-8")
         print(f"wrote {args.write}")
     return 0

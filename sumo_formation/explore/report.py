@@ -110,11 +110,13 @@ def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
                                        ("jerk_rms_mps3", "RMS jerk after settling [m/s^3]"))):
         ax.scatter(sampled.savings_min_pct, sampled[col], s=6, c="0.75", label="candidates")
         ax.scatter(front.savings_min_pct, front[col], s=14, c="tab:blue", label="Pareto front")
-        for k, (_, r) in enumerate(marks.iterrows()):
-            ax.scatter([r.savings_min_pct], [r[col]], s=60, marker="*", zorder=5,
-                       c=f"C{(k + 1) % 10}", label=r["id"])
-            ax.annotate(r["id"], (r.savings_min_pct, r[col]), fontsize=8,
-                        xytext=(4, 4), textcoords="offset points")
+        groups: dict[tuple, list[str]] = {}  # markers on one point: one star, both names
+        for _, r in marks.iterrows():
+            groups.setdefault((r.savings_min_pct, r[col]), []).append(str(r["id"]))
+        for k, ((x, y), names) in enumerate(groups.items()):
+            name = " = ".join(names)
+            ax.scatter([x], [y], s=60, marker="*", zorder=5, c=f"C{(k + 1) % 10}", label=name)
+            ax.annotate(name, (x, y), fontsize=8, xytext=(4, 4), textcoords="offset points")
         ax.set_xlabel("lowest Rate over the vehicles, 10 ms basis [%]")
         ax.set_ylabel(label)
         vals = ok[col].to_numpy(dtype=float)
@@ -174,6 +176,28 @@ def write_outputs(spec: ExploreSpec, out: Path, rows: list[dict], res, plots: bo
     return written
 
 
+#: The measures of the sensitivity table.
+SENSITIVITY = ("savings_min_pct", "err_max_m", "jerk_rms_mps3", "err_rms_settled_m",
+               "peak_lat_speed_mps", "peak_heading_deg", "min_speed_x_mps", "max_speed_x_mps",
+               "min_gap_m", "settle_y_s")
+
+
+def sensitivity(spec: ExploreSpec, sampled: pd.DataFrame) -> str | None:
+    """The Markdown table of Spearman rank correlations, swept numeric key by measure."""
+    keys = [k for k in spec.key_names if k in sampled
+            and pd.api.types.is_numeric_dtype(sampled[k]) and sampled[k].nunique() > 1]
+    cols = [c for c in SENSITIVITY if c in sampled]
+    if not keys or not cols or len(sampled) < 3:
+        return None
+    ranks = sampled[keys + cols].rank()
+    corr = ranks.corr().loc[keys, cols]
+    lines = ["| key | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
+    for k in keys:
+        lines.append(f"| `{k}` | " + " | ".join(
+            "-" if pd.isna(corr.loc[k, c]) else f"{corr.loc[k, c]:+.2f}" for c in cols) + " |")
+    return "\n".join(lines)
+
+
 def report_markdown(spec: ExploreSpec, df: pd.DataFrame, res) -> str:
     """report.md: what was explored, how long it took, the markers, the front, the best."""
     ok = df[df.status == "finished"]
@@ -221,6 +245,14 @@ def report_markdown(spec: ExploreSpec, df: pd.DataFrame, res) -> str:
                   + f": {len(meet)} of {len(sampled)}.", ""]
         if len(meet):
             lines += [_md(meet.sort_values("jerk_rms_mps3").head(20), show), ""]
+    sens = sensitivity(spec, sampled)
+    if sens is not None:
+        lines += ["## Which key moves which measure", "",
+                  "Spearman rank correlation of each swept key with each measure over the "
+                  "finished candidates (+1: the measure rises with the key; about 0: no "
+                  "monotone effect; random and Latin-hypercube designs draw the keys "
+                  "independently, so each column is that key's own effect).", "",
+                  sens, ""]
     lines += ["## The columns", ""]
     lines += [f"- `{k}`: {v}" for k, v in COLUMNS_DOC.items()]
     lines += ["- `rate_pct_<id>_<axis>`, `rate_10ms_pct_<id>_<axis>`: each vehicle's Rate "

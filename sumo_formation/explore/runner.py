@@ -157,8 +157,9 @@ def explore(spec: ExploreSpec, out: str | Path, *, workers: int = 1, scheduler: 
             else:
                 todo.append(c)
                 queued.add(fps[c.id])
-        write_json(out / "explore.json", jsonable({**spec.to_dict(),
-                                                   "candidates": len(cands) - len(spec.markers())}))
+        info = {**spec.to_dict(), "candidates": len(cands) - len(spec.markers()),
+                "markers": [c.id for c in spec.markers()]}
+        write_json(out / "explore.json", jsonable(info))
         count = [res.skipped + res.same]
         if progress is not None:
             progress(count[0], res.total, None)
@@ -187,4 +188,10 @@ def explore(spec: ExploreSpec, out: str | Path, *, workers: int = 1, scheduler: 
         res.failed = sum(r.get("status") not in ("finished", "pending") for r in rows)
         res.wall_time_s = time.perf_counter() - start
         res.files = write_outputs(spec, out, rows, res, plots=plots)
+        res.wall_time_s = time.perf_counter() - start
+        info["last_run"] = {k: getattr(res, k) for k in ("total", "ran", "skipped", "same",
+                                                         "failed")}
+        info["last_run"].update(run_time_s=round(res.run_time_s, 3),
+                                wall_time_s=round(res.wall_time_s, 3))
+        write_json(out / "explore.json", jsonable(info))
     return res

@@ -6,7 +6,8 @@ An explore file (TOML)::
     name = "explore-paper"
     scenario = "paper-standalone.toml"  # relative to this file; standalone (no SUMO)
     set = ["simulation.stream=false"]   # overrides of every candidate (as --set)
-    method = "lhs"                      # "grid", "random" or "lhs" (Latin hypercube)
+    method = "lhs"                      # "grid", "random", "lhs" (Latin hypercube) or
+                                        # "oat" (one key at a time, the others as given)
     samples = 2000                      # candidates of random / lhs
     seed = 0                            # the sampler's seed
     settle_s = 10.0                     # "after settling": the measures from here on [s]
@@ -18,7 +19,7 @@ An explore file (TOML)::
     "controller.rbf_nodes" = {min = 5, max = 15, integer = true}
     "trigger.rule" = {values = ["dynamic", "relative"]}   # a set of values
     "trigger.rho_bar" = {min = 1.2, max = 4.0, scale = "trigger.phi"}  # 1.2 .. 4 times phi
-    # grid: {values = [...]} or {min, max, steps (, log)}; random / lhs: {min, max (, log,
+    # grid, oat: {values = [...]} or {min, max, steps (, log)}; random / lhs: {min, max (, log,
     # integer)} or {values = [...]} (drawn uniformly); scale: the drawn value times the
     # candidate's value of an earlier key
 
@@ -47,7 +48,7 @@ from typing import Any, Iterable
 
 from ..errors import ScenarioError
 
-METHODS = ("grid", "random", "lhs")
+METHODS = ("grid", "random", "lhs", "oat")
 #: Most candidates an explore file may ask for (a grid's product included).
 MAX_CANDIDATES = 1_000_000
 
@@ -132,7 +133,7 @@ class ExploreSpec:
         width = len(str(max(len(rows) - 1, 0)))
         out = []
         for n, row in enumerate(rows):
-            keys = tuple(zip(self.key_names, row))
+            keys = tuple((k, v) for k, v in zip(self.key_names, row) if v is not None)
             out.append(Candidate(f"c{n:0{width}d}", keys, self.overrides + tuple(
                 f"{k}={toml_value(v)}" for k, v in keys)))
         return out
@@ -187,14 +188,15 @@ def scaled(keys: Iterable[KeyRange], row: tuple) -> tuple:
     keys = list(keys)
     vals = dict(zip((k.key for k in keys), row))
     for k in keys:
-        if k.scale is not None:
+        if k.scale is not None and vals[k.key] is not None and vals[k.scale] is not None:
             vals[k.key] = float(vals[k.key] * vals[k.scale])
     return tuple(vals[k.key] for k in keys)
 
 
 def sample(keys: Iterable[KeyRange], method: str, samples: int, seed: int) -> list[tuple]:
     """The value rows of a design: ``grid`` the product of every key's grid (``samples``
-    unused), ``random`` ``samples`` independent uniform draws, ``lhs`` a Latin hypercube
+    unused), ``oat`` each key's grid with every other key None (left as the scenario
+    gives it), ``random`` ``samples`` independent uniform draws, ``lhs`` a Latin hypercube
     of ``samples`` rows (each key's range cut into ``samples`` strata, one draw in each,
     the strata paired at random). Seeded: the same arguments give the same rows."""
     import numpy as np
@@ -202,6 +204,9 @@ def sample(keys: Iterable[KeyRange], method: str, samples: int, seed: int) -> li
     keys = list(keys)
     if method == "grid":
         return [tuple(row) for row in itertools.product(*[k.grid() for k in keys])]
+    if method == "oat":
+        return [tuple(v if j == i else None for j in range(len(keys)))
+                for i, k in enumerate(keys) for v in k.grid()]
     rng = np.random.default_rng(seed)
     d = len(keys)
     if method == "random":
@@ -290,7 +295,8 @@ def load_explore(path: str | Path, overrides: Iterable[str] = ()) -> ExploreSpec
     for k, v in _flatten_keys(keys_raw):
         before[k] = _key_range(file, k, v, method, before)
     keys = list(before.values())
-    total = math.prod(len(k.grid()) for k in keys) if method == "grid" else samples
+    total = (math.prod(len(k.grid()) for k in keys) if method == "grid" else
+             sum(len(k.grid()) for k in keys) if method == "oat" else samples)
     if total > MAX_CANDIDATES:
         raise fail("keys", f"the grid has {total} candidates, more than {MAX_CANDIDATES}")
 
@@ -372,11 +378,11 @@ def _key_range(file: str, key: str, table: Any, method: str,
     if log and lo <= 0:
         raise fail(f"a log range needs min > 0, got {lo!r}")
     steps = table.get("steps")
-    if method == "grid":
+    if method in ("grid", "oat"):
         if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
-            raise fail(f"a grid range needs steps = an integer >= 1, got {steps!r}")
+            raise fail(f"a {method} range needs steps = an integer >= 1, got {steps!r}")
     elif steps is not None:
-        raise fail(f"steps is for method = \"grid\" (method is {method!r})")
+        raise fail(f"steps is for method = \"grid\" or \"oat\" (method is {method!r})")
     if integer and math.ceil(lo) > math.floor(hi):
         raise fail(f"holds no integer between min = {lo!r} and max = {hi!r}")
     scale = table.get("scale")
@@ -387,6 +393,9 @@ def _key_range(file: str, key: str, table: Any, method: str,
                        f", got {scale!r}")
         if integer:
             raise fail("a scaled key cannot be integer")
+        if method == "oat":
+            raise fail("a scaled key needs the key it scales in the same candidate: not "
+                       "with method = \"oat\"")
     return KeyRange(key, lo=float(lo), hi=float(hi), log=log, integer=integer, steps=steps,
                     scale=scale)
 
