@@ -297,3 +297,17 @@ def test_comfort_preset_meets_its_targets():
     # and the consistent preset is what the paper-fidelity table says it is
     assert consistent["rate_10ms_pct_AV1_both"] == pytest.approx(94.62)
     assert consistent["jerk_rms_mps3"] == pytest.approx(69.0, abs=0.05)
+
+
+def test_dask_gives_the_local_table(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = load_explore(write_spec(tmp_path, TINY.replace("samples = 4", "samples = 2")))
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        res = explore(spec, tmp_path / "dask", scheduler=cluster.scheduler_address,
+                      plots=False)
+    assert res.ran == 5 and res.failed == 0
+    explore(spec, tmp_path / "local", workers=1, plots=False)
+    a, b = (pd.read_csv(tmp_path / d / "candidates.csv") for d in ("dask", "local"))
+    cols = [c for c in a if c != "wall_time_s"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])

@@ -145,6 +145,8 @@ def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
             for k, (_, r) in enumerate(marks.iterrows()):  # a marker: its level, dashed
                 if not pd.isna(r[metric]):
                     ax.axhline(r[metric], ls="--", lw=0.8, c=f"C{(k + 1) % 10}", label=r["id"])
+            if any(k.key == key and k.log for k in spec.keys):
+                ax.set_xscale("log")
             ax.set_xlabel(key)
             ax.set_ylabel(metric)
             ax.grid(True, alpha=0.3)
