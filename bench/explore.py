@@ -8,10 +8,10 @@ same run.
 
 The explore's figures: the whole command's wall time (imports, loading and validating
 every candidate, the batches, the tables, the figures and the report), the batches' own
-time and candidates per second over them (from its explore.json). The NumPy loop's: the fastest of ``--numpy-runs`` runs of the
-paper's scenario (the measures of a candidate not included), and from it the time the
-same candidates would take on the same number of processes (candidates x loop time /
-workers: an estimate, stated as such).
+time and candidates per second over them (from its explore.json). The NumPy loop's: the
+fastest of ``--numpy-runs`` runs of the paper's scenario (the measures of a candidate not
+included), and from it the time the same candidates would take on the same number of
+processes (candidates x loop time / workers: an estimate, stated as such).
 """
 
 from __future__ import annotations
@@ -85,10 +85,12 @@ def main(argv: list[str] | None = None) -> int:
               "load_before": round(load1, 2), "out": str(out)}
     print(json.dumps(result, indent=2))
     if args.write:
+        shown = Path(args.spec).resolve()
+        shown = shown.relative_to(ROOT) if shown.is_relative_to(ROOT) else shown
         text = (
             "# Explore speed (bench/explore.py)\n\n"
             f"`python bench/explore.py --workers {args.workers}` (it runs `sumo-formation "
-            f"explore {Path(args.spec).relative_to(ROOT) if Path(args.spec).is_relative_to(ROOT) else args.spec} "
+            f"explore {shown} "
             f"--out DIR --workers {args.workers}` into a fresh folder) on {platform.node()} "
             f"({os.cpu_count()} CPUs, {platform.machine()}, Python "
             f"{platform.python_version()}); 1-minute load average before the run: "
@@ -97,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             f"| scenarios run (candidates and markers; the scenario as given and the "
             f"consistent preset on it are one) | {n} ({failed} failed) |\n"
             f"| worker processes | {args.workers} |\n"
-            f"| whole command: load and validate, batches, tables, figures, report | {wall:.1f} s |\n"
+            "| whole command: load and validate, batches, tables, figures, report | "
+            f"{wall:.1f} s |\n"
             f"| the batches | {batches:.1f} s |\n"
             f"| candidates per second (over the batches) | {rate:.1f} |\n"
             f"| one run of the NumPy step loop (bench/numpy_loop.py, fastest of "

@@ -143,7 +143,8 @@ def test_scaled_key_keeps_rho_bar_above_phi(tmp_path):
     spec = load_explore(write_spec(tmp_path, TINY))
     for c in spec.candidates():
         v = c.values
-        assert 1.5 * v["trigger.phi"] - 1e-12 <= v["trigger.rho_bar"] <= 3.0 * v["trigger.phi"] + 1e-12
+        phi, rho_bar = v["trigger.phi"], v["trigger.rho_bar"]
+        assert 1.5 * phi - 1e-12 <= rho_bar <= 3.0 * phi + 1e-12
 
 
 # ----------------------------------------------------------------------------- pareto
@@ -311,3 +312,17 @@ def test_dask_gives_the_local_table(tmp_path):
     a, b = (pd.read_csv(tmp_path / d / "candidates.csv") for d in ("dask", "local"))
     cols = [c for c in a if c != "wall_time_s"]
     pd.testing.assert_frame_equal(a[cols], b[cols])
+
+
+def test_comfort_preset_runs_the_same_on_both_backends():
+    """The comfort preset is the consistent preset's equations: the kernel and the NumPy
+    path agree on it as tests/test_kernel.py holds them to on the others."""
+    from sumo_formation import load
+    from sumo_formation.simulation import Simulation
+
+    sc = load(PAPER, ["controller.preset=comfort", "simulation.duration_s=6.0",
+                      "simulation.stream=false"])
+    fast, ref = (Simulation(sc, backend=b).run() for b in ("numba", "numpy"))
+    assert np.array_equal(fast.trigger_counts, ref.trigger_counts)
+    np.testing.assert_allclose(fast.x, ref.x, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(fast.a, ref.a, atol=1e-9, rtol=0)

@@ -9,8 +9,8 @@ A finished batch is written to ``DIR/results/<time>-<first id>.json`` (atomicall
 comes:
 a rerun into the same ``DIR`` reads those files and runs only the candidates without a
 finished result for the same inputs (:meth:`ExploreSpec.fingerprint`: the candidate's
-resolved scenario and the measure settings). At the end ``candidates.csv``, ``pareto.csv``, the figures and
-``report.md`` are written (:mod:`.report`).
+resolved scenario and the measure settings). At the end ``candidates.csv``,
+``pareto.csv``, the figures and ``report.md`` are written (:mod:`.report`).
 
 The local processes and the Dask client follow ``sumo-formation sweep``
 (:mod:`sumo_formation.study.runner`): the same thread settings a process

@@ -49,8 +49,9 @@ from typing import Any, Iterable
 from ..errors import ScenarioError
 
 METHODS = ("grid", "random", "lhs", "oat")
-#: Most candidates an explore file may ask for (a grid's product included).
-MAX_CANDIDATES = 1_000_000
+#: Most candidates an explore file may ask for (a grid's product included; each one's
+#: scenario is loaded and validated before anything runs, a few ms each).
+MAX_CANDIDATES = 200_000
 
 
 @dataclass(frozen=True)
@@ -126,8 +127,6 @@ class ExploreSpec:
 
     def candidates(self) -> list[Candidate]:
         """The sampled candidates, in the order of candidates.csv."""
-        from ..scenario import PRESETS  # noqa: F401 - (markers below)
-
         rows = [scaled(self.keys, row) for row in
                 sample(self.keys, self.method, self.samples, self.seed)]
         width = len(str(max(len(rows) - 1, 0)))
@@ -276,7 +275,8 @@ def load_explore(path: str | Path, overrides: Iterable[str] = ()) -> ExploreSpec
     if method not in METHODS:
         raise fail("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
     samples = raw.get("samples", 100)
-    if not isinstance(samples, int) or isinstance(samples, bool) or not 1 <= samples <= MAX_CANDIDATES:
+    if (not isinstance(samples, int) or isinstance(samples, bool)
+            or not 1 <= samples <= MAX_CANDIDATES):
         raise fail("samples", f"must be an integer in 1..{MAX_CANDIDATES}, got {samples!r}")
     seed = raw.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
@@ -320,7 +320,8 @@ def load_explore(path: str | Path, overrides: Iterable[str] = ()) -> ExploreSpec
     for col, table in tg_raw.items():
         where = f"targets.{col}"
         if col not in COLUMNS_DOC and not col.startswith(("rate_", "err_")):
-            raise fail(where, f"not a column of candidates.csv (e.g. {', '.join(list(COLUMNS_DOC)[:6])})")
+            raise fail(where, "not a column of candidates.csv (e.g. "
+                       f"{', '.join(list(COLUMNS_DOC)[:6])})")
         if (not isinstance(table, dict) or not table or set(table) - {"min", "max"}
                 or not all(_number(v) for v in table.values())):
             raise fail(where, "must be a table {min = number} and / or {max = number}")
