@@ -11,6 +11,7 @@ flushes its outputs; parse them. Every CSV's ``time_s`` counts from the formatio
 from __future__ import annotations
 
 import contextlib
+from dataclasses import replace
 import os
 import time
 import xml.etree.ElementTree as ET
@@ -150,6 +151,18 @@ def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
         if tr.ramp_route and tr.ramp_demand_vph * keep > 0:
             ramp = (("ramp", tr.ramp_route, (trf.FlowSpec(
                 tr.ramp_demand_vph * keep, depart_lane=0, id="ramp_0", **kw),)),)
+        if keep < 1.0:  # the whole demand in the warm-up, the formations' share after it
+            t0 = sc.sumo.warmup_s
+            full = (trf.per_lane_flows(list(tr.lane_demand_vph), **kw) if tr.lane_demand_vph
+                    else trf.per_lane_flows(tr.demand_vph / n_lanes, n_lanes, **kw))
+            flows = tuple(replace(f, id=f"{f.id}w", end_s=t0) for f in full) + tuple(
+                replace(f, begin_s=t0) for f in flows)
+            if tr.ramp_route and tr.ramp_demand_vph > 0:
+                rflows = (trf.FlowSpec(tr.ramp_demand_vph, depart_lane=0, id="ramp_0w",
+                                       end_s=t0, **kw),)
+                if ramp:
+                    rflows += tuple(replace(f, begin_s=t0) for f in ramp[0][2])
+                ramp = (("ramp", tr.ramp_route, rflows),)
     vtypes = (trf.default_background_vtypes(tr.car_share, tr.car_following,
                                             tr.lane_change or None, tr.min_gap_lat_m)
               if not sc.sumo.config else ())

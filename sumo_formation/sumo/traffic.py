@@ -244,6 +244,9 @@ class FlowSpec:
         lane (n = position in the flow list). SUMO names the vehicles ``<flow id>.<k>``.
     depart_pos : str
         ``departPos`` (``"base"``: the vehicle fully on the lane at its start).
+    begin_s, end_s : float or None
+        The flow's own time window [s]; None: :func:`write_routes`' ``begin_s`` /
+        ``end_s``.
     """
 
     vehs_per_hour: float
@@ -253,6 +256,8 @@ class FlowSpec:
     vtype: str | None = None
     id: str | None = None
     depart_pos: str = "base"
+    begin_s: float | None = None  # its own time window [s]; None: write_routes' window
+    end_s: float | None = None
 
     def __post_init__(self) -> None:
         if not self.vehs_per_hour >= 0:
@@ -431,8 +436,9 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
         speed = fl.depart_speed if isinstance(fl.depart_speed, str) else _num(fl.depart_speed)
         lines.append(
             f"    <flow id={quoteattr(fid)} type={quoteattr(fl.vtype or distribution_id)} "
-            f"route={quoteattr(route_of)} begin=\"{_num(begin_s)}\" "
-            f"end=\"{_num(end_s)}\" {rate} departLane=\"{fl.depart_lane}\" "
+            f"route={quoteattr(route_of)} "
+            f"begin=\"{_num(begin_s if fl.begin_s is None else fl.begin_s)}\" "
+            f"end=\"{_num(end_s if fl.end_s is None else fl.end_s)}\" {rate} departLane=\"{fl.depart_lane}\" "
             f"departPos={quoteattr(fl.depart_pos)} departSpeed=\"{speed}\"/>")
     lines.append("</routes>")
     path = Path(path)
