@@ -77,6 +77,8 @@ ENTRY_CLEAR_M = 30.0
 #: A lane change's gaps (lead and lag) also hold this share of the governor's time
 #: headway at the member's speed, beyond the supervisor's standstill gap.
 LANE_CHANGE_HEADWAY_SHARE = 0.5
+#: A member held back less than one ahead of it in its lane catches up over this [s].
+LAG_CATCH_S = 1.0
 #: How much faster than its slot a held-back member closes up again [m/s].
 RELEASE_MPS = 4.0
 #: A ramp formation aims to have merged this far before its acceleration lane ends [m].
@@ -580,6 +582,14 @@ class Demand:
         down = cfg.release_rate_mps2 * step
         f.lag_rate = np.clip(want, f.lag_rate - down, f.lag_rate + up)
         f.lag_rate = np.clip(f.lag_rate, -f.lag / step, max(v_next, 0.0))
+        # a member never falls back less than one ahead of it in its lane (its slot would
+        # close on that one's): at least the same rate, and a smaller lag caught up over
+        # LAG_CATCH_S
+        for a, i in enumerate(order):
+            for k in order[a + 1:]:
+                if abs(x[k, 1] - x[i, 1]) < self.width_m:
+                    need = f.lag_rate[i] + max(f.lag[i] - f.lag[k], 0.0) / LAG_CATCH_S
+                    f.lag_rate[k] = min(max(f.lag_rate[k], need), max(v_next, 0.0))
         f.intrusions += bool(np.isfinite(cap).any())
 
     # -- placing --------------------------------------------------------------------
