@@ -210,3 +210,64 @@ def test_native_and_none(tmp_path, control):
         assert len(fm) == 1 and fm.status.iloc[0] in ("driving", "left")
         own = trips[trips["class"] == "formation"]
         assert len(own) == 4 and own.vtype.str.startswith("formation_cacc").all()
+
+
+def test_plot_a_traffic_run(motorway_run, tmp_path):
+    """``sumo-formation plot`` on a run with formations in the demand writes its figures;
+    the space-time diagram draws the formation over the traffic."""
+    import subprocess
+    import sys
+
+    out, _ = motorway_run
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "plot", str(out), "--out",
+                           str(tmp_path / "fig")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    names = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert names == ["formations.png", "spacetime.png", "stations.png"]
+    from sumo_formation.plots.traffic import read_fcd_road, spacetime_figure
+
+    summary = json.loads((out / "summary.json").read_text())
+    fcd = read_fcd_road(out, summary)
+    fig = spacetime_figure(fcd, pd.read_csv(out / "formations.csv"), summary)
+    line = [ln for ln in fig.axes[0].lines if ln.get_label() == "F0 x_m"][0]
+    v = pd.read_csv(out / "vehicles.csv")
+    first = v[v.vehicle == "F0.0"]
+    # the fcd trajectory is the controller's: within 0.01 m where both sampled
+    xs = dict(zip(np.round(line.get_xdata(), 3), line.get_ydata()))
+    diffs = [abs(xs[round(t, 3)] - x) for t, x in zip(first.time_s, first.x_m) if round(t, 3) in xs]
+    assert len(diffs) > 100 and max(diffs) < 0.01
+    bad = subprocess.run([sys.executable, "-m", "sumo_formation", "plot", str(out), "--animate"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def test_study_of_traffic_variants_is_one_kind(tmp_path):
+    from sumo_formation.errors import ScenarioError
+    from sumo_formation.study.metrics import TrafficMetricsConfig
+    from sumo_formation.study.spec import load_study
+
+    st = load_study(ROOT / "scenarios" / "study-penetration.toml")
+    assert isinstance(st.metrics, TrafficMetricsConfig)
+    assert len(st.cases()) == 48 and {c.variant.kind for c in st.cases()} == {"traffic"}
+    mixed = tmp_path / "mixed.toml"
+    mixed.write_text(f'scenario = "{PENETRATION}"\nseeds = [0]\n'
+                     '[variants.a]\nkind = "traffic"\n[variants.b]\nkind = "background"\n')
+    with pytest.raises(ScenarioError) as info:
+        load_study(mixed)
+    assert info.value.key == "variants"
+
+
+def test_traffic_measures_on_the_run(motorway_run):
+    """The study's measures of a traffic case, from the run folder's own files."""
+    from sumo_formation.study.metrics import traffic_measures
+    from sumo_formation.study.variants import VariantRun
+
+    out, res = motorway_run
+    vr = VariantRun("traffic", res.sc, out, res.sumo_dir, res.sumo_start_s, (), ())
+    m = traffic_measures(vr, res.sumo_start_s, res.sumo_start_s + res.sc.duration_s, 2)
+    trips = pd.read_csv(out / "trips.csv")
+    win = trips[trips.depart_s >= res.sumo_start_s - 1e-6]
+    assert m["travel_time_per_veh_s"] == pytest.approx(win.travel_time_s.mean())
+    assert m["formation_vehicles"] == 4
+    assert m["co2_g_per_km"] == pytest.approx(win.co2_g.sum() / (win.route_length_m.sum() / 1000))
+    assert m["speed_drops"] >= 0
