@@ -65,17 +65,18 @@ def read_fcd_road(run_dir: Path, summary: dict) -> pd.DataFrame:
 
 def spacetime_figure(fcd: pd.DataFrame, formations: pd.DataFrame, summary: dict):
     """Space-time diagram: background as points shaded by speed, formations in colour."""
-    from matplotlib.colors import Normalize
+    from matplotlib.colors import LinearSegmentedColormap, Normalize
 
     owned = fcd.vehicle.str.match(r"^F\d+\.\d+$")
     bg, own = fcd[~owned], fcd[owned]
     fig = new_figure(12, 6.5)
     ax = fig.add_subplot(1, 1, 1)
     if len(bg):
-        sc = ax.scatter(bg.time_s, bg.x_m, c=bg.speed_mps, s=0.4, cmap="Greys_r",
+        greys = LinearSegmentedColormap.from_list("speed_grey", ["0.0", "0.78"])
+        sc = ax.scatter(bg.time_s, bg.x_m, c=bg.speed_mps, s=1.0, cmap=greys,
                         norm=Normalize(0, max(float(bg.speed_mps.max()), 5.0)),
                         rasterized=True, linewidths=0, label="background")
-        fig.colorbar(sc, ax=ax, label="background speed [m/s]", pad=0.01)
+        fig.colorbar(sc, ax=ax, label="background speed [m/s] (dark: slow)", pad=0.01)
     import matplotlib
 
     colours = matplotlib.colormaps["tab10"]
