@@ -169,6 +169,7 @@ class Formation:
     distance_m: float = 0.0
     time_loss_s: float = 0.0
     counts0: np.ndarray | None = None  # trigger counts of its slot at entry
+    counts: np.ndarray | None = None  # its own, per member and axis, once it left
     actuator: Any = None
     # comfort: per member
     last_acc: np.ndarray | None = None
@@ -656,7 +657,8 @@ class Demand:
     def _leave(self, f: Formation, t: float) -> None:
         rows = slice(f.slot * self.size, (f.slot + 1) * self.size)
         counts = self.sim.result.trigger_counts[rows]
-        f.triggers = int((counts - f.counts0).sum())
+        f.counts = counts - f.counts0
+        f.triggers = int(f.counts.sum())
         if self.cfg.end == "release":
             f.actuator.release()
         else:
@@ -840,7 +842,8 @@ class Demand:
         for f in self.formations:
             if f.status == "driving" and not self.native:
                 rows = slice(f.slot * self.size, (f.slot + 1) * self.size)
-                f.triggers = int((self.sim.result.trigger_counts[rows] - f.counts0).sum())
+                f.counts = self.sim.result.trigger_counts[rows] - f.counts0
+                f.triggers = int(f.counts.sum())
             elif f.status == "waiting":
                 f.status = "not entered"
 
@@ -1161,14 +1164,29 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
         sum(f.status != "not entered" for f in demand.formations), sumo_t, t0)
 
 
+#: The columns of triggers.csv in a run with formations in the demand.
+TRIGGER_COLUMNS = ("formation", "vehicle", "axis", "triggers", "driven_s", "rate_10ms_pct")
+
+
 def _triggers_table(demand: Demand) -> pd.DataFrame:
+    """Per formation vehicle and axis (and ``both``): its triggers over its time under
+    control, and the paper's Rate against 10 ms samples of that time."""
     rows = []
     for f in demand.formations:
-        if f.counts0 is None:
+        if f.counts is None:
             continue
-        rows.append({"formation": f.id, "triggers": f.triggers,
-                     "driven_s": round(f.steps_driven * demand.step, 9)})
-    return pd.DataFrame(rows, columns=["formation", "triggers", "driven_s"])
+        driven = round(f.steps_driven * demand.step, 9)
+        n10 = driven / 0.01
+        for m, vid in enumerate(f.ids):
+            per = {"x": int(f.counts[m, 0]), "y": int(f.counts[m, 1])}
+            per["both"] = per["x"] + per["y"]
+            for axis, n in per.items():
+                samples = n10 * (2 if axis == "both" else 1)
+                rows.append({"formation": f.id, "vehicle": vid, "axis": axis, "triggers": n,
+                             "driven_s": driven,
+                             "rate_10ms_pct": 100.0 * (1.0 - n / samples) if samples
+                             else math.nan})
+    return pd.DataFrame(rows, columns=list(TRIGGER_COLUMNS))
 
 
 def _add_formation_routes(routes: Path, sc: Scenario, road: RoadFrame) -> None:

@@ -271,3 +271,16 @@ def test_traffic_measures_on_the_run(motorway_run):
     assert m["formation_vehicles"] == 4
     assert m["co2_g_per_km"] == pytest.approx(win.co2_g.sum() / (win.route_length_m.sum() / 1000))
     assert m["speed_drops"] >= 0
+
+
+def test_triggers_per_vehicle(motorway_run):
+    out, _ = motorway_run
+    tr = pd.read_csv(out / "triggers.csv")
+    assert list(tr.columns) == list(dm.TRIGGER_COLUMNS)
+    assert sorted(tr.vehicle.unique()) == ["F0.0", "F0.1", "F0.2", "F0.3"]
+    both = tr[tr.axis == "both"].set_index("vehicle").triggers
+    xy = tr[tr.axis != "both"].groupby("vehicle").triggers.sum()
+    assert (both == xy).all()
+    fm = pd.read_csv(out / "formations.csv")
+    assert both.sum() == fm.triggers.iloc[0]
+    assert ((tr.rate_10ms_pct > 80) & (tr.rate_10ms_pct < 100)).all()
