@@ -243,6 +243,18 @@ class StoppedInWarmup(Exception):
         self.sumo_time_s, self.wall_time_s = sumo_time_s, wall_time_s
 
 
+def warm_up(sess: SumoSession, n_warm: int, beat: np.ndarray,
+            progress: Callable[[float], None] | None, total: int) -> None:
+    """SUMO's warm-up steps (background only): the heartbeat's phase 1 and its count,
+    the progress every 50 steps as a share of ``total`` steps."""
+    beat[0], beat[1] = 1, 0
+    for k in range(n_warm):
+        sess.step()
+        beat[1] = k + 1
+        if progress is not None and k % 50 == 0:
+            progress(k / total)
+
+
 def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
               progress: Callable[[float], None] | None = None,
               heartbeat: np.ndarray | None = None) -> CoSimResult:
@@ -301,12 +313,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     stopped = None  # (status, message) of a stop in the warm-up
     with quiet, session as sess:
         try:
-            beat[0], beat[1] = 1, 0
-            for k in range(n_warm):
-                sess.step()
-                beat[1] = k + 1
-                if progress is not None and k % 50 == 0:
-                    progress(k / total)
+            warm_up(sess, n_warm, beat, progress, total)
             # a long run streams its record into out_dir as it goes (simulation.stream)
             listener = FormationListener(sc, sess.conn, road,
                                          stream_to=Path(out_dir) if sc.streams else None)

@@ -35,7 +35,6 @@ SUMO then drives them and this module only inserts them and keeps their books.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
@@ -1074,7 +1073,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
     """Run a scenario with ``[formations]``: SUMO with its background (and ramp) demand,
     the warm-up, then ``simulation.duration_s`` with formations entering and leaving."""
     from .cosim import (StoppedInWarmup, flow_table, shifted, steps, sumo_options,
-                        traffic_table, write_inputs)
+                        traffic_table, warm_up, write_inputs)
     from .session import SumoSession, stderr_to_file
 
     start = time.perf_counter()
@@ -1120,12 +1119,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
     t_run = time.perf_counter()
     with stderr_to_file(sumo_dir / "console.log"), session as sess:
         try:
-            beat[0], beat[1] = 1, 0
-            for k in range(n_warm):
-                sess.step()
-                beat[1] = k + 1
-                if progress is not None and k % 50 == 0:
-                    progress(k / (n_warm + n_run))
+            warm_up(sess, n_warm, beat, progress, n_warm + n_run)
             demand = Demand(sc, sess.conn, road, options.step_length_s)
             demand.start()
             demand._enter(0.0)
@@ -1206,4 +1200,3 @@ def _add_formation_routes(routes: Path, sc: Scenario, road: RoadFrame) -> None:
 
 __all__ = ["Demand", "TrafficRun", "run_traffic", "entry_times", "stop_and_go",
            "FORMATION_COLUMNS", "VEHICLE_COLUMNS", "TRIP_COLUMNS"]
-_unused = (contextlib,)
