@@ -31,6 +31,8 @@ def build_long_road(length_m: float, out_dir: str | Path) -> Path:
     rest = max(length_m - 500.0, 300.0) / 3.0
     nb.SECTIONS["long"] = [("e0", "straight", 500.0), ("e1", "straight", rest),
                            ("e2", "straight", rest), ("e3", "straight", rest)]
+    if "long" not in nb.NETWORKS:  # NETWORKS is made from SECTIONS at import
+        nb.NETWORKS = (*nb.NETWORKS, "long")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     nb.write_sources("long", out)

@@ -21,6 +21,7 @@ No SUMO import here: the law is pure functions over arrays, the state is explici
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -149,10 +150,66 @@ def make_params(values: dict, *, preset: str, rho: float, eps: tuple[float, floa
     )
 
 
+def rbf_recurrence(p: LawParams) -> tuple[float, float, float, float, float]:
+    """The constants of the Gaussian nodes' recurrence (:func:`rbf_basis`): the first
+    centre c0 and the spacing h [m/s] (0 with one node), ``2 delta``, ``delta^2`` and
+    ``exp(-2 delta^2)`` with ``delta = h / zeta``."""
+    c = p.centres
+    m = len(c)
+    h = float((c[-1] - c[0]) / (m - 1)) if m > 1 else 0.0
+    delta = h / p.width
+    ratio = float(np.exp(np.array([-2.0 * delta * delta]))[0])
+    return float(c[0]), h, 2.0 * delta, delta * delta, ratio
+
+
 def rbf_basis(v: np.ndarray, p: LawParams) -> np.ndarray:
-    """Gaussian activations ``exp(-(v - c_k)^2 / zeta^2)``, shape (n, 2, n_nodes)."""
-    d = (v[..., None] - p.centres) / p.width
-    return np.exp(-d * d)
+    """Gaussian activations ``exp(-(v - c_k)^2 / zeta^2)``, shape (n, 2, n_nodes).
+
+    The centres are equally spaced (``make_params``: ``np.linspace``), so the nodes'
+    exponentials follow a recurrence: with ``d = (v - c_q) / zeta`` at the node q nearest
+    to v and ``delta = h / zeta`` (h the spacing), ``K_{q+1} = K_q R``, ``R <- R exp(-2
+    delta^2)`` from ``R = exp(2 delta d - delta^2)`` upwards, and the same downwards from
+    ``exp(-2 delta d - delta^2)``: three exponentials per (vehicle, axis) instead of one
+    per node (starting at the nearest node, no value that matters underflows; a start
+    at the first node would zero them all once ``exp(-((v - c_0) / zeta)^2)`` underflows).
+    The kernel computes the same operations in the same order (``rbf_node``,
+    ``rbf_arguments`` and the products), so both paths give the same bits."""
+    c0, h, two_delta, delta_sq, ratio = rbf_recurrence(p)
+    m = len(p.centres)
+    shape = v.shape
+    vf = v.reshape(-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if m > 1 and h > 0.0:  # the nearest node, as rbf_node
+            t = np.floor((vf - c0) / h + 0.5)
+            t = np.where(t >= 1.0, t, 0.0)  # also NaN
+            q = np.minimum(t, m - 1).astype(np.intp)
+        else:
+            q = np.zeros(vf.shape, dtype=np.intp)
+        d = (vf - p.centres[q]) / p.width  # as rbf_arguments
+        args = np.stack((-d * d, two_delta * d - delta_sq, -(two_delta * d) - delta_sq))
+        ex = np.exp(args)
+        basis = np.empty((vf.size, m))
+        if m == 1:
+            basis[:, 0] = ex[0]
+            return basis.reshape(shape + (m,))
+        seq = np.empty((vf.size, m))
+        # upwards: the ratios R, R c, R c^2, ... then the values K_q, K_q R, (K_q R) R c, ...
+        seq[:, 0] = ex[1]
+        seq[:, 1:] = ratio
+        up_r = np.multiply.accumulate(seq, axis=1)
+        seq[:, 0] = ex[0]
+        seq[:, 1:] = up_r[:, :-1]
+        up = np.multiply.accumulate(seq, axis=1)
+        seq[:, 0] = ex[2]
+        seq[:, 1:] = ratio
+        down_r = np.multiply.accumulate(seq, axis=1)
+        seq[:, 0] = ex[0]
+        seq[:, 1:] = down_r[:, :-1]
+        down = np.multiply.accumulate(seq, axis=1)
+        off = np.arange(m)[None, :] - q[:, None]  # node - nearest node
+        basis = np.where(off >= 0, np.take_along_axis(up, np.maximum(off, 0), axis=1),
+                         np.take_along_axis(down, np.maximum(-off, 0), axis=1))
+    return basis.reshape(shape + (m,))
 
 
 def magnitude_limited(alpha: np.ndarray, v_r: np.ndarray, p: LawParams) -> np.ndarray:
@@ -267,19 +324,43 @@ def law_constants(p: LawParams) -> tuple[float, ...]:
     sig2 = p.sigma2 * p.sigma2
     return (p.o1, p.o2, p.b1, p.b2, p.g, p.s, p.l, p.sigma2, p.vm, p.rate_limit, p.c,
             p.delta, p.width, p.rho, p.rho_bar, sig2, 1e-6 * sig2, -(1.0 + p.rho), two_delta,
-            -two_delta * p.c, p.c / two_delta, p.s * p.l)
+            -two_delta * p.c, p.c / two_delta, p.s * p.l, *rbf_recurrence(p))
 
 
 (K_O1, K_O2, K_B1, K_B2, K_G, K_S, K_L, K_SIGMA2, K_VM, K_RATE, K_C, K_DELTA, K_WIDTH, K_RHO,
  K_RHO_BAR, K_SIG2, K_FLOOR, K_GAIN_W, K_TWO_DELTA, K_NEG_TWO_DELTA_C, K_C_OVER_TWO_DELTA,
- K_S_L) = range(22)
+ K_S_L, K_RBF_C0, K_RBF_H, K_RBF_TWO_DELTA, K_RBF_DELTA_SQ, K_RBF_RATIO) = range(27)
 
 
 @jitable
 def rbf_argument(v, centre, width):
-    """The exponent of a Gaussian node, ``-((v - c) / zeta)^2`` (as rbf_basis)."""
+    """The exponent of a Gaussian node, ``-((v - c) / zeta)^2`` (each node evaluated on
+    its own: the kernel's ``direct_exp`` build, timed in bench/, not the law's path)."""
     d = (v - centre) / width
     return -d * d
+
+
+@jitable
+def rbf_node(v, c0, h, m):
+    """The node nearest to v (as rbf_basis): ``floor((v - c0) / h + 0.5)`` within
+    [0, m - 1], 0 for NaN or a single node."""
+    if m < 2 or not h > 0.0:
+        return 0
+    u = (v - c0) / h + 0.5
+    if not u >= 1.0:  # also NaN
+        return 0
+    if u >= m - 1:
+        return m - 1
+    return int(math.floor(u))
+
+
+@jitable
+def rbf_arguments(v, centre, width, two_delta, delta_sq):
+    """The three exponents of the recurrence at the nearest node (as rbf_basis): the
+    node's ``-d^2`` and the ratios' ``2 delta d - delta^2`` (up) and ``-2 delta d -
+    delta^2`` (down), ``d = (v - c) / zeta``."""
+    d = (v - centre) / width
+    return -d * d, two_delta * d - delta_sq, -(two_delta * d) - delta_sq
 
 
 @jitable
