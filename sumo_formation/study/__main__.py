@@ -1,6 +1,8 @@
 """``python -m sumo_formation.study run-case CASE_DIR``: one prepared case in this
-process (internal: the process the study runner starts for every case; the command line
-is ``sumo-formation sweep``).
+process; ``run-case --worker CASES_DIR``: a case worker, running the case folders it
+reads on stdin one after another, each in a process forked from it, and writing each
+one's exit code on stdout (internal: the processes the study runner starts; the command
+line is ``sumo-formation sweep``).
 
 SIGTERM stops the case as Ctrl-C does (the sweep terminates the cases still running when
 it is interrupted): the simulation ends, no marker is written and a rerun redoes the case.
@@ -13,7 +15,7 @@ import argparse
 import signal
 import sys
 
-from .runner import run_case, watch_parent
+from .runner import run_case, serve_cases, watch_parent
 
 
 def _sigterm(signum, frame):  # pragma: no cover - exercised in a subprocess test
@@ -25,8 +27,19 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
     rc = sub.add_parser("run-case", help="run one prepared case (internal)")
-    rc.add_argument("case_dir")
+    rc.add_argument("case_dir", help="the case folder (with --worker: the cases' folder)")
+    rc.add_argument("--worker", action="store_true",
+                    help="run the case folders read on stdin, one after another")
     args = p.parse_args(argv)
+    if args.worker:
+        watch_parent()
+
+        def answer(code: int) -> None:
+            sys.stdout.write(f"{code}\n")
+            sys.stdout.flush()
+
+        serve_cases(sys.stdin, answer)
+        return 0
     if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         signal.signal(signal.SIGTERM, _sigterm)
     watch_parent()

@@ -1,14 +1,21 @@
-"""Running a study's cases: each in a fresh Python process, N at a time on this machine
+"""Running a study's cases: each in a process of its own, N at a time on this machine
 or as tasks of a Dask distributed cluster, resuming what a rerun finds finished.
 
-Each case runs in its own process (``python -m sumo_formation.study run-case CASE_DIR``:
-libsumo allows one simulation per process, and a crash costs one case), N at a time
-locally or, with a ``scheduler``, as tasks of a Dask distributed cluster (each task
-starts the same process on its worker; the output folder must be on a file system the
-workers share). A case writes its run folder ``DIR/cases/<case id>/`` and last its marker
-``case.json`` (:mod:`~sumo_formation.study.layout`). A rerun skips cases whose marker says
-finished for the same inputs (a fingerprint of the resolved scenario, the variant and the
-metric settings) and redoes all others. At the end ``DIR/cases.csv``, ``DIR/effects.csv``,
+Each case runs in a process of its own (libsumo allows one simulation per process, and a
+crash costs one case): a *case worker* (``python -m sumo_formation.study run-case
+--worker CASES_DIR``, :class:`CaseWorker`) imports the package, SUMO and numba once and
+loads numba's cache, then runs the cases it is given one after another, each in a
+process forked from it (libsumo started and closed in that process; the case's log, its
+marker and its outputs exactly as a fresh ``run-case`` process writes them). A case that
+crashes takes its forked process only; a worker that dies is replaced. N workers run
+locally or, with a ``scheduler``, each task of a Dask distributed cluster hands its case
+to a worker of the Dask worker's process (the output folder must be on a file system the
+workers share). ``python -m sumo_formation.study run-case CASE_DIR`` still runs one case
+in a fresh process (``run_case_process(..., fresh=True)``). A case writes its run folder
+``DIR/cases/<case id>/`` and last its marker ``case.json``
+(:mod:`~sumo_formation.study.layout`). A rerun skips cases whose marker says finished for
+the same inputs (a fingerprint of the resolved scenario, the variant and the metric
+settings) and redoes all others. At the end ``DIR/cases.csv``, ``DIR/effects.csv``,
 ``DIR/plots/*.png`` (:mod:`~sumo_formation.study.report`) and ``DIR/study.json`` are
 written from the markers.
 
@@ -21,7 +28,9 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import queue
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -31,6 +40,8 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
+
+import numpy as np
 
 from ..errors import FormationError
 from .layout import CASES_DIR, ERROR_FILE, LOG, MARKER, SPEC, jsonable, read_marker, write_json
@@ -137,25 +148,239 @@ def _collect(case_dir: Path, returncode: int | None) -> dict:
     return rec
 
 
-def run_case_process(case_dir: str, python: str | None = None) -> dict:
-    """Run a case in a fresh Python process and wait; returns its marker. The task a
-    Dask worker runs (importable, so the cluster pickles it by reference)."""
+def run_case_process(case_dir: str, python: str | None = None, fresh: bool = False) -> dict:
+    """Run a case in a process of its own and wait; returns its marker: forked from a
+    case worker of this process (:func:`_pooled_worker`, started on first use), or with
+    ``fresh`` (or another ``python``) in a new Python process. The task a Dask worker
+    runs (importable, so the cluster pickles it by reference)."""
     case_dir = Path(case_dir)
+    if not fresh and python is None and hasattr(os, "fork"):
+        worker = _pooled_worker(case_dir.parent)
+        try:
+            code = worker.run(case_dir)
+        finally:
+            _release_worker(worker)
+        return _collect(case_dir, code)
     with open(case_dir / LOG, "wb") as log:
         proc = subprocess.run(_command(case_dir, python), stdout=log, stderr=subprocess.STDOUT,
                               stdin=subprocess.DEVNULL, env=child_env())
     return _collect(case_dir, proc.returncode)
 
 
+# --------------------------------------------------------------------------- case workers
+def _worker_command(cases_dir: Path, python: str | None = None) -> list[str]:
+    return [python or sys.executable, "-m", "sumo_formation.study", "run-case", "--worker",
+            str(cases_dir)]
+
+
+class CaseWorker:
+    """A case worker process (``run-case --worker``, :func:`serve_cases`): it is sent a
+    case folder, forks a process that runs that case (:func:`run_case`, its output into
+    the case's log), and answers with that process's exit code (negative: the signal
+    that ended it)."""
+
+    def __init__(self, cases_dir: Path):
+        self.proc = subprocess.Popen(_worker_command(Path(cases_dir)), stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     env=child_env(), text=True, bufsize=1)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def send(self, case_dir: Path) -> None:
+        self.proc.stdin.write(f"{case_dir}\n")
+        self.proc.stdin.flush()
+
+    def answer(self) -> int | None:
+        """The exit code of the case sent last (blocks); None when the worker died."""
+        line = self.proc.stdout.readline()
+        try:
+            return int(line)
+        except ValueError:
+            return None
+
+    def run(self, case_dir: Path) -> int | None:
+        try:
+            self.send(case_dir)
+        except OSError:  # the worker died
+            return None
+        return self.answer()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """End the worker (SIGTERM: a case it runs is stopped as Ctrl-C stops it)."""
+        if self.proc.poll() is None:
+            with contextlib.suppress(OSError):
+                self.proc.terminate()
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        for f in (self.proc.stdin, self.proc.stdout):
+            with contextlib.suppress(OSError):
+                f.close()
+
+
+_POOL: list[CaseWorker] = []
+_POOL_LOCK = threading.Lock()
+
+
+def _pooled_worker(cases_dir: Path) -> CaseWorker:
+    """An idle case worker of this process (a Dask worker's), a new one if none is idle
+    or the idle one died."""
+    with _POOL_LOCK:
+        while _POOL:
+            w = _POOL.pop()
+            if w.alive():
+                return w
+            w.stop()
+    return CaseWorker(cases_dir)
+
+
+def _release_worker(worker: CaseWorker) -> None:
+    with _POOL_LOCK:
+        if worker.alive():
+            _POOL.append(worker)
+        else:
+            worker.stop()
+
+
+def _warm(case_dir: Path) -> None:
+    """Import what a case runs and load numba's cache of the kernel, the road maps and
+    the network of the first case, so that the forked cases do not (nothing here is
+    kept but imports, numba's dispatchers and the network cache: the cases compute what
+    a fresh process computes)."""
+    try:
+        from ..simulation import Simulation
+        from ..sumo import cosim, lanes, roadjit  # noqa: F401 - imported once, here
+        from ..sumo.checks import load
+        from ..sumo.road import RoadFrame
+        from . import metrics, variants  # noqa: F401
+
+        spec = json.loads((case_dir / SPEC).read_text(encoding="utf-8"))
+        sc = variants.with_study_options(load(spec["scenario"], spec["overrides"]))
+        if sc.cosim:
+            road = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,
+                                      sc.road.start_m)
+            sc = lanes.to_network(sc, road)
+        sim = Simulation(sc)
+        sim.advance(1)
+        if sc.cosim and roadjit is not None:
+            X, Y, _, _ = roadjit.pose(road, sim.ps.x + sim.origin, sim.ps.v, 0.5)
+            roadjit.to_road(road, np.asarray(X), np.asarray(Y))
+    except Exception:  # pragma: no cover - a case that cannot warm up fails in its own run
+        pass
+
+
+def serve_cases(lines: Iterable[str], answer: Callable[[int], None]) -> None:
+    """The case worker's loop (``run-case --worker``): for every case folder read, fork a
+    process that runs it as ``run-case CASE_DIR`` does (stdout and stderr into the
+    case's log), wait for it and ``answer`` its exit code. SIGTERM stops the case being
+    run (as Ctrl-C) and then the worker; the worker (and so its cases) ends when the
+    process that started it dies."""
+    child = [0]
+
+    def stop(signum, frame):  # pragma: no cover - exercised in a subprocess test
+        if child[0]:
+            with contextlib.suppress(OSError):
+                os.kill(child[0], signal.SIGTERM)
+            with contextlib.suppress(OSError):
+                os.waitpid(child[0], 0)
+        os._exit(130)
+
+    signal.signal(signal.SIGTERM, stop)
+    warm = True
+    for line in lines:
+        case_dir = Path(line.strip())
+        if not line.strip():
+            continue
+        if warm:
+            _warm(case_dir)
+            warm = False
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the case's process
+            code = 1
+            try:
+                signal.signal(signal.SIGTERM, _raise_interrupt)
+                fd = os.open(case_dir / LOG, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+                os.dup2(fd, 1)
+                os.dup2(fd, 2)
+                os.close(fd)
+                null = os.open(os.devnull, os.O_RDONLY)
+                os.dup2(null, 0)
+                os.close(null)
+                watch_parent()
+                rec = run_case(case_dir)
+                code = 0 if rec["status"] in ("finished", "failed") else 1
+            except KeyboardInterrupt:
+                code = 130
+            except BaseException:  # pragma: no cover - run_case records its own errors
+                traceback.print_exc()
+            finally:
+                with contextlib.suppress(Exception):
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                os._exit(code)
+        child[0] = pid
+        _, status = os.waitpid(pid, 0)
+        child[0] = 0
+        answer(os.waitstatus_to_exitcode(status))
+
+
+def _raise_interrupt(signum, frame):  # pragma: no cover - exercised in a subprocess test
+    raise KeyboardInterrupt
+
+
 # --------------------------------------------------------------------------- executors
 def _run_local(dirs: list[Path], workers: int, done: Callable[[dict], None]) -> None:
+    """At most ``workers`` cases at a time, each forked from one of ``workers`` case
+    workers (:class:`CaseWorker`); a worker that dies is replaced (its case recorded as
+    failed). Without ``os.fork``: each case in a fresh process."""
+    if not hasattr(os, "fork"):  # pragma: no cover - not POSIX
+        return _run_fresh(dirs, workers, done)
+    todo = list(dirs)
+    answers: queue.SimpleQueue = queue.SimpleQueue()
+    busy: dict[CaseWorker, Path] = {}
+    idle: list[CaseWorker] = []
+
+    def wait_for(worker: CaseWorker) -> None:
+        answers.put((worker, worker.answer()))
+
+    try:
+        while todo or busy:
+            while todo and len(busy) < workers:
+                w = idle.pop() if idle else CaseWorker(todo[0].parent)
+                d = todo.pop(0)
+                try:
+                    w.send(d)
+                except OSError:  # died before it could take the case
+                    busy[w] = d
+                    answers.put((w, None))
+                    continue
+                busy[w] = d
+                threading.Thread(target=wait_for, args=(w,), daemon=True).start()
+            w, code = answers.get()
+            d = busy.pop(w)
+            if code is None:  # the worker itself died: the case is lost, the worker replaced
+                w.stop()
+            else:
+                idle.append(w)
+            done(_collect(d, code))
+    finally:  # also when interrupted: stop the workers (a case running stays unfinished)
+        for w in list(busy) + idle:
+            w.stop()
+
+
+def _run_fresh(dirs: list[Path], workers: int, done: Callable[[dict], None]) -> None:
     """At most ``workers`` case processes at a time, each case in a fresh process."""
-    queue = list(dirs)
+    queue_ = list(dirs)
     running: dict[subprocess.Popen, tuple[Path, Any]] = {}
     try:
-        while queue or running:
-            while queue and len(running) < workers:
-                d = queue.pop(0)
+        while queue_ or running:
+            while queue_ and len(running) < workers:
+                d = queue_.pop(0)
                 log = open(d / LOG, "wb")
                 proc = subprocess.Popen(_command(d), stdout=log, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL, env=child_env())
@@ -242,7 +467,7 @@ class SweepResult(Tables):
 
 def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = None,
           progress: Callable[[int, int, dict | None], None] | None = None,
-          plots: bool = True) -> SweepResult:
+          plots: bool = True, fresh: bool = False) -> SweepResult:
     """Run every unfinished case of a study into ``out`` and write the tables.
 
     Parameters
@@ -257,6 +482,9 @@ def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = N
         Run the cases on this Dask cluster instead.
     progress : callable, optional
         ``progress(done, total, marker)`` after each case (marker None at the start).
+    fresh : bool
+        Locally, each case in a fresh Python process instead of forked from a case
+        worker (the same outputs; the runner as it was, timed against in bench/).
     """
     start = time.perf_counter()
     out = Path(out)
@@ -292,7 +520,7 @@ def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = N
             if scheduler is not None:
                 _run_dask(todo, scheduler, done)
             else:
-                _run_local(todo, max(int(workers), 1), done)
+                (_run_fresh if fresh else _run_local)(todo, max(int(workers), 1), done)
         tables = write_tables(study, out, plots=plots)
     result = SweepResult(**tables.__dict__, ran=len(todo), skipped=skipped,
                          wall_time_s=time.perf_counter() - start)
