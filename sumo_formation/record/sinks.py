@@ -45,6 +45,49 @@ def _field(text: str) -> str:
     return text
 
 
+def sample_text(times, x, v, ref, err, w, u, a, id_fields) -> str:
+    """vehicles.csv's lines of these samples (``times`` rounded, (m,); the rest (m, n,
+    2)), as pandas' ``to_csv`` writes their frame: the shortest repr, NaN an empty
+    field, the ids quoted as the csv module quotes them (``id_fields``)."""
+    cols = np.stack([x[..., 0], x[..., 1], v[..., 0], v[..., 1], ref[..., 0], ref[..., 1],
+                     err[..., 0], err[..., 1], w[..., 0], w[..., 1], u[..., 0], u[..., 1],
+                     a[..., 0], a[..., 1]], axis=-1).tolist()  # (m, n, 14)
+    fmt = "%s,%s," + ",".join(["%r"] * 14) + "\n"
+    lines = []
+    for tt, rows in zip(times.tolist(), cols):
+        ts = _num(tt)
+        lines.extend([fmt % (ts, vid, *row) for vid, row in zip(id_fields, rows)])
+    text = "".join(lines)
+    if "nan" in text:  # NaN is an empty field, as pandas writes it
+        text = "".join(ts_ + "," + vid + "," + ",".join(map(_num, row)) + "\n"
+                       for ts_, rows in zip(map(_num, times.tolist()), cols)
+                       for vid, row in zip(id_fields, rows))
+    return text
+
+
+def event_text(k, i, j, values, dt: float, id_fields) -> str:
+    """events.csv's lines of these triggers (global step, vehicle, axis, value), as
+    pandas' ``to_csv`` writes their frame (see :func:`sample_text`)."""
+    k = np.asarray(k, dtype=np.int64)
+    # a step's time is formatted once for all its triggers (1000 vehicles: ~10 a step)
+    steps, at = np.unique(k, return_inverse=True)
+    times = [repr(tt) + "," for tt in np.round(steps * dt, 9).tolist()]
+    id_axis = [f"{v},{ax}" for v in id_fields for ax in AXES]
+    g = (np.asarray(i, dtype=np.int64) * 2 + np.asarray(j, dtype=np.int64)).tolist()
+    text = "".join([f"{times[a]}{id_axis[b]},{val!r}\n" for a, b, val in
+                    zip(at.tolist(), g, np.asarray(values).tolist())])
+    if "nan" in text:  # NaN is an empty field, as pandas writes it
+        t = np.round(k * dt, 9).tolist()
+        text = "".join(f"{_num(tt)},{id_fields[a]},{AXES[b]},{_num(val)}\n" for tt, a, b, val
+                       in zip(t, np.asarray(i).tolist(), np.asarray(j).tolist(),
+                              np.asarray(values).tolist()))
+    return text
+
+
+#: Samples formatted at a time when an in-memory record is written.
+WRITE_SAMPLES = 5_000
+
+
 class _Rows:
     """Arrays of ``rows`` samples: ``times`` (rows,) and x ... a (rows, n, 2)."""
 
@@ -141,7 +184,19 @@ class MemorySamples(_Rows):
         self.flush()
 
     def write(self, out: Path) -> None:
-        atomic_write(out / "vehicles.csv", lambda f: self.frame().to_csv(f, index=False))
+        """vehicles.csv: the bytes ``frame().to_csv(index=False)`` writes, formatted as
+        the streamed record formats them (:func:`sample_text`, a few times faster)."""
+        m = self.n_recorded
+        ids = [_field(v) for v in self.ids]
+
+        def write(f) -> None:
+            f.write(",".join(VEHICLE_COLUMNS) + "\n")
+            for lo in range(0, m, WRITE_SAMPLES):
+                hi = min(lo + WRITE_SAMPLES, m)
+                f.write(sample_text(np.round(self.times[lo:hi], 9),
+                                    *(getattr(self, name)[lo:hi] for name in _NAMES), ids))
+
+        atomic_write(out / "vehicles.csv", write)
 
 
 class StreamedSamples(_Rows, _StreamedFile):
@@ -214,23 +269,9 @@ class StreamedSamples(_Rows, _StreamedFile):
         if hi <= lo:
             return
         times = np.round(self.times[lo:hi], 9)
-        x, v, ref, err = self.x[lo:hi], self.v[lo:hi], self.ref[lo:hi], self.err[lo:hi]
-        w, u, a = self.w[lo:hi], self.u[lo:hi], self.a[lo:hi]
         m = hi - lo
-        cols = np.stack([x[..., 0], x[..., 1], v[..., 0], v[..., 1], ref[..., 0], ref[..., 1],
-                         err[..., 0], err[..., 1], w[..., 0], w[..., 1], u[..., 0], u[..., 1],
-                         a[..., 0], a[..., 1]], axis=-1).tolist()  # (m, n, 14)
-        ids = self._id_fields
-        fmt = "%s,%s," + ",".join(["%r"] * 14) + "\n"
-        lines = []
-        for tt, rows in zip(times.tolist(), cols):
-            ts = _num(tt)
-            lines.extend([fmt % (ts, vid, *row) for vid, row in zip(ids, rows)])
-        text = "".join(lines)
-        if "nan" in text:  # NaN is an empty field, as pandas writes it
-            text = "".join(ts_ + "," + vid + "," + ",".join(map(_num, row)) + "\n"
-                           for ts_, rows in zip(map(_num, times.tolist()), cols)
-                           for vid, row in zip(ids, rows))
+        text = sample_text(times, *(getattr(self, name)[lo:hi] for name in _NAMES),
+                           self._id_fields)
         self._file.write(text)
         self._file.flush()
         self.rows_written += m * len(ids)
@@ -300,7 +341,17 @@ class MemoryEvents:
         self.flush()
 
     def write(self, out: Path) -> None:
-        atomic_write(out / "events.csv", lambda f: self.frame().to_csv(f, index=False))
+        """events.csv: the bytes ``frame().to_csv(index=False)`` writes, formatted as
+        the streamed record formats them (:func:`event_text`)."""
+        ids = [_field(v) for v in self.ids]
+
+        def write(f) -> None:
+            f.write(",".join(EVENT_COLUMNS) + "\n")
+            for k, i, j, val in self._chunks:
+                if len(k):
+                    f.write(event_text(k, i, j, val, self.dt, ids))
+
+        atomic_write(out / "events.csv", write)
 
 
 class StreamedEvents(_StreamedFile):
@@ -313,7 +364,6 @@ class StreamedEvents(_StreamedFile):
     def __init__(self, ids: tuple[str, ...], dt: float, metrics, out_dir: Path):
         self.ids, self.dt, self.metrics = ids, dt, metrics
         self._id_fields = [_field(v) for v in ids]
-        self._id_axis_fields = [f"{v},{a}" for v in self._id_fields for a in AXES]
         self._open(out_dir, EVENT_COLUMNS)
         self.count = 0
         self._synced = time.monotonic()
@@ -322,18 +372,7 @@ class StreamedEvents(_StreamedFile):
         if not len(k):
             return
         k = np.asarray(k, dtype=np.int64)
-        ids, ax = self._id_fields, AXES
-        # a step's time is formatted once for all its triggers (1000 vehicles: ~10 a step)
-        steps, at = np.unique(k, return_inverse=True)
-        times = [repr(tt) + "," for tt in np.round(steps * self.dt, 9).tolist()]
-        id_axis = self._id_axis_fields
-        g = (np.asarray(i, dtype=np.int64) * 2 + np.asarray(j, dtype=np.int64)).tolist()
-        text = "".join([f"{times[a]}{id_axis[b]},{val!r}\n" for a, b, val in
-                        zip(at.tolist(), g, np.asarray(values).tolist())])
-        if "nan" in text:  # NaN is an empty field, as pandas writes it
-            t = np.round(k * self.dt, 9).tolist()
-            text = "".join(f"{_num(tt)},{ids[a]},{ax[b]},{_num(val)}\n" for tt, a, b, val in
-                           zip(t, i.tolist(), j.tolist(), np.asarray(values).tolist()))
+        text = event_text(k, i, j, values, self.dt, self._id_fields)
         self._file.write(text)
         self.count += len(k)
         self.metrics.fold_events(k, i, j)

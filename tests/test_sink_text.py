@@ -1,0 +1,54 @@
+"""The in-memory record writes vehicles.csv and events.csv with the streamed record's
+formatter (record/sinks.py: sample_text, event_text): the same bytes as pandas' to_csv
+of their frames, with NaN, infinities, -0.0, tiny and huge values and ids that need
+quoting."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from sumo_formation.record import sinks
+
+
+class _NoMetrics:
+    def fold_samples(self, *a):
+        pass
+
+    def fold_events(self, *a):
+        pass
+
+
+SPECIAL = [np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-300, 5e-324, 1e16, 1.0 / 3, -2.5e-7, 123456789.0]
+
+
+def test_samples_written_as_pandas_writes_them(tmp_path):
+    rng = np.random.default_rng(3)
+    ids = ("AV1", 'we,ird "id"', "AV3")
+    mem = sinks.MemorySamples(7, ids, _NoMetrics())
+    for k in range(7):
+        arrs = [rng.normal(size=(3, 2)) * 10.0 ** rng.integers(-8, 8) for _ in range(7)]
+        arrs[k % 7][k % 3, k % 2] = SPECIAL[k]
+        arrs[(k + 3) % 7][0, 1] = SPECIAL[k + 4]
+        mem.record(k, k * 0.1 + 1e-12, *arrs)
+    mem.write(tmp_path)
+    buf = io.StringIO()
+    mem.frame().to_csv(buf, index=False)
+    assert (tmp_path / "vehicles.csv").read_text(encoding="utf-8") == buf.getvalue()
+
+
+def test_events_written_as_pandas_writes_them(tmp_path):
+    ids = ("AV1", "a,b")
+    ev = sinks.MemoryEvents(ids, 0.001, _NoMetrics())
+    ev.write(tmp_path)  # no trigger: the header only
+    buf = io.StringIO()
+    ev.frame().to_csv(buf, index=False)
+    assert (tmp_path / "events.csv").read_text() == buf.getvalue()
+    ev.add([0, 0, 3, 7], np.array([0, 1, 1, 0]), np.array([0, 1, 0, 1]),
+           np.array([1.5, np.nan, -0.0, 1e-300]))
+    ev.add([9], np.array([1]), np.array([1]), np.array([np.inf]))
+    ev.write(tmp_path)
+    buf = io.StringIO()
+    ev.frame().to_csv(buf, index=False)
+    assert (tmp_path / "events.csv").read_text() == buf.getvalue()
