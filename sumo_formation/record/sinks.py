@@ -274,7 +274,7 @@ class StreamedSamples(_Rows, _StreamedFile):
                            self._id_fields)
         self._file.write(text)
         self._file.flush()
-        self.rows_written += m * len(ids)
+        self.rows_written += m * len(self.ids)
         self.written = self.n_recorded
 
     def frame(self) -> pd.DataFrame:
