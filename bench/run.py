@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """The benchmark: one entry point, every number from runs made in this invocation.
 
-    python bench/run.py                 # all three parts (about 5 minutes)
+    python bench/run.py                 # every part (about 15 minutes)
     python bench/run.py --part 1 2      # some parts
     python bench/run.py --quick         # shorter scaling runs
     python bench/run.py --markdown bench/RESULTS.md   # also write the report
@@ -20,7 +20,19 @@
    traffic (bench/scaling.py, one child process per run so that each peak memory is its
    own): wall time per simulated second, per controlled vehicle, peak memory; and the
    1000-vehicle run at two durations, with the resident memory sampled over the run
-   (the 1000-vehicle runs are the better of two each).
+   (the 1000-vehicle runs are the better of two each); before them the kernel alone on
+   the same 1000 vehicles (bench/kernel_cost.py), ns per vehicle and control step, with
+   the Gaussian nodes' recurrence and with one exp per node (the kernel before it),
+   interleaved.
+4. The whole command as a user times it: ``sumo-formation run scenarios/paper.toml``
+   (process start to exit) against plain ``sumo -c <run folder>/sumo/run.sumocfg``
+   replaying the same run's traffic, pair by pair (A B A B ...), the median of the
+   pairs' ratios; the child's imports (``python -X importtime``) apart.
+5. A study: scenarios/study-switch-impact.toml (90 cases; ``--study-set`` shortens
+   them) swept with the case workers on 2 and on 1 worker, and with the runner as it
+   was (a fresh process per case, ``sweep(fresh=True)``) on 2, one after the other.
+6. The motorway hour with formations in the demand (scenarios/motorway-penetration.toml):
+   a slot that runs once that scenario exists, skipped until then.
 """
 
 from __future__ import annotations
@@ -47,10 +59,15 @@ from numpy_loop import run_numpy_loop  # noqa: E402
 from plain_sumo import run_plain_sumo  # noqa: E402
 
 from sumo_formation import kernel, load  # noqa: E402
+from sumo_formation.study import load_study, sweep as study_sweep  # noqa: E402
 from sumo_formation.sumo.cosim import run_cosim  # noqa: E402
 from sumo_formation.simulation import Simulation  # noqa: E402
 
 STANDALONE = ROOT / "scenarios" / "paper-standalone.toml"
+STUDY = ROOT / "scenarios" / "study-switch-impact.toml"
+#: The motorway hour with formations in the demand (the "formations as traffic" issue);
+#: part 6 runs once it exists.
+MOTORWAY = ROOT / "scenarios" / "motorway-penetration.toml"
 COSIM = ROOT / "scenarios" / "paper.toml"
 LINES: list[str] = []
 
@@ -147,7 +164,8 @@ def part_cosim(repeats: int = 7, overrides=()) -> dict:
          f"{'on' if sup else 'off'})", f"{min(cosim):.3f}", " ".join(f"{x:.2f}" for x in cosim)],
     ])
     say()
-    say(f"Co-simulation / plain SUMO: **{ratio:.2f}x** (required: at most 1.3x; medians "
+    say(f"Co-simulation / plain SUMO: **{ratio:.2f}x** best of {repeats} (required: at most "
+        f"1.15x with the supervisor on; medians "
         f"{statistics.median(cosim) / statistics.median(plain):.2f}x).")
     say()
     bp = plain_parts[plain.index(min(plain))]
@@ -168,7 +186,9 @@ def part_cosim(repeats: int = 7, overrides=()) -> dict:
         "drives the paper's trajectory, 1-4 m/s after 22 s, and the traffic behind it "
         "queues and changes lanes; the twin's vehicles drive at their own speed).")
     say()
-    return {"plain_s": plain, "cosim_s": cosim, "ratio": ratio, "overrides": list(overrides),
+    return {"plain_s": plain, "cosim_s": cosim, "ratio": ratio,
+            "median_ratio": statistics.median(cosim) / statistics.median(plain),
+            "overrides": list(overrides),
             "plain_parts": plain_parts, "cosim_parts": cosim_parts}
 
 
@@ -183,6 +203,39 @@ def scaling_run(copies: int, duration: float, record: float, extra: list[str]) -
         if proc.returncode != 0:
             raise RuntimeError(f"scaling run failed: {' '.join(cmd)}\n{proc.stderr[-3000:]}")
         return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def kernel_cost_run(direct_exp: bool) -> dict:
+    cmd = [sys.executable, str(HERE / "kernel_cost.py"), *(["--direct-exp"] if direct_exp else [])]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    if proc.returncode != 0:
+        raise RuntimeError(f"kernel cost run failed: {' '.join(cmd)}\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def part_kernel_cost(repeats: int = 3) -> dict:
+    say("## 3a. The kernel alone: 1000 vehicles, cost per vehicle and control step")
+    say()
+    runs = {True: [], False: []}
+    for _ in range(repeats):  # interleaved: before, after, before, after, ...
+        for direct in (True, False):
+            runs[direct].append(kernel_cost_run(direct))
+    best = {d: min(r["ns_per_vehicle_step"] for r in runs[d]) for d in runs}
+    table(["kernel (scenarios/paper-standalone.toml, fleet.copies = 250, 5 s at 1 ms, "
+           "blocks of 100 steps, record every 1 s)", "ns per vehicle step, best",
+           "all runs"], [
+        ["one exp per Gaussian node (11 a vehicle-axis-step; the kernel before)",
+         f"{best[True]:.1f}", " ".join(f"{r['ns_per_vehicle_step']:.1f}" for r in runs[True])],
+        ["the nodes' recurrence (3 exps a vehicle-axis-step, bit-equal to the NumPy path)",
+         f"{best[False]:.1f}", " ".join(f"{r['ns_per_vehicle_step']:.1f}" for r in runs[False])],
+    ])
+    say()
+    say(f"Recurrence / direct: **{best[False] / best[True]:.2f}x** the time per vehicle step "
+        f"(each the best of {repeats}, runs interleaved; one process each).")
+    say()
+    return {"direct_exp": runs[True], "recurrence": runs[False], "best_ns": {
+        "direct_exp": best[True], "recurrence": best[False]}}
 
 
 def part_scaling(duration: float, long_duration: float, record: float) -> dict:
@@ -250,18 +303,152 @@ def part_scaling(duration: float, long_duration: float, record: float) -> dict:
     both = ", ".join(f"{b['real_time_factor']:.1f}x" for b in bigs)
     say(f"1000 controlled vehicles at 1 ms: **{big['real_time_factor']:.1f}x** faster than "
         f"real time over {big['duration_s']:g} s, the better of two runs ({both}; required: "
-        f"at least 5x), memory {mrows[1][5]} MB per simulated minute after the first quarter.")
+        f"at least 10x), memory {mrows[1][5]} MB per simulated minute after the first quarter; "
+        f"the plain SUMO twin of the same vehicles {twin['real_time_factor']:.1f}x.")
     say()
     return {"runs": runs, "long": big, "long_runs": bigs, "rtf_250": rtf_250,
             "plain_twin": twin}
 
 
+# -- 4 ------------------------------------------------------------------------------------
+
+def _timed(cmd: list[str], env=None) -> float:
+    t = time.perf_counter()
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          env=env, timeout=600)
+    wall = time.perf_counter() - t
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr[-2000:]}")
+    return wall
+
+
+def part_command(pairs: int = 5) -> dict:
+    say("## 4. The whole command: `sumo-formation run scenarios/paper.toml` vs plain "
+        "`sumo -c` replaying its traffic")
+    say()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    exe = str(Path(sys.executable).with_name("sumo-formation"))
+    if not Path(exe).exists():
+        exe = None
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        run_cmd = ([exe] if exe else [sys.executable, "-m", "sumo_formation"]) + [
+            "run", str(COSIM), "--out", str(out), "--overwrite", "--quiet"]
+        _timed(run_cmd, env)  # warm: numba's cache, the OS's file cache
+        replay = Path(tmp) / "replay"
+        import shutil
+
+        shutil.copytree(out / "sumo", replay / "sumo")  # the same depth: its relative paths hold
+        sumo_cmd = ["sumo", "-c", str(replay / "sumo" / "run.sumocfg")]
+        _timed(sumo_cmd)
+        runs, plain = [], []
+        for _ in range(pairs):
+            runs.append(_timed(run_cmd, env))
+            plain.append(_timed(sumo_cmd))
+        ratios = [a / b for a, b in zip(runs, plain)]
+        imp = subprocess.run([sys.executable, "-X", "importtime", "-c",
+                              "import sumo_formation.cli, sumo_formation.sumo.cosim, "
+                              "sumo_formation.kernel, libsumo"],
+                             capture_output=True, text=True, env=env)
+    tops = {}
+    for line in imp.stderr.splitlines():
+        parts = line.split("|")
+        if len(parts) == 3 and parts[2].startswith(" ") and not parts[2].startswith("  "):
+            try:
+                tops[parts[2].strip()] = int(parts[1]) / 1e6
+            except ValueError:
+                pass
+    big = sorted(tops.items(), key=lambda kv: -kv[1])[:6]
+    table(["process, start to exit", "median [s]", "all runs [s]"], [
+        ["plain SUMO: sumo -c <run>/sumo/run.sumocfg (the same traffic)",
+         f"{statistics.median(plain):.3f}", " ".join(f"{x:.2f}" for x in plain)],
+        ["sumo-formation run scenarios/paper.toml --quiet", f"{statistics.median(runs):.3f}",
+         " ".join(f"{x:.2f}" for x in runs)],
+    ])
+    say()
+    say(f"Whole command / plain SUMO: **{statistics.median(ratios):.2f}x** (median of {pairs} "
+        f"pairs run A B A B ...; pairs {' '.join(f'{r:.2f}' for r in ratios)}; required: at "
+        f"most 1.5x). The largest imports of a co-simulation (`python -X importtime`, "
+        f"cumulative): " + ", ".join(f"{k} {v:.2f} s" for k, v in big) + ".")
+    say()
+    return {"run_s": runs, "plain_s": plain, "ratios": ratios,
+            "median_ratio": statistics.median(ratios), "imports_s": dict(big)}
+
+
+# -- 5 ------------------------------------------------------------------------------------
+
+def part_study(overrides: list[str]) -> dict:
+    label = " ".join(f"--set {o}" for o in overrides)
+    say(f"## 5. A study: scenarios/study-switch-impact.toml {label}")
+    say()
+    study = load_study(STUDY, list(overrides))
+    n = len(study.cases())
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, workers, fresh in (("case workers, 2", 2, False), ("case workers, 1", 1, False),
+                                     ("a fresh process per case (the runner before), 2", 2,
+                                      True)):
+            t = time.perf_counter()
+            res = study_sweep(study, Path(tmp) / f"w{workers}{'f' if fresh else ''}",
+                              workers=workers, plots=False, fresh=fresh)
+            wall = time.perf_counter() - t
+            runs.append({"name": name, "workers": workers, "fresh": fresh, "wall_s": wall,
+                         "finished": res.finished, "failed": res.failed})
+        cases = [(Path(tmp) / d / "cases.csv").read_bytes() for d in ("w2", "w1", "w2f")]
+    same = cases[0] == cases[1] == cases[2]
+    table([f"sweep of the {n} cases (plots off)", "wall [s]", "finished", "failed"],
+          [[r["name"], f"{r['wall_s']:.1f}", r["finished"], r["failed"]] for r in runs])
+    say()
+    w2, w1, fresh2 = (r["wall_s"] for r in runs)
+    say(f"2 case workers / 1: **{w1 / w2:.2f}x** faster (required: at least 1.9x); with the "
+        f"case workers / a fresh process per case, both on 2: **{w2 / fresh2:.2f}x** the wall "
+        f"time (required: at most 0.8x). cases.csv byte-identical in all three: {same}.")
+    say()
+    return {"runs": runs, "speedup_2_vs_1": w1 / w2, "vs_fresh": w2 / fresh2,
+            "cases_csv_identical": same, "overrides": list(overrides), "cases": n}
+
+
+# -- 6 ------------------------------------------------------------------------------------
+
+def part_motorway(repeats: int = 3) -> dict | None:
+    """THE SLOT for the motorway hour with formations in the demand (the "formations as
+    traffic" issue): its co-simulation against the same traffic with the formation
+    vehicles as plain SUMO vehicles, required at most 1.5x. Skipped while
+    scenarios/motorway-penetration.toml does not exist."""
+    say("## 6. The motorway hour with formations in the demand")
+    say()
+    if not MOTORWAY.exists():
+        say(f"Skipped: {MOTORWAY.relative_to(ROOT)} does not exist yet.")
+        say()
+        return None
+    sc = load(MOTORWAY)
+    with tempfile.TemporaryDirectory() as tmp:
+        plain, cosim = [], []
+        for r in range(repeats):
+            plain.append(run_plain_sumo(sc, Path(tmp) / f"plain{r}")["wall_s"])
+            t = time.perf_counter()
+            run_cosim(sc, Path(tmp) / f"cosim{r}")
+            cosim.append(time.perf_counter() - t)
+    ratio = min(cosim) / min(plain)
+    table(["run", "best [s]", "all runs [s]"], [
+        ["plain SUMO: the formation vehicles as SUMO vehicles", f"{min(plain):.2f}",
+         " ".join(f"{x:.1f}" for x in plain)],
+        ["co-simulation", f"{min(cosim):.2f}", " ".join(f"{x:.1f}" for x in cosim)]])
+    say()
+    say(f"Co-simulation / plain SUMO: **{ratio:.2f}x** (required: at most 1.5x).")
+    say()
+    return {"plain_s": plain, "cosim_s": cosim, "ratio": ratio}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--part", type=int, nargs="*", default=[1, 2, 3])
+    ap.add_argument("--part", type=int, nargs="*", default=[1, 2, 3, 4, 5, 6])
     ap.add_argument("--quick", action="store_true", help="shorter scaling runs")
     ap.add_argument("--record", type=float, default=1.0,
                     help="record interval of the scaling runs [s] (default 1)")
+    ap.add_argument("--study-set", action="append", default=None,
+                    help="override of the study's cases in part 5 (default: "
+                    "simulation.duration_s=10)")
     ap.add_argument("--markdown", type=Path, help="also write the output to this file")
     args = ap.parse_args(argv)
     say("# sumo_formation benchmark")
@@ -283,8 +470,16 @@ def main(argv=None) -> int:
         if load(COSIM).supervisor is not None:  # the paper's law alone, as well
             out["cosim_no_supervisor"] = part_cosim(overrides=["supervisor.enabled=false"])
     if 3 in args.part:
+        out["kernel_cost"] = part_kernel_cost()
         out["scaling"] = part_scaling(20.0 if args.quick else 60.0,
                                       60.0 if args.quick else 240.0, args.record)
+    if 4 in args.part:
+        out["command"] = part_command()
+    if 5 in args.part:
+        out["study"] = part_study(args.study_set if args.study_set is not None
+                                  else ["simulation.duration_s=10"])
+    if 6 in args.part:
+        out["motorway"] = part_motorway()
     say(f"(bench wall time {time.perf_counter() - t0:.0f} s; load average at the end "
         f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs)")
     if args.markdown:

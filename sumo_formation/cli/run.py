@@ -141,10 +141,45 @@ def _in_child(args, sc, out: Path, created: bool, beat: guard.Heartbeat) -> int:
         return EXIT_INTERRUPTED
 
 
+class _NoSciPyBlas:
+    """An import finder that refuses ``scipy.linalg.cython_blas`` (see _numba_without_scipy)."""
+
+    @staticmethod
+    def find_spec(name, path=None, target=None):
+        if name == "scipy" or name.startswith("scipy."):
+            raise ImportError(f"{name}: not imported by sumo-formation run")
+        return None
+
+
+def _numba_without_scipy() -> None:
+    """Import numba's array-math registry with SciPy refused. numba asks once per
+    process whether SciPy's BLAS is there (for np.dot and np.linalg in compiled code,
+    which the package's compiled code never calls): importing scipy.linalg for that costs
+    about 0.3 s of a run's 4 s. Only in the run command's own process; a library user's
+    process is left alone. Nothing when numba is missing or already loaded it."""
+    from .. import _jit
+
+    if not _jit.HAVE_NUMBA or "numba.np.arraymath" in sys.modules:
+        return
+    if "scipy.linalg.cython_blas" in sys.modules:
+        return
+    _jit.numba()
+    finder = _NoSciPyBlas()
+    sys.meta_path.insert(0, finder)
+    try:
+        import numba.np.arraymath  # noqa: F401 - its BLAS check, with SciPy refused
+    except ImportError:  # pragma: no cover - an unexpected numba: it loads as it will
+        pass
+    finally:
+        sys.meta_path.remove(finder)
+
+
 def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -> int:
     """Run, then write the outputs whatever signal comes (:class:`guard.Interrupts`)."""
     from ..record.result import write_stopped_summary
     from ..simulation import Simulation
+
+    _numba_without_scipy()
 
     bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
     ints = guard.Interrupts().install()
