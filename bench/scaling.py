@@ -138,6 +138,7 @@ def run_formations(copies: int, duration_s: float, work: str | Path, *, extra=()
         "record_interval_s": sc.record_interval_s, "ssm": ssm, "fcd": fcd,
         "lateral_resolution_m": sc.sumo.lateral_resolution_m,
         "kernel_parallel": listener.sim._kernel.parallel if listener.sim._kernel else None,
+        "listener_wall_s": listener.wall_s,  # in the listener's step (the rest: SUMO's)
         "status": "plain SUMO" if plain else listener.sim.status,
     }
 

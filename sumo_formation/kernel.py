@@ -653,6 +653,10 @@ class Kernel:
             return False
         job = self._prepare(sim, n_steps, private=True)
         _worker().submit(self.fn, job)
+        # wait until the worker has the block (it needs the GIL to take the arguments):
+        # else it may get it only after the caller's next SUMO step, which holds the GIL
+        # throughout (libsumo), and the block would not run beside that step
+        job.started.wait()
         self._pending = job
         return True
 
@@ -755,6 +759,7 @@ class _Worker:
         while True:
             fn, job = self.queue.get()
             try:
+                job.started.set()
                 job.head = fn(*job.args)
             except BaseException as exc:  # pragma: no cover - raised again in advance
                 job.error = exc
@@ -763,6 +768,7 @@ class _Worker:
 
     def submit(self, fn, job: "_Job") -> None:
         job.done = threading.Event()
+        job.started = threading.Event()
         self.queue.put((fn, job))
 
 
@@ -793,6 +799,7 @@ class _Job:
         self.private = False
         self.governed = False  # computed on a supervisor's references
         self.done: threading.Event | None = None  # set by the worker
+        self.started: threading.Event | None = None  # set by the worker as it starts
 
 
 def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
@@ -836,7 +843,7 @@ def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
     return ref_x, ref_v
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)  # holds the GIL: 0.2 ms, not worth a hand-over of the GIL
 def _compact(flags, values, k0):
     """A block's per-step flags as lists, in (step, vehicle, axis) order (np.nonzero's):
     the triggers' global step, vehicle, axis and new held value, and the barrier

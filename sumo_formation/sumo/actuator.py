@@ -47,6 +47,9 @@ libsumo / traci are not imported here at all: the actuator works on the connecti
 
 from __future__ import annotations
 
+import sys
+from collections import deque
+from itertools import repeat
 from typing import Any, Sequence
 
 import numpy as np
@@ -67,6 +70,24 @@ LANE_CHANGE_MODE_DEFAULT = 1621
 SIGNAL_BLINKER_RIGHT = 1
 SIGNAL_BLINKER_LEFT = 2
 SIGNAL_BRAKELIGHT = 8
+
+
+def _raw_calls(conn: Any):
+    """libsumo's own moveToXY and setSpeed, or None (traci): ``libsumo.vehicle.moveToXY``
+    is a Python function that only forwards to ``_libsumo.vehicle_moveToXY``; calling
+    the extension's functions over a ``map`` keeps the per-vehicle loop in C (2000 calls
+    a step with 1000 vehicles)."""
+    veh = getattr(conn, "vehicle", None)
+    mod = sys.modules.get(getattr(veh, "__module__", None) or "")
+    ext = getattr(mod, "_libsumo", None)
+    move = getattr(ext, "vehicle_moveToXY", None)
+    speed = getattr(ext, "vehicle_setSpeed", None)
+    if move is None or speed is None:
+        return None
+    if (getattr(veh.moveToXY, "__qualname__", "") != "vehicle.moveToXY"
+            or getattr(veh.setSpeed, "__qualname__", "") != "vehicle.setSpeed"):
+        return None  # pragma: no cover - another libsumo: its own methods
+    return move, speed
 
 
 class FormationActuator:
@@ -112,6 +133,8 @@ class FormationActuator:
         self._signal_mask = np.zeros(self.n, dtype=int)
         self._last_speed: np.ndarray | None = None
         self._signals_active = np.zeros(self.n, dtype=bool)  # TraCI override sent last step
+        self._raw = _raw_calls(conn)
+
 
     @property
     def n(self) -> int:
@@ -155,26 +178,51 @@ class FormationActuator:
 
     def _send(self, arrs: np.ndarray) -> None:
         veh = self.conn.vehicle
-        move, speed = veh.moveToXY, veh.setSpeed
         v = arrs[3]
-        # one loop over plain floats (the per-call wrapper _call costs as much as
-        # setSpeed itself with 1000 vehicles); a failure is reported as _call reports it
-        rows = zip(self.ids, *arrs.tolist())
-        fn, vid, done = move, "", 0
-        try:
-            for vid, xi, yi, ai, vi in rows:
-                fn = move
-                move(vid, "", -1, xi, yi, ai, keepRoute=KEEP_ROUTE_EXACT)
-                fn = speed
-                speed(vid, vi)
-                done += 2
-        except Exception as exc:
-            self.calls += done + 1
-            name = getattr(fn, "__name__", "call")
-            raise SumoStepError(f"SUMO {name}{(vid,)} failed: {' '.join(str(exc).split())}") from exc
-        self.calls += done
+        if self._raw is not None:
+            self._send_raw(arrs)
+        else:
+            move, speed = veh.moveToXY, veh.setSpeed
+            # one loop over plain floats (the per-call wrapper _call costs as much as
+            # setSpeed itself with 1000 vehicles); a failure is reported as _call reports it
+            rows = zip(self.ids, *arrs.tolist())
+            fn, vid, done = move, "", 0
+            try:
+                for vid, xi, yi, ai, vi in rows:
+                    fn = move
+                    move(vid, "", -1, xi, yi, ai, keepRoute=KEEP_ROUTE_EXACT)
+                    fn = speed
+                    speed(vid, vi)
+                    done += 2
+            except Exception as exc:
+                self.calls += done + 1
+                name = getattr(fn, "__name__", "call")
+                raise SumoStepError(f"SUMO {name}{(vid,)} failed: "
+                                    f"{' '.join(str(exc).split())}") from exc
+            self.calls += done
         self._send_signals(v)
         self._last_speed = v.copy()
+
+    def _send_raw(self, arrs: np.ndarray) -> None:
+        """_send on libsumo: every moveToXY, then every setSpeed, each a ``map`` over
+        the extension's function (the order of the vehicles' commands within a step
+        does not matter: SUMO applies them in its next step)."""
+        move, speed = self._raw
+        n = self.n
+        x, y, angle, v = arrs.tolist()
+        for name, fn, args in (
+                ("moveToXY", move, (repeat("", n), repeat(-1, n), x, y, angle,
+                                    repeat(KEEP_ROUTE_EXACT, n))),
+                ("setSpeed", speed, (v,))):
+            ids = iter(self.ids)
+            try:
+                deque(map(fn, ids, *args), 0)
+            except Exception as exc:
+                i = n - sum(1 for _ in ids) - 1  # the vehicle whose call failed
+                self.calls += i + 1
+                raise SumoStepError(f"SUMO {name}{(self.ids[i],)} failed: "
+                                    f"{' '.join(str(exc).split())}") from exc
+            self.calls += n
 
     def _send_signals(self, v: np.ndarray) -> None:
         if not self._signal_mask.any() and not self._signals_active.any():
