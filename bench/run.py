@@ -261,17 +261,24 @@ def part_scaling(duration: float, long_duration: float, record: float) -> dict:
             r = max(r, again, key=lambda x: x["real_time_factor"])
         runs.append(r)
         rows.append([copies, r["vehicles"], r["background_at_start"], f"{r['duration_s']:g}",
-                     f"{r['run_wall_s']:.2f}", f"{r['wall_per_sim_s'] * 1e3:.1f}",
+                     f"{r['run_wall_s']:.2f}", f"{r['listener_wall_s']:.2f}",
+                     f"{r['wall_per_sim_s'] * 1e3:.1f}",
                      f"{r['ms_per_vehicle_sim_s'] * 1e3:.0f}",
                      f"{r['real_time_factor']:.1f}x", f"{r['peak_rss_mb']:.0f}"])
+    fine = scaling_run(250, duration, 0.1, sumo_set)  # the record interval's cost
+    rows.append(["250, record every 0.1 s", fine["vehicles"], fine["background_at_start"],
+                 f"{fine['duration_s']:g}", f"{fine['run_wall_s']:.2f}",
+                 f"{fine['listener_wall_s']:.2f}", f"{fine['wall_per_sim_s'] * 1e3:.1f}",
+                 f"{fine['ms_per_vehicle_sim_s'] * 1e3:.0f}",
+                 f"{fine['real_time_factor']:.1f}x", f"{fine['peak_rss_mb']:.0f}"])
     twin = scaling_run(250, duration, record, sumo_set + ["--plain"])
     rows.append(["250, plain SUMO twin", twin["vehicles"], twin["background_at_start"],
-                 f"{twin['duration_s']:g}", f"{twin['run_wall_s']:.2f}",
+                 f"{twin['duration_s']:g}", f"{twin['run_wall_s']:.2f}", "",
                  f"{twin['wall_per_sim_s'] * 1e3:.1f}",
                  f"{twin['ms_per_vehicle_sim_s'] * 1e3:.0f}",
                  f"{twin['real_time_factor']:.1f}x", f"{twin['peak_rss_mb']:.0f}"])
     table(["formations", "controlled vehicles", "background at start", "simulated [s]",
-           "wall [s]", "wall per simulated s [ms]", "per vehicle and simulated s [us]",
+           "wall [s]", "of it in the listener [s]", "wall per simulated s [ms]", "per vehicle and simulated s [us]",
            "faster than real time", "peak RSS [MB]"], rows)
     say()
     say("The plain SUMO twin: the same 1000 vehicles inserted as ordinary SUMO vehicles "
@@ -306,8 +313,14 @@ def part_scaling(duration: float, long_duration: float, record: float) -> dict:
         f"at least 10x), memory {mrows[1][5]} MB per simulated minute after the first quarter; "
         f"the plain SUMO twin of the same vehicles {twin['real_time_factor']:.1f}x.")
     say()
+    say(f"The coupling's cost at 1000 vehicles: the co-simulation takes "
+        f"{runs[-1]['run_wall_s'] / twin['run_wall_s']:.2f}x the plain SUMO twin's wall time "
+        f"over {duration:g} s ({runs[-1]['listener_wall_s']:.2f} s of {runs[-1]['run_wall_s']:.2f} s "
+        f"in the listener); recording every 0.1 s instead of every {record:g} s costs "
+        f"{fine['run_wall_s'] / runs[-1]['run_wall_s']:.2f}x.")
+    say()
     return {"runs": runs, "long": big, "long_runs": bigs, "rtf_250": rtf_250,
-            "plain_twin": twin}
+            "plain_twin": twin, "record_0_1": fine}
 
 
 # -- 4 ------------------------------------------------------------------------------------

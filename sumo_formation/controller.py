@@ -178,37 +178,30 @@ def rbf_basis(v: np.ndarray, p: LawParams) -> np.ndarray:
     m = len(p.centres)
     shape = v.shape
     vf = v.reshape(-1)
+    n = vf.size
     with np.errstate(over="ignore", invalid="ignore"):
         if m > 1 and h > 0.0:  # the nearest node, as rbf_node
             t = np.floor((vf - c0) / h + 0.5)
-            t = np.where(t >= 1.0, t, 0.0)  # also NaN
-            q = np.minimum(t, m - 1).astype(np.intp)
+            q = np.minimum(np.where(t >= 1.0, t, 0.0), m - 1).astype(np.intp)  # NaN: 0
         else:
-            q = np.zeros(vf.shape, dtype=np.intp)
+            q = np.zeros(n, dtype=np.intp)
         d = (vf - p.centres[q]) / p.width  # as rbf_arguments
-        args = np.stack((-d * d, two_delta * d - delta_sq, -(two_delta * d) - delta_sq))
-        ex = np.exp(args)
-        basis = np.empty((vf.size, m))
+        ex = np.exp(np.concatenate((-d * d, two_delta * d - delta_sq,
+                                    -(two_delta * d) - delta_sq)))
         if m == 1:
-            basis[:, 0] = ex[0]
-            return basis.reshape(shape + (m,))
-        seq = np.empty((vf.size, m))
-        # upwards: the ratios R, R c, R c^2, ... then the values K_q, K_q R, (K_q R) R c, ...
-        seq[:, 0] = ex[1]
-        seq[:, 1:] = ratio
-        up_r = np.multiply.accumulate(seq, axis=1)
-        seq[:, 0] = ex[0]
-        seq[:, 1:] = up_r[:, :-1]
-        up = np.multiply.accumulate(seq, axis=1)
-        seq[:, 0] = ex[2]
-        seq[:, 1:] = ratio
-        down_r = np.multiply.accumulate(seq, axis=1)
-        seq[:, 0] = ex[0]
-        seq[:, 1:] = down_r[:, :-1]
-        down = np.multiply.accumulate(seq, axis=1)
-        off = np.arange(m)[None, :] - q[:, None]  # node - nearest node
-        basis = np.where(off >= 0, np.take_along_axis(up, np.maximum(off, 0), axis=1),
-                         np.take_along_axis(down, np.maximum(-off, 0), axis=1))
+            return ex[:n].reshape(shape + (1,))
+        # upwards (0) and downwards (1): the ratios R, R c, R c^2, ..., then the values
+        # K_q, K_q R, (K_q R) R c, ... at the distances 0, 1, ... from the nearest node
+        seq = np.empty((2, n, m))
+        seq[:, :, 1:] = ratio
+        seq[:, :, 0] = ex[n:].reshape(2, n)
+        r = np.multiply.accumulate(seq, axis=2)
+        seq[:, :, 0] = ex[:n]
+        seq[:, :, 1:] = r[:, :, :-1]
+        vals = np.multiply.accumulate(seq, axis=2).reshape(-1)
+        off = np.arange(m) - q[:, None]  # node - nearest node
+        idx = np.abs(off) + (np.arange(n) * m)[:, None] + np.where(off < 0, n * m, 0)
+        basis = vals[idx]
     return basis.reshape(shape + (m,))
 
 
