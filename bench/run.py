@@ -22,8 +22,8 @@
    1000-vehicle run at two durations, with the resident memory sampled over the run
    (the 1000-vehicle runs are the better of two each); before them the kernel alone on
    the same 1000 vehicles (bench/kernel_cost.py), ns per vehicle and control step, with
-   the Gaussian nodes' recurrence and with one exp per node (the kernel before it),
-   interleaved.
+   one exp per Gaussian node (the kernel) and with the nodes' recurrence (3 exps, a
+   build for the measurement only), interleaved.
 4. The whole command as a user times it: ``sumo-formation run scenarios/paper.toml``
    (process start to exit) against plain ``sumo -c <run folder>/sumo/run.sumocfg``
    replaying the same run's traffic, pair by pair (A B A B ...), the median of the
@@ -205,8 +205,8 @@ def scaling_run(copies: int, duration: float, record: float, extra: list[str]) -
         return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def kernel_cost_run(direct_exp: bool) -> dict:
-    cmd = [sys.executable, str(HERE / "kernel_cost.py"), *(["--direct-exp"] if direct_exp else [])]
+def kernel_cost_run(recurrence: bool) -> dict:
+    cmd = [sys.executable, str(HERE / "kernel_cost.py"), *(["--recurrence"] if recurrence else [])]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     if proc.returncode != 0:
@@ -217,25 +217,28 @@ def kernel_cost_run(direct_exp: bool) -> dict:
 def part_kernel_cost(repeats: int = 3) -> dict:
     say("## 3a. The kernel alone: 1000 vehicles, cost per vehicle and control step")
     say()
-    runs = {True: [], False: []}
-    for _ in range(repeats):  # interleaved: before, after, before, after, ...
-        for direct in (True, False):
-            runs[direct].append(kernel_cost_run(direct))
+    runs = {False: [], True: []}
+    for _ in range(repeats):  # interleaved: the kernel, the recurrence's build, ...
+        for rec in (False, True):
+            runs[rec].append(kernel_cost_run(rec))
     best = {d: min(r["ns_per_vehicle_step"] for r in runs[d]) for d in runs}
     table(["kernel (scenarios/paper-standalone.toml, fleet.copies = 250, 5 s at 1 ms, "
            "blocks of 100 steps, record every 1 s)", "ns per vehicle step, best",
            "all runs"], [
-        ["one exp per Gaussian node (11 a vehicle-axis-step; the kernel before)",
-         f"{best[True]:.1f}", " ".join(f"{r['ns_per_vehicle_step']:.1f}" for r in runs[True])],
-        ["the nodes' recurrence (3 exps a vehicle-axis-step, bit-equal to the NumPy path)",
+        ["the kernel: one exp per Gaussian node (11 a vehicle-axis-step, NumPy's SIMD "
+         "loop; bit-equal to the NumPy path)",
          f"{best[False]:.1f}", " ".join(f"{r['ns_per_vehicle_step']:.1f}" for r in runs[False])],
+        ["the nodes' recurrence (3 exps a vehicle-axis-step; a build for this "
+         "measurement only)",
+         f"{best[True]:.1f}", " ".join(f"{r['ns_per_vehicle_step']:.1f}" for r in runs[True])],
     ])
     say()
-    say(f"Recurrence / direct: **{best[False] / best[True]:.2f}x** the time per vehicle step "
-        f"(each the best of {repeats}, runs interleaved; one process each).")
+    say(f"Recurrence / one exp per node: **{best[True] / best[False]:.2f}x** the time per "
+        f"vehicle step (each the best of {repeats}, runs interleaved, one process each): "
+        f"the lever does not pay, the kernel keeps one exp per node.")
     say()
-    return {"direct_exp": runs[True], "recurrence": runs[False], "best_ns": {
-        "direct_exp": best[True], "recurrence": best[False]}}
+    return {"direct_exp": runs[False], "recurrence": runs[True], "best_ns": {
+        "direct_exp": best[False], "recurrence": best[True]}}
 
 
 def part_scaling(duration: float, long_duration: float, record: float) -> dict:

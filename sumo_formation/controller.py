@@ -151,7 +151,11 @@ def make_params(values: dict, *, preset: str, rho: float, eps: tuple[float, floa
 
 
 def rbf_recurrence(p: LawParams) -> tuple[float, float, float, float, float]:
-    """The constants of the Gaussian nodes' recurrence (:func:`rbf_basis`): the first
+    """The constants of the Gaussian nodes' recurrence (the kernel's bench-only
+    ``rbf_recurrence`` build): with ``d = (v - c_q) / zeta`` at the node q nearest to v
+    and ``delta = h / zeta``, ``K_{q+1} = K_q R``, ``R <- R exp(-2 delta^2)`` from ``R =
+    exp(2 delta d - delta^2)`` upwards, the same downwards from ``exp(-2 delta d -
+    delta^2)`` (starting at the nearest node no value that matters underflows). The first
     centre c0 and the spacing h [m/s] (0 with one node), ``2 delta``, ``delta^2`` and
     ``exp(-2 delta^2)`` with ``delta = h / zeta``."""
     c = p.centres
@@ -165,44 +169,13 @@ def rbf_recurrence(p: LawParams) -> tuple[float, float, float, float, float]:
 def rbf_basis(v: np.ndarray, p: LawParams) -> np.ndarray:
     """Gaussian activations ``exp(-(v - c_k)^2 / zeta^2)``, shape (n, 2, n_nodes).
 
-    The centres are equally spaced (``make_params``: ``np.linspace``), so the nodes'
-    exponentials follow a recurrence: with ``d = (v - c_q) / zeta`` at the node q nearest
-    to v and ``delta = h / zeta`` (h the spacing), ``K_{q+1} = K_q R``, ``R <- R exp(-2
-    delta^2)`` from ``R = exp(2 delta d - delta^2)`` upwards, and the same downwards from
-    ``exp(-2 delta d - delta^2)``: three exponentials per (vehicle, axis) instead of one
-    per node (starting at the nearest node, no value that matters underflows; a start
-    at the first node would zero them all once ``exp(-((v - c_0) / zeta)^2)`` underflows).
-    The kernel computes the same operations in the same order (``rbf_node``,
-    ``rbf_arguments`` and the products), so both paths give the same bits."""
-    c0, h, two_delta, delta_sq, ratio = rbf_recurrence(p)
-    m = len(p.centres)
-    shape = v.shape
-    vf = v.reshape(-1)
-    n = vf.size
-    with np.errstate(over="ignore", invalid="ignore"):
-        if m > 1 and h > 0.0:  # the nearest node, as rbf_node
-            t = np.floor((vf - c0) / h + 0.5)
-            q = np.minimum(np.where(t >= 1.0, t, 0.0), m - 1).astype(np.intp)  # NaN: 0
-        else:
-            q = np.zeros(n, dtype=np.intp)
-        d = (vf - p.centres[q]) / p.width  # as rbf_arguments
-        ex = np.exp(np.concatenate((-d * d, two_delta * d - delta_sq,
-                                    -(two_delta * d) - delta_sq)))
-        if m == 1:
-            return ex[:n].reshape(shape + (1,))
-        # upwards (0) and downwards (1): the ratios R, R c, R c^2, ..., then the values
-        # K_q, K_q R, (K_q R) R c, ... at the distances 0, 1, ... from the nearest node
-        seq = np.empty((2, n, m))
-        seq[:, :, 1:] = ratio
-        seq[:, :, 0] = ex[n:].reshape(2, n)
-        r = np.multiply.accumulate(seq, axis=2)
-        seq[:, :, 0] = ex[:n]
-        seq[:, :, 1:] = r[:, :, :-1]
-        vals = np.multiply.accumulate(seq, axis=2).reshape(-1)
-        off = np.arange(m) - q[:, None]  # node - nearest node
-        idx = np.abs(off) + (np.arange(n) * m)[:, None] + np.where(off < 0, n * m, 0)
-        basis = vals[idx]
-    return basis.reshape(shape + (m,))
+    One exp per node. The centres are equally spaced, so the nodes' exponentials also
+    follow a recurrence (:func:`rbf_recurrence`, ``rbf_node``, ``rbf_arguments``: 3 exps
+    per vehicle and axis instead of 11); measured in the kernel it is 10-15 % slower
+    than NumPy's vectorised exp over the 11 nodes (bench/RESULTS.md part 3a), and 14x
+    slower here, so neither path uses it."""
+    d = (v[..., None] - p.centres) / p.width
+    return np.exp(-d * d)
 
 
 def magnitude_limited(alpha: np.ndarray, v_r: np.ndarray, p: LawParams) -> np.ndarray:
@@ -327,15 +300,14 @@ def law_constants(p: LawParams) -> tuple[float, ...]:
 
 @jitable
 def rbf_argument(v, centre, width):
-    """The exponent of a Gaussian node, ``-((v - c) / zeta)^2`` (each node evaluated on
-    its own: the kernel's ``direct_exp`` build, timed in bench/, not the law's path)."""
+    """The exponent of a Gaussian node, ``-((v - c) / zeta)^2`` (as rbf_basis)."""
     d = (v - centre) / width
     return -d * d
 
 
 @jitable
 def rbf_node(v, c0, h, m):
-    """The node nearest to v (as rbf_basis): ``floor((v - c0) / h + 0.5)`` within
+    """The node nearest to v (the recurrence): ``floor((v - c0) / h + 0.5)`` within
     [0, m - 1], 0 for NaN or a single node."""
     if m < 2 or not h > 0.0:
         return 0
@@ -349,7 +321,7 @@ def rbf_node(v, c0, h, m):
 
 @jitable
 def rbf_arguments(v, centre, width, two_delta, delta_sq):
-    """The three exponents of the recurrence at the nearest node (as rbf_basis): the
+    """The three exponents of the recurrence at the nearest node: the
     node's ``-d^2`` and the ratios' ``2 delta d - delta^2`` (up) and ``-2 delta d -
     delta^2`` (down), ``d = (v - c) / zeta``."""
     d = (v - centre) / width

@@ -187,16 +187,17 @@ def _einsum_order_matches() -> bool:
 EINSUM_PAIRS = _einsum_order_matches()
 
 
-def _build(vehicle_range, fire, fp, direct_exp=False):
+def _build(vehicle_range, fire, fp, rbf_recurrence=False):
     """The kernel's Python function over the blocks' compiled entries, looping over
     vehicles with ``vehicle_range`` (``prange`` or ``range``) and triggering with the rule's
     ``fire``. A closure: numba's cache keys it on the closure's contents, so that the
     parallel and the serial build and every rule keep their own compiled code, and on
     ``fp`` (:func:`sumo_formation._jit.fingerprint` of the entries), so that a changed
     entry compiles the kernel again (numba's cache watches the caller's file only).
-    ``direct_exp`` evaluates every Gaussian node with its own exp instead of the
-    recurrence of ``controller.rbf_basis`` (the kernel before it, kept to be timed in
-    bench/kernel_cost.py: its last bits differ from the NumPy path's)."""
+    ``rbf_recurrence`` evaluates the Gaussian nodes by their recurrence
+    (``controller.rbf_recurrence``: 3 exps per entry instead of one per node) instead of
+    as ``controller.rbf_basis`` does: a build timed in bench/kernel_cost.py only (10-15 %
+    slower; its last bits differ from the NumPy path's)."""
 
     def advance_block(k0, n_steps, law_k, literal, trig_p, q_star, eps, dt, delay_steps,
                       every, rec_first, lead_starts, lead_coeffs, lead_dcoeffs, sched_times,
@@ -281,9 +282,10 @@ def _build(vehicle_range, fire, fp, direct_exp=False):
             # recurrence the node's, the upward and the downward ratio's (3 E), else one
             # per node (m E)
             ex_out = np.empty((m, E))
-            n_ex = m * E if direct_exp else 3 * E
+            n_ex = 3 * E if rbf_recurrence else m * E
             ex_in = np.empty(n_ex)
-            ex_val = np.empty(n_ex)
+            # (one exp per node: NumPy's loop writes the basis itself)
+            ex_val = np.empty(n_ex) if rbf_recurrence else ex_out.reshape(m * E)
             near = np.empty(E, dtype=np.int64)
             ex_args = np.empty(2, dtype=np.intp)
             ex_args[0] = ex_in.ctypes.data
@@ -332,7 +334,7 @@ def _build(vehicle_range, fire, fp, direct_exp=False):
                 lv0, lv1 = lead_vel[s, 0], lead_vel[s, 1]
                 d0, d1 = dist[s, 0], dist[s, 1]
                 # -- phase 1: the RBF basis (controller.rbf_basis) -------------------------
-                if direct_exp:
+                if not rbf_recurrence:
                     for q in range(m):
                         cq = centres[q]
                         for e in range(E):
@@ -352,11 +354,7 @@ def _build(vehicle_range, fire, fp, direct_exp=False):
                 else:
                     for e in range(n_ex):
                         ex_val[e] = math.exp(ex_in[e])
-                if direct_exp:
-                    for q in range(m):
-                        for e in range(E):
-                            ex_out[q, e] = ex_val[q * E + e]
-                else:  # the products of the recurrence, upwards and downwards
+                if rbf_recurrence:  # the products of the recurrence, upwards and downwards
                     for e in range(E):
                         qn = near[e]
                         k_q = ex_val[e]
@@ -522,16 +520,16 @@ def _entries(rule: str):
             plant.disturbance_entry, plant.acceleration_entry, plant.advance_entry)
 
 
-def kernel_for(rule: str, parallel: bool = False, direct_exp: bool = False):
+def kernel_for(rule: str, parallel: bool = False, rbf_recurrence: bool = False):
     """The compiled block function for a trigger rule (serial or ``parallel``), made on
-    first use (from numba's cache when it holds it). ``direct_exp``: the build timed in
-    bench/ only (see _build)."""
-    key = (rule, bool(parallel), bool(direct_exp))
+    first use (from numba's cache when it holds it). ``rbf_recurrence``: the build timed
+    in bench/ only (see _build)."""
+    key = (rule, bool(parallel), bool(rbf_recurrence))
     fn = _KERNELS.get(key)
     if fn is None:
         fire = triggers.module(rule).fire
         py = _build(prange if parallel else range, fire, _jit.fingerprint(*_entries(rule)),
-                    bool(direct_exp))
+                    bool(rbf_recurrence))
         fn = _KERNELS[key] = numba.njit(parallel=bool(parallel), **_OPTIONS)(py)
     return fn
 
