@@ -571,10 +571,13 @@ class Demand:
         want = np.where(np.isfinite(cap), np.maximum(v_next - cap, 0.0),
                         -np.minimum(RELEASE_MPS, f.lag / step))
         order = np.argsort(-x[:, 0]).tolist()
+        # "in its lane": within a lane's width and a vehicle's of it, so that a member
+        # changing lanes (between the two) counts in both
+        near = self.width_m + self.lane_w
         for a, i in enumerate(order):  # members behind a held one fall back with it
             if want[i] > 0:
                 for k in order[a + 1:]:
-                    if abs(x[k, 1] - x[i, 1]) < self.width_m:
+                    if abs(x[k, 1] - x[i, 1]) < near:
                         want[k] = max(want[k], want[i])
         # the slot's braking and the formation's together within the plant's bound, giving
         # back at the governor's release rate, never a slot that drives backwards
@@ -587,7 +590,7 @@ class Demand:
         # LAG_CATCH_S
         for a, i in enumerate(order):
             for k in order[a + 1:]:
-                if abs(x[k, 1] - x[i, 1]) < self.width_m:
+                if abs(x[k, 1] - x[i, 1]) < near:
                     need = f.lag_rate[i] + max(f.lag[i] - f.lag[k], 0.0) / LAG_CATCH_S
                     f.lag_rate[k] = min(max(f.lag_rate[k], need), max(v_next, 0.0))
         f.intrusions += bool(np.isfinite(cap).any())
