@@ -103,3 +103,24 @@ def test_a_scenario_name_never_leaves_runs(tmp_path, monkeypatch):
         assert code == 0
         assert (tmp_path / "runs" / folder / "summary.json").is_file()
     assert not (tmp_path / "escaped").exists() and not (tmp_path.parent / "escaped").exists()
+
+
+def test_broken_pipe_is_no_traceback(monkeypatch, capsys):
+    """A reader that goes away (``sumo-formation report DIR | head``) ends the command
+    quietly, exit 0, instead of a BrokenPipeError traceback."""
+    import sumo_formation.cli as cli
+
+    def gone(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setitem(cli.COMMANDS, "report", gone)
+    monkeypatch.setattr(cli, "_quiet_stdout", lambda: None)  # keep pytest's stdout
+    assert cli.main(["report", "somewhere"]) == cli.EXIT_OK
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_headline_rate_never_nan():
+    from sumo_formation.cli.run import _pct
+
+    assert _pct(float("nan")) == "n/a" and _pct(None) == "n/a"
+    assert _pct(95.154) == "95.15 %"

@@ -89,6 +89,21 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("sumo-formation: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # the reader went away (e.g. `sumo-formation report DIR | head`)
+        _quiet_stdout()
+        return EXIT_OK
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so that Python's flush at exit does not raise again
+    into a closed pipe (the Python docs' recipe for SIGPIPE)."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - no real stdout
+        pass
 
 
 __all__ = ["COMMANDS", "DEFAULT_SCENARIO", "EXAMPLES", "EXIT_FAILED", "EXIT_INTERRUPTED",

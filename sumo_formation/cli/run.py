@@ -335,8 +335,8 @@ def _print_headline(result, out: Path) -> None:
     files = sorted(p.name for p in out.iterdir() if p.is_file())
     print(f"{result.scenario.name}: {result.status}; wrote {out}/ ({', '.join(files)})")
     for vid, tr in m["triggers"].items():
-        print(f"  {vid}: triggers x {tr['x']}, y {tr['y']}; Rate {tr['rate_pct']:.2f} % "
-              f"(10 ms: {tr['rate_10ms_pct']:.2f} %)")
+        print(f"  {vid}: triggers x {tr['x']}, y {tr['y']}; Rate {_pct(tr['rate_pct'])} "
+              f"(10 ms: {_pct(tr['rate_10ms_pct'])})")
     gap = m["min_footprint_gap_m"]
     if gap["gap_m"] is not None:
         print(f"  min footprint gap {gap['gap_m']:.3f} m ({'/'.join(gap['pair'])} at "
@@ -360,6 +360,16 @@ def _print_traffic_headline(run, out: Path) -> None:
               f" s, time loss {v['mean_time_loss_s'] or 0:.1f} s")
     print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
           "formation vehicles")
+
+
+def _pct(value) -> str:
+    """A Rate for the headline: 'n/a' where none can be counted (a run stopped before
+    its first step), never 'nan %'."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return "n/a"
+    return "n/a" if v != v else f"{v:.2f} %"
 
 
 def _print_sumo_headline(s: dict) -> None:
