@@ -61,3 +61,35 @@ def add_overrides_and_quiet(parser, set_help: str) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help=set_help)
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+
+def add_pool_arguments(parser, out_help: str, workers_help: str, scheduler_help: str,
+                       set_help: str) -> None:
+    """``--out``, ``--workers``, ``--scheduler``, ``--set``, ``--quiet`` and ``--no-plots``
+    of a command that runs many scenarios (``sweep``, ``explore``)."""
+    parser.add_argument("--out", required=True, metavar="DIR", help=out_help)
+    parser.add_argument("--workers", type=int, default=None, metavar="N", help=workers_help)
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS", help=scheduler_help)
+    add_overrides_and_quiet(parser, set_help)
+    parser.add_argument("--no-plots", action="store_true", help="write the tables only")
+
+
+def pool_settings(args) -> tuple | None:
+    """``(out, workers)`` of a ``sweep`` / ``explore`` command line, or None after one
+    error line (an --out that is a file, --workers below 1)."""
+    from pathlib import Path
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        error(f"--out {out}: exists and is not a folder")
+        return None
+    if args.workers is not None and args.workers < 1:
+        error(f"--workers must be >= 1, got {args.workers}")
+        return None
+    return out, args.workers or os.cpu_count() or 1
+
+
+def where_ran(scheduler, workers: int) -> str:
+    """Where a sweep or explore ran, for its headline."""
+    return (f"Dask at {scheduler}" if scheduler
+            else f"{workers} local process{'es' if workers != 1 else ''}")

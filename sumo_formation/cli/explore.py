@@ -5,12 +5,10 @@ measures, the Pareto front, figures and a report."""
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from pathlib import Path
 
 from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress,
-                      add_overrides_and_quiet, error)
+                      add_pool_arguments, pool_settings, where_ran)
 
 DESCRIPTION = ("Run every candidate of an explore file standalone on the compiled kernel, in "
                "batches on local processes or a Dask cluster, and write candidates.csv, "
@@ -22,15 +20,12 @@ def arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The arguments of ``sumo-formation explore``."""
     p.add_argument("spec", metavar="SPEC", help="explore file (TOML), e.g. "
                    "scenarios/explore-paper.toml")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder; rerunning into it resumes (done candidates are kept)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes on this machine (default: the number of CPUs)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the batches on a Dask distributed cluster, e.g. "
-                   "tcp://127.0.0.1:8786 (its workers need this package and the scenario)")
-    add_overrides_and_quiet(p, "override a scenario key in every candidate (repeatable)")
-    p.add_argument("--no-plots", action="store_true", help="write the tables only")
+    add_pool_arguments(
+        p, "output folder; rerunning into it resumes (done candidates are kept)",
+        "worker processes on this machine (default: the number of CPUs)",
+        "run the batches on a Dask distributed cluster, e.g. tcp://127.0.0.1:8786 (its "
+        "workers need this package and the scenario)",
+        "override a scenario key in every candidate (repeatable)")
     return p
 
 
@@ -40,14 +35,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from ..explore import explore, load_explore
 
     spec = load_explore(args.spec, args.overrides)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        error(f"--out {out}: exists and is not a folder")
+    settings = pool_settings(args)
+    if settings is None:
         return EXIT_USAGE
-    if args.workers is not None and args.workers < 1:
-        error(f"--workers must be >= 1, got {args.workers}")
-        return EXIT_USAGE
-    workers = args.workers or os.cpu_count() or 1
+    out, workers = settings
     quiet = getattr(args, "quiet", False)
     bar = Progress(spec.name, enabled=not quiet and sys.stderr.isatty())
 
@@ -66,8 +57,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if not quiet:
-        where = (f"Dask at {args.scheduler}" if args.scheduler
-                 else f"{workers} local process{'es' if workers != 1 else ''}")
+        where = where_ran(args.scheduler, workers)
         rate = res.ran / res.run_time_s if res.run_time_s > 0 else 0.0
         print(f"{spec.name}: {res.total} candidates (markers included): {res.ran} run now "
               f"on {where}, {res.skipped} already done, {res.same} the same scenario as "

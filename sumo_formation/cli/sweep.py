@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import sys
-from pathlib import Path
 
 from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progress,
-                      add_overrides_and_quiet, error)
+                      add_pool_arguments, pool_settings, where_ran)
 
 DESCRIPTION = ("Run every case of a study file, each in its own SUMO process, on local "
                "processes or a Dask cluster; rerunning into the same --out resumes. See "
@@ -21,17 +19,14 @@ def sweep_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The arguments of ``sumo-formation sweep``."""
     p.add_argument("study", metavar="STUDY", help="study file (TOML), e.g. "
                    "scenarios/study-switch-impact.toml")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder; rerunning into it resumes (finished cases are skipped)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="cases run at a time on this machine, each in its own process "
-                   "(default: the number of CPUs)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the cases on a Dask distributed cluster, e.g. "
-                   "tcp://127.0.0.1:8786 (DIR must be shared with its workers)")
-    add_overrides_and_quiet(p, "override a scenario key in every case (repeatable), e.g. "
-                            "--set simulation.duration_s=20")
-    p.add_argument("--no-plots", action="store_true", help="write the tables only")
+    add_pool_arguments(
+        p, "output folder; rerunning into it resumes (finished cases are skipped)",
+        "cases run at a time on this machine, each in its own process (default: the number "
+        "of CPUs)",
+        "run the cases on a Dask distributed cluster, e.g. tcp://127.0.0.1:8786 (DIR must be "
+        "shared with its workers)",
+        "override a scenario key in every case (repeatable), e.g. --set "
+        "simulation.duration_s=20")
     return p
 
 
@@ -41,14 +36,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from ..study import CASES_DIR, load_study, sweep, write_tables
 
     study = load_study(args.study, args.overrides)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        error(f"--out {out}: exists and is not a folder")
+    settings = pool_settings(args)
+    if settings is None:
         return EXIT_USAGE
-    if args.workers is not None and args.workers < 1:
-        error(f"--workers must be >= 1, got {args.workers}")
-        return EXIT_USAGE
-    workers = args.workers or os.cpu_count() or 1
+    out, workers = settings
     quiet = getattr(args, "quiet", False)
     bar = Progress(study.name, enabled=not quiet and sys.stderr.isatty())
     failed: list[str] = []
@@ -76,8 +67,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if not quiet:
-        where = (f"Dask at {args.scheduler}" if args.scheduler
-                 else f"{workers} local process{'es' if workers != 1 else ''}")
+        where = where_ran(args.scheduler, workers)
         print(f"{study.name}: {len(res.cases)} cases: {res.finished} finished, "
               f"{res.failed} failed, {res.pending} pending ({res.ran} run now on {where}, "
               f"{res.skipped} already finished) in {res.wall_time_s:.1f} s")

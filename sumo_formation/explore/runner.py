@@ -31,7 +31,7 @@ from typing import Any, Callable
 
 from ..errors import FormationError
 from ..study.layout import jsonable, write_json
-from ..study.runner import CHILD_ENV, _lock
+from ..study.runner import CHILD_ENV, _lock, dask_client
 from .measure import run_batch
 from .spec import Candidate, ExploreSpec
 
@@ -103,16 +103,7 @@ def _run_local(tasks, workers: int, done: Callable[[list[dict]], None]) -> None:
 
 
 def _run_dask(tasks, address: Any, done: Callable[[list[dict]], None]) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise FormationError("--scheduler needs Dask distributed: pip install "
-                             "'sumo-formation[dask]'") from None
-    try:
-        client = Client(address, timeout="30s")
-    except (OSError, TimeoutError) as exc:
-        raise FormationError(f"--scheduler {address}: cannot connect: {exc}") from None
-    try:
+    with dask_client(address) as (client, as_completed):
         futures = [client.submit(run_batch, path, batch, kw["settle_s"], kw["reference"],
                                  pure=False) for path, batch, kw in tasks]
         try:
@@ -125,8 +116,6 @@ def _run_dask(tasks, address: Any, done: Callable[[list[dict]], None]) -> None:
         except BaseException:
             client.cancel(futures)
             raise
-    finally:
-        client.close()
 
 
 def explore(spec: ExploreSpec, out: str | Path, *, workers: int = 1, scheduler: Any = None,

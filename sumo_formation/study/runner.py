@@ -406,9 +406,11 @@ def _run_fresh(dirs: list[Path], workers: int, done: Callable[[dict], None]) -> 
             log.close()
 
 
-def _run_dask(dirs: list[Path], address: Any, done: Callable[[dict], None]) -> None:
-    """Every case as a task of a Dask distributed cluster (``address``: a scheduler
-    address, or a ``distributed`` cluster object)."""
+@contextlib.contextmanager
+def dask_client(address: Any):
+    """A ``distributed`` client of ``address`` (a scheduler address or a cluster object)
+    and its ``as_completed``, closed on leaving; one line (FormationError) when Dask is
+    not installed or the scheduler cannot be reached. Shared by sweep and explore."""
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -419,6 +421,15 @@ def _run_dask(dirs: list[Path], address: Any, done: Callable[[dict], None]) -> N
     except (OSError, TimeoutError) as exc:
         raise FormationError(f"--scheduler {address}: cannot connect: {exc}") from None
     try:
+        yield client, as_completed
+    finally:
+        client.close()
+
+
+def _run_dask(dirs: list[Path], address: Any, done: Callable[[dict], None]) -> None:
+    """Every case as a task of a Dask distributed cluster (``address``: a scheduler
+    address, or a ``distributed`` cluster object)."""
+    with dask_client(address) as (client, as_completed):
         futures = {client.submit(run_case_process, str(d), pure=False): d for d in dirs}
         try:
             for fut in as_completed(futures):
@@ -433,8 +444,6 @@ def _run_dask(dirs: list[Path], address: Any, done: Callable[[dict], None]) -> N
         except BaseException:
             client.cancel(list(futures))
             raise
-    finally:
-        client.close()
 
 
 @contextlib.contextmanager

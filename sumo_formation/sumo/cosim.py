@@ -128,7 +128,8 @@ def _key_of(sc: Scenario, path: Path) -> str:
 
 
 def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
-                 vtypes_more: tuple = (), formation_type=None) -> tuple[Path, Path, pd.DataFrame]:
+                 vtypes_more: tuple = (), formation_type=None,
+                 routes_more: tuple = ()) -> tuple[Path, Path, pd.DataFrame]:
     """The route file (background flows, an on-ramp's flows, formation vType and route)
     and the detector file (E1 loops on every lane at each station, edge data) for a
     scenario. With a user's SUMO setup the background is theirs: no background vTypes
@@ -136,7 +137,8 @@ def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
     detectors' lane positions follow it, see ``detectors.write_detectors``); ``keep``:
     the share of the background demand written (the rest travels in formations,
     sumo/demand.py); ``vtypes_more``: further vTypes (native formation vehicles);
-    ``formation_type``: the formation vType (default ``traffic.formation_vtype()``)."""
+    ``formation_type``: the formation vType (default ``traffic.formation_vtype()``);
+    ``routes_more``: further routes ``(id, edges, flows)`` (the ramp formations')."""
     tr, road = sc.traffic, sc.road
     n_lanes = len(det.read_route_lanes(road.network, road.route[:1]))
     flows: tuple = ()
@@ -168,7 +170,8 @@ def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
               if not sc.sumo.config else ())
     end = sc.sumo.warmup_s + sc.duration_s + 10 * sc.sumo.step_length_s
     routes = trf.write_routes(sumo_dir / ROUTES_FILE, road.route, flows, vtypes, begin_s=0.0,
-                              end_s=end, more_routes=ramp, vtypes_more=vtypes_more,
+                              end_s=end, more_routes=ramp + tuple(routes_more),
+                              vtypes_more=vtypes_more,
                               formation_type=formation_type)
     layout = det.write_detectors(sumo_dir / DETECTORS_FILE, road.network, road.route,
                                  sc.detectors.stations_m, sumo_dir, sc.detectors.period_s,
@@ -243,6 +246,21 @@ class StoppedInWarmup(Exception):
         self.sumo_time_s, self.wall_time_s = sumo_time_s, wall_time_s
 
 
+def open_session(sc: Scenario, sumo_dir: Path, routes: Path, adds: Path, *,
+                 gui: bool = False) -> SumoSession:
+    """The run's SUMO session (not started): the package's route and detector files after
+    the user's own (``sumo.config``'s, ``sumo.route_files``, ``sumo.additional_files``; ids
+    checked not to clash), the scenario's SUMO options; ``run.sumocfg`` written beside.
+    SUMO's command line replaces a config's list options: the merged lists, theirs first."""
+    their_routes, their_adds = user_files(sc)
+    check_user_ids(sc, [routes, adds], their_routes + their_adds)
+    session = SumoSession(sc.road.network, their_routes + [routes], their_adds + [adds],
+                          sumo_options(sc), sumo_dir, gui=gui,
+                          config_file=sc.sumo.config or None)
+    write_replay(sc, session, sumo_dir / REPLAY_FILE)
+    return session
+
+
 def warm_up(sess: SumoSession, n_warm: int, beat: np.ndarray,
             progress: Callable[[float], None] | None, total: int) -> None:
     """SUMO's warm-up steps (background only): the heartbeat's phase 1 and its count,
@@ -294,15 +312,10 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     sumo_dir = Path(out_dir) / "sumo"
     sumo_dir.mkdir(parents=True, exist_ok=True)
     routes, adds, layout = write_inputs(sc, sumo_dir, road)
-    their_routes, their_adds = user_files(sc)
-    check_user_ids(sc, [routes, adds], their_routes + their_adds)
-    options = sumo_options(sc)
+    session = open_session(sc, sumo_dir, routes, adds, gui=gui)
+    options = session.options
     n_warm, n_run = steps(sc)
     total = n_warm + n_run
-    # SUMO's command line replaces a config's list options: the merged lists, theirs first
-    session = SumoSession(sc.road.network, their_routes + [routes], their_adds + [adds],
-                          options, sumo_dir, gui=gui, config_file=sc.sumo.config or None)
-    write_replay(sc, session, sumo_dir / REPLAY_FILE)
     # SUMO's warnings go to sumo/sumo.log (and, with libsumo, its console to
     # sumo/console.log) rather than over the terminal
     quiet = contextlib.nullcontext() if gui else stderr_to_file(sumo_dir / "console.log")

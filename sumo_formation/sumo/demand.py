@@ -260,7 +260,6 @@ class Demand:
         self.sumo_steps = 0
         self.dims: dict[str, tuple[float, float]] = {}
         self.native = fm.control in ("cacc", "acc")
-        self.collisions_seen = 0
         self.wall_s = 0.0
         self.t_lead = 0.0  # the time of every formation's leader state (s, v) [s]
         self.decel_limit = DECEL_SHARE_OF_QSTAR * sc.plant.saturation_mps2
@@ -270,17 +269,9 @@ class Demand:
     def _ramp_geometry(self) -> dict:
         """Where the on-ramp joins the frame: the first ramp edge on road.route (its
         acceleration lane: index 0 there), the ramp edge before it, the lane's d."""
-        tr, road = self.sc.traffic, self.road
-        joined = [e for e in tr.ramp_route if e in road.route_edges]
-        if not joined:
-            raise ScenarioError(self.sc.source, "traffic.ramp_route",
-                                f"shares no edge with road.route {list(road.route_edges)}")
-        merge = joined[0]
-        k = list(tr.ramp_route).index(merge)
-        if k == 0:
-            raise ScenarioError(self.sc.source, "traffic.ramp_route",
-                                "must start before it joins road.route")
-        entry_edge = tr.ramp_route[k - 1]
+        road = self.road
+        route = ramp_formation_route(self.sc, road)
+        entry_edge, merge = route[0], route[1]
         s_merge = road.edge_start_s(merge)
         lanes = road.lanes_at(s_merge + 1.0)
         d_ramp = float(lanes.centres_d[0])
@@ -289,10 +280,8 @@ class Demand:
         net = load_net(road.net_file, [entry_edge, merge])
         entry_len = float(net.getEdge(entry_edge).getLanes()[0].getLength())
         accel_len = float(net.getEdge(merge).getLanes()[0].getLength())
-        return {"edge": entry_edge, "merge": merge, "d": d_ramp,
-                "start_s": s_merge - entry_len, "merge_s": s_merge,
-                "end_s": s_merge + accel_len,
-                "route": tuple(tr.ramp_route[k - 1:])}
+        return {"d": d_ramp, "start_s": s_merge - entry_len, "merge_s": s_merge,
+                "end_s": s_merge + accel_len}
 
     # ------------------------------------------------------------------ references
     def reference_at(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -952,7 +941,6 @@ class TrafficRun:
     sumo_dir: Path
     wall_time_s: float
     timing: dict
-    entries: int
     sumo_time_s: float
     sumo_start_s: float = 0.0  # SUMO's time at the formations' t = 0 [s]
 
@@ -973,7 +961,6 @@ class TrafficRun:
                 "fuel_g_per_km": _r(1000.0 * g.fuel_g.sum() / g.route_length_m.sum())
                 if g.route_length_m.sum() > 0 else None}
         col = self.collisions
-        ids_f = set(self.vehicles.vehicle) if len(self.vehicles) else set()
         form_ids = {f"F{k}.{m}" for k in range(len(fm)) for m in range(int(fm.vehicles.max())
                                                                           if len(fm) else 0)}
         involving = 0
@@ -984,7 +971,6 @@ class TrafficRun:
                     "peak_heading_deg", "switches_per_s"):
             vals = entered[key].dropna()
             comfort[key] = {"mean": _r(vals.mean()), "max": _r(vals.max())} if len(vals) else None
-        del ids_f
         return {
             "status": self.status, "message": self.message,
             "mode": "formations in the demand", "control": self.sc.formations.control,
@@ -1045,8 +1031,22 @@ def stop_and_go(flow: pd.DataFrame, threshold_mps: float = 60 / 3.6) -> dict:
     return out
 
 
-def trips_table(tripinfo: Path, formation_ids: dict[str, str]) -> pd.DataFrame:
-    """One row per vehicle of SUMO's tripinfo.xml (emissions with the emission device)."""
+#: SUMO vehicle classes (vClass) as the trip classes of trips.csv and summary.json.
+TRIP_CLASSES = {"passenger": "car", "private": "car", "taxi": "car", "evehicle": "car",
+                "truck": "truck", "trailer": "truck", "delivery": "truck",
+                "bus": "bus", "coach": "bus"}
+
+
+def trip_class(vclass: str) -> str:
+    """A vehicle's class in trips.csv: TRIP_CLASSES, else its SUMO vClass itself."""
+    return TRIP_CLASSES.get(vclass, vclass or "car")
+
+
+def trips_table(tripinfo: Path, formation_ids: dict[str, str],
+                vclasses: dict[str, str] | None = None) -> pd.DataFrame:
+    """One row per vehicle of SUMO's tripinfo.xml (emissions with the emission device);
+    ``vclasses``: vType id -> SUMO vClass (the class of a vehicle not in a formation;
+    without it, ``truck`` where its vType id says so, else ``car``)."""
     import xml.etree.ElementTree as ET
 
     rows = []
@@ -1058,7 +1058,12 @@ def trips_table(tripinfo: Path, formation_ids: dict[str, str]) -> pd.DataFrame:
             vid = el.get("id")
             vtype = el.get("vType", "")
             fid = formation_ids.get(vid, "")
-            cls = ("formation" if fid else "truck" if "truck" in vtype else "car")
+            if fid:
+                cls = "formation"
+            elif vclasses is not None and vtype in vclasses:
+                cls = trip_class(vclasses[vtype])
+            else:
+                cls = "truck" if "truck" in vtype else "car"
             g = (lambda k: float(em.get(k)) / 1000.0 if em is not None and em.get(k) else
                  math.nan)  # mg -> g
             rows.append((vid, cls, fid, vtype, float(el.get("depart")),
@@ -1075,9 +1080,9 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
                 heartbeat: np.ndarray | None = None) -> TrafficRun:
     """Run a scenario with ``[formations]``: SUMO with its background (and ramp) demand,
     the warm-up, then ``simulation.duration_s`` with formations entering and leaving."""
-    from .cosim import (StoppedInWarmup, flow_table, shifted, steps, sumo_options,
+    from .cosim import (StoppedInWarmup, flow_table, open_session, shifted, steps,
                         traffic_table, warm_up, write_inputs)
-    from .session import SumoSession, stderr_to_file
+    from .session import stderr_to_file
 
     start = time.perf_counter()
     fm = sc.formations
@@ -1110,12 +1115,14 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
     q_star = sc.plant.saturation_mps2
     ftype = replace(trf.formation_vtype(length_m=length, width_m=width),
                     decel_mps2=DECEL_SHARE_OF_QSTAR * q_star, emergency_decel_mps2=q_star)
+    ramp_route = ((("formation_ramp", ramp_formation_route(sc, road), ()),)
+                  if sc.traffic.ramp_route else ())
     routes, adds, layout = write_inputs(sc, sumo_dir, road, keep=keep, vtypes_more=natives,
-                                        formation_type=ftype)
-    _add_formation_routes(routes, sc, road)
-    options = sumo_options(sc)
+                                        formation_type=ftype, routes_more=ramp_route)
+    # the user's own SUMO setup (sumo.config, route and additional files) as run_cosim
+    session = open_session(sc, sumo_dir, routes, adds)
+    options = session.options
     n_warm, n_run = steps(sc)
-    session = SumoSession(sc.road.network, [routes], [adds], options, sumo_dir)
     beat = heartbeat if heartbeat is not None else np.zeros(2)
     status, message = "finished", ""
     demand = None
@@ -1144,12 +1151,18 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
             if demand is None:
                 raise
             status, message = "failed", f"{exc} (at t = {demand.t:.3f} s)"
-        sumo_t = float(sess.conn.simulation.getTime()) if demand is not None else 0.0
+        sumo_t, vclasses = 0.0, None
+        try:  # SUMO's clock and its vehicle classes, if SUMO still answers
+            sumo_t = float(sess.conn.simulation.getTime())
+            vt = sess.conn.vehicletype
+            vclasses = {t: vt.getVehicleClass(t) for t in vt.getIDList()}
+        except Exception:  # noqa: BLE001 - a dead SUMO: the classes from the vType ids
+            pass
     t_end = time.perf_counter()
     demand.finish(demand.t)
     t0 = demand.t0_sumo
     fids = {vid: f.id for f in demand.formations for vid in f.ids}
-    trips = trips_table(sumo_dir / "tripinfo.xml", fids)
+    trips = trips_table(sumo_dir / "tripinfo.xml", fids, vclasses)
     trig = _triggers_table(demand)
     return TrafficRun(
         sc, status, message, demand.formations_table(), demand.vehicles_table(), trig,
@@ -1158,7 +1171,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
         sumo_dir, time.perf_counter() - start,
         {"warmup_s": round(t_run - start, 3), "formation_steps_s": round(t_end - t_run, 3),
          "formations_s": round(demand.wall_s, 3)},
-        sum(f.status != "not entered" for f in demand.formations), sumo_t, t0)
+        sumo_t, t0)
 
 
 #: The columns of triggers.csv in a run with formations in the demand.
@@ -1186,19 +1199,18 @@ def _triggers_table(demand: Demand) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(TRIGGER_COLUMNS))
 
 
-def _add_formation_routes(routes: Path, sc: Scenario, road: RoadFrame) -> None:
-    """The ramp formations' route (from the last ramp edge before the join) in the route
-    file, beside the main formations' ('formation')."""
-    tr = sc.traffic
-    if not tr.ramp_route:
-        return
-    joined = [e for e in tr.ramp_route if e in road.route_edges]
-    k = list(tr.ramp_route).index(joined[0]) if joined else 1
-    edges = " ".join(tr.ramp_route[max(k - 1, 0):])
-    text = routes.read_text()
-    text = text.replace("</routes>", f'    <route id="formation_ramp" edges="{edges}"/>\n'
-                        "</routes>")
-    routes.write_text(text)
+def ramp_formation_route(sc: Scenario, road: RoadFrame) -> tuple[str, ...]:
+    """The ramp formations' route: ``traffic.ramp_route`` from its last edge before it
+    joins ``road.route`` (the edge formations enter on) to its end."""
+    ramp = list(sc.traffic.ramp_route)
+    k = next((i for i, e in enumerate(ramp) if e in road.route_edges), None)
+    if k is None:
+        raise ScenarioError(sc.source, "traffic.ramp_route",
+                            f"shares no edge with road.route {list(road.route_edges)}")
+    if k == 0:
+        raise ScenarioError(sc.source, "traffic.ramp_route",
+                            "must start before it joins road.route")
+    return tuple(ramp[k - 1:])
 
 
 __all__ = ["Demand", "TrafficRun", "run_traffic", "entry_times", "stop_and_go",

@@ -284,3 +284,57 @@ def test_triggers_per_vehicle(motorway_run):
     fm = pd.read_csv(out / "formations.csv")
     assert both.sum() == fm.triggers.iloc[0]
     assert ((tr.rate_10ms_pct > 80) & (tr.rate_10ms_pct < 100)).all()
+
+
+def test_trip_classes_from_sumo_vclass():
+    assert dm.trip_class("passenger") == "car" and dm.trip_class("truck") == "truck"
+    assert dm.trip_class("bus") == "bus" and dm.trip_class("bicycle") == "bicycle"
+
+
+def test_formations_on_a_users_sumocfg(tmp_path):
+    """Formations in the demand on a real network with the user's own .sumocfg (the
+    bundled Hamburg one): its background traffic is loaded, not silently dropped, and its
+    vehicle classes are SUMO's."""
+    from sumo_formation.sumo.demand import run_traffic
+
+    nets = ROOT / "networks" / "tavf-hamburg"
+    scen = tmp_path / "hh.toml"
+    scen.write_text(f"""
+[simulation]
+dt_s = 0.01
+duration_s = 40.0
+record_interval_s = 1.0
+[[vehicles]]
+id = "A"
+mass_kg = 2000.0
+[[vehicles]]
+id = "B"
+mass_kg = 2000.0
+[controller]
+rbf_v_min = -10.0
+rbf_v_max = 30.0
+[road]
+network = "{nets / 'network.net.xml.gz'}"
+route = ["538341579#0"]
+reference_lane = 0
+start_m = 0.0
+[sumo]
+config = "{nets / 'run_simulation.sumocfg'}"
+warmup_s = 120.0
+[traffic]
+enabled = false
+[detectors]
+stations_m = [50.0, 600.0]
+[formations]
+at_s = [1.0]
+lane = 1
+spacing_m = 15.0
+cruise_mps = 13.0
+capacity = 1
+""")
+    res = run_traffic(load(scen), tmp_path / "out")
+    assert res.status == "finished"
+    classes = set(res.trips["class"])
+    assert {"car", "formation"} <= classes and len(res.trips) > 100
+    assert (tmp_path / "out" / "sumo" / "run.sumocfg").is_file()
+    assert res.formations.entered_s.iloc[0] >= 1.0
