@@ -82,13 +82,28 @@ LAG_CATCH_S = 1.0
 RELEASE_MPS = 4.0
 #: A ramp formation aims to have merged this far before its acceleration lane ends [m].
 LANE_END_MARGIN_M = 20.0
+#: A member's lane change in progress pauses (its quintic's clock slows to a stop) where
+#: the lateral move it has planned over the next GUARD_LOOKAHEAD_S would bring its side
+#: within GUARD_LAT_M of a vehicle alongside on the side it moves to, or of one that
+#: comes alongside within GUARD_HORIZON_S at its closing speed (longitudinal clearance
+#: below GUARD_LONG_M + closing x horizon); it goes on once that vehicle has passed.
+#: SUMO's sublane drivers pass a formation vehicle that straddles two lanes keeping
+#: their lateral gap to where it is, not to where it goes.
+GUARD_LAT_M = 0.8
+GUARD_LOOKAHEAD_S = 1.0
+GUARD_HORIZON_S = 2.0
+GUARD_LONG_M = 2.0
+#: How fast a lane change's clock slows to a pause and speeds up again (from full rate
+#: to stop) [s]: the lateral reference's velocity stays continuous.
+WARP_SLEW_S = 0.5
 #: Below this speed the heading follows the road [m/s].
 HEADING_MIN_SPEED_MPS = 0.5
 #: The columns of formations.csv.
 FORMATION_COLUMNS = (
     "formation", "vehicles", "origin", "due_s", "entered_s", "insert_wait_s", "formed_s",
     "left_s", "status", "travel_time_s", "distance_m", "mean_speed_mps", "time_loss_s",
-    "triggers", "rate_10ms_pct", "lane_changes", "lane_change_waits", "governed_s",
+    "triggers", "rate_10ms_pct", "lane_changes", "lane_change_waits",
+    "lane_change_paused_s", "governed_s",
     "rms_jerk_mps3", "peak_jerk_mps3", "peak_lateral_speed_mps", "peak_heading_deg",
     "switches_per_s", "min_gap_m", "held_s")
 #: The columns of vehicles.csv in a run with formations in the demand.
@@ -185,6 +200,9 @@ class Formation:
     lag: np.ndarray | None = None  # how far each member is held back behind its slot [m]
     lag_rate: np.ndarray | None = None  # and how fast that grows over the coming step [m/s]
     intrusions: int = 0  # SUMO steps with a member held back (a cut-in, a lane's end)
+    w: np.ndarray | None = None  # each member's lane-change clock rate now [-] (1: full)
+    w_next: np.ndarray | None = None  # ... at the end of the coming step
+    paused_steps: int = 0  # SUMO steps with a member's lane change paused
 
 
 class _References:
@@ -300,7 +318,14 @@ class Demand:
             h = ts - t_now
             s = f.s + f.v * h + 0.5 * f.a * h * h
             v = f.v + f.a * h
-            q, dq = _quintic(ts[:, None], f.t0[None, :], f.T[None, :])  # (K, n) each
+            if (f.w == 1.0).all() and (f.w_next == 1.0).all():
+                q, dq = _quintic(ts[:, None], f.t0[None, :], f.T[None, :])  # (K, n) each
+            else:  # a lane change pausing or going on: its clock runs at w (linear in h)
+                dw = (f.w_next - f.w)[None, :] / self.step
+                hh = h[:, None]
+                tau = (t_now - f.t0)[None, :] + f.w[None, :] * hh + 0.5 * dw * hh * hh
+                q, dq = _quintic(tau, 0.0, f.T[None, :])
+                dq = dq * (f.w[None, :] + dw * hh)
             delta = f.cur - f.prev
             off = f.prev[None] + delta[None] * q[..., None]
             back = f.lag[None, :] + f.lag_rate[None, :] * h[:, None]  # held back [m]
@@ -362,6 +387,14 @@ class Demand:
                 f.s += f.v * h + 0.5 * f.a * h * h
                 f.v = max(f.v + f.a * h, 0.0)
                 f.lag = np.maximum(f.lag + f.lag_rate * h, 0.0)
+                if not ((f.w == 1.0).all() and (f.w_next == 1.0).all()):
+                    # a paused clock: the transition's effective start moves on
+                    dw = f.w_next - f.w
+                    with np.errstate(invalid="ignore"):
+                        f.t0 = f.t0 + h * (1.0 - f.w) - 0.5 * dw * h * h / self.step
+                    if not f.pending and f.started is None:
+                        f.formed_s = float((f.t0 + f.T).max())
+                f.w = f.w_next
             self.t_lead = t
             self._comfort(active)
             for f in active:
@@ -423,6 +456,7 @@ class Demand:
                 f.t0 = np.full(self.size, np.inf)
                 f.T = np.full(self.size, fm.transition_s)
                 f.started = np.zeros(self.size, dtype=bool)
+                f.w = np.ones(self.size)
                 f.lane_changes += 1
             # each member starts when it may: a merge once it is on the acceleration
             # lane, and only where the supervisor's gap acceptance passes its corridor
@@ -463,6 +497,7 @@ class Demand:
                 f.started = None
                 if not f.pending:
                     f.formed_s = float((f.t0 + f.T).max())
+        f.w_next = self._lateral_guard(f, t, x, v, traffic)
         # the leader's speed: the set speed, the road's limit, the governor over the
         # members (each one's corridor from where it is to its slot); a member behind a
         # vehicle cut in between members, or (not the first) still on an acceleration
@@ -513,6 +548,41 @@ class Demand:
             f.a = -f.v / self.step
         f.governed_steps += governed
         self._hold_back(f, x, np.where(held, cap, np.inf))
+
+    def _lateral_guard(self, f: Formation, t: float, x: np.ndarray, v: np.ndarray,
+                       traffic: Traffic) -> np.ndarray:
+        """Each member's lane-change clock rate at the end of the coming step: 0 (paused)
+        where its planned lateral move would come too close to a vehicle alongside on the
+        side it moves to (GUARD_* above), else 1; slewed over WARP_SLEW_S. A member with
+        no lane change running keeps its clock at 1."""
+        n = self.size
+        tau = t - f.t0
+        delta = f.cur[:, 1] - f.prev[:, 1]
+        with np.errstate(invalid="ignore"):
+            running = (tau > 0) & (tau < f.T) & (np.abs(delta) > 0.01)
+        if not running.any():
+            return np.ones(n)
+        target = np.ones(n)
+        if traffic.s.size:
+            cj = traffic.s - traffic.length / 2
+            half_l = (traffic.length + self.length_m) / 2
+            half_w = (traffic.width + self.width_m) / 2
+            for i in np.flatnonzero(running).tolist():
+                side = 1.0 if delta[i] > 0 else -1.0
+                q, _ = _quintic(np.array([min(float(tau[i]) + GUARD_LOOKAHEAD_S,
+                                              float(f.T[i]))]), 0.0, float(f.T[i]))
+                move = max(side * (f.prev[i, 1] + delta[i] * float(q[0]) - x[i, 1]), 0.0)
+                beyond = side * (traffic.d - x[i, 1])
+                ci = x[i, 0] - self.length_m / 2
+                closing = np.where(cj < ci, traffic.v - v[i, 0], v[i, 0] - traffic.v)
+                along = np.abs(cj - ci) - half_l < GUARD_LONG_M + np.maximum(
+                    closing, 0.0) * GUARD_HORIZON_S
+                if np.any(along & (beyond > 0.0) & (beyond - half_w - move < GUARD_LAT_M)):
+                    target[i] = 0.0
+        if (target < 1.0).any():
+            f.paused_steps += 1
+        rate = self.step / WARP_SLEW_S
+        return np.where(running, np.clip(target, f.w - rate, f.w + rate), 1.0)
 
     def _lane_change_s(self, move: float, speed: float) -> float:
         """How long a member's lateral move of ``move`` [m] takes at ``speed`` [m/s]:
@@ -755,6 +825,7 @@ class Demand:
         f.s, f.v, f.a = s_front, speed, 0.0
         f.prev = f.cur = offs
         f.t0, f.T = np.full(self.size, t), np.zeros(self.size)
+        f.w, f.w_next = np.ones(self.size), np.ones(self.size)
         target = (self.final_ramp if f.origin == "ramp" else self.final).copy()
         target[:, 1] += self.lane_d
         if f.origin == "ramp":
@@ -860,6 +931,7 @@ class Demand:
                 "rate_10ms_pct": (100.0 * (1.0 - f.triggers / (2 * self.size * drive_s / 0.01))
                                   if drive_s and not self.native else math.nan),
                 "lane_changes": f.lane_changes, "lane_change_waits": f.waits,
+                "lane_change_paused_s": round(f.paused_steps * self.step, 9),
                 "governed_s": round(f.governed_steps * self.step, 9),
                 "rms_jerk_mps3": rms,
                 "peak_jerk_mps3": f.peak_jerk if f.jerk_n > 1 else math.nan,
