@@ -132,6 +132,107 @@ def test_insertion_refuses_a_vehicle_between_slots():
     assert d._free(f, front, lane, 30.0, *one(-100.0, v=30.0))  # well behind, same speed
 
 
+def _changing(d, T=5.0, tau=2.0):
+    """A formation whose member 0 changes from lane 0 (d = 0) to lane 1 (d = 3.75) over
+    ``T``, ``tau`` into it; the other members keep their lane."""
+    n = d.size
+    f = dm.Formation(0, "F0", "main", 0.0, tuple(f"F0.{m}" for m in range(n)))
+    f.prev = np.zeros((n, 2))
+    f.prev[:, 0] = -15.0 * np.arange(n)
+    f.cur = f.prev.copy()
+    f.cur[0, 1] = 3.75
+    f.t0, f.T = np.full(n, 10.0 - tau), np.full(n, T)
+    f.T[1:] = 0.0
+    f.w, f.w_next = np.ones(n), np.ones(n)
+    x = f.prev.copy()
+    x[:, 0] += 1000.0
+    q, _ = dm._quintic(np.array([tau]), 0.0, T)
+    x[0, 1] = 3.75 * float(q[0])
+    v = np.zeros((n, 2))
+    v[:, 0] = 25.0
+    return f, x, v
+
+
+def _one(s, d, v, length=4.5, width=1.8):
+    return dm.Traffic(["bg"], np.array([s]), np.array([d]), np.array([v]),
+                      np.array([length]), np.array([width]))
+
+
+def test_lane_change_pauses_for_a_vehicle_alongside():
+    """A member moving into the next lane pauses (its clock slows at the slew rate) while
+    a vehicle is alongside there or comes alongside at its closing speed; one well
+    behind at the same speed, one on the other side, one two lanes over leave it going."""
+    sc = load(MOTORWAY)
+    d = _demand_for(sc)
+    d.step = 0.1
+    f, x, v = _changing(d)
+    slew = d.step / dm.WARP_SLEW_S
+    front = x[0, 0]
+    alongside = _one(front + 1.0, 3.75, 25.0)  # in the target lane, overlapping
+    assert d._lateral_guard(f, 10.0, x, v, alongside)[0] == pytest.approx(1.0 - slew)
+    f.w[0] = 0.0  # already paused: stays paused
+    assert d._lateral_guard(f, 10.0, x, v, alongside)[0] == 0.0
+    f.w[0] = 1.0
+    coming = _one(front - 30.0, 3.75, 40.0)  # 25 m behind, closing at 15 m/s
+    assert d._lateral_guard(f, 10.0, x, v, coming)[0] < 1.0
+    for clear in (_one(front - 60.0, 3.75, 25.0),   # well behind at the same speed
+                  _one(front + 1.0, -3.75, 25.0),   # alongside on the other side
+                  _one(front + 1.0, 7.5, 25.0),     # alongside two lanes over
+                  dm.Traffic.empty()):
+        w = d._lateral_guard(f, 10.0, x, v, clear)
+        assert (w == 1.0).all()
+    # members whose lane change is not running keep their clocks at 1
+    assert (d._lateral_guard(f, 10.0, x, v, alongside)[1:] == 1.0).all()
+    # a finished lane change is never paused
+    f2, x2, v2 = _changing(d, tau=6.0)
+    assert (d._lateral_guard(f2, 10.0, x2, v2, alongside) == 1.0).all()
+
+
+def test_paused_reference_is_continuous_and_stops():
+    """While the clock slows from 1 to 0 the lateral reference's position and velocity
+    stay continuous across SUMO steps, and at 0 the member's reference stands still
+    laterally; the effective start moves on by the time lost."""
+    sc = load(MOTORWAY)
+    d = _demand_for(sc)
+    d.step = 0.1
+    f, x, v = _changing(d)
+    f.s, f.v, f.a, f.lag, f.lag_rate = 0.0, 0.0, 0.0, np.zeros(d.size), np.zeros(d.size)
+    d.t_lead = 10.0
+    d.slot_of = np.array([0])
+    d.formations = [f]
+    f.slot = 0
+
+    class _Sim:
+        n = d.size
+    d.sim = _Sim()
+    ys, vys = [], []
+    t = 10.0
+    t00 = float(f.t0[0])
+    for k in range(12):  # slow down to a stop over WARP_SLEW_S = 5 steps, then hold
+        f.w_next = np.ones(d.size)
+        f.w_next[0] = max(float(f.w[0]) - d.step / dm.WARP_SLEW_S, 0.0)
+        ts = t + np.array([0.0, 0.05, 0.1 - 1e-12])
+        rx, rv = d.reference_at(ts)
+        ys.append(rx[:, 0, 1])
+        vys.append(rv[:, 0, 1])
+        h = d.step
+        dw = f.w_next - f.w
+        f.t0 = f.t0 + h * (1.0 - f.w) - 0.5 * dw * h * h / d.step
+        f.w = f.w_next
+        t += h
+        d.t_lead = t
+    ends = np.array([y[-1] for y in ys[:-1]])
+    starts = np.array([y[0] for y in ys[1:]])
+    assert np.allclose(ends, starts, atol=1e-9)
+    vends = np.array([u[-1] for u in vys[:-1]])
+    vstarts = np.array([u[0] for u in vys[1:]])
+    assert np.allclose(vends, vstarts, atol=1e-6)
+    assert vys[0][0] > 0.5 and abs(vys[-1][0]) < 1e-12 and abs(vys[-1][-1]) < 1e-12
+    assert np.ptp(np.concatenate(ys[6:])) < 1e-12  # standing still laterally
+    # the clock ran 1 s of 1.2 s, half of the 0.5 s slew lost: t0 moved by 0.95 s
+    assert float(f.t0[0]) - t00 == pytest.approx(1.2 - 0.25, abs=1e-9)
+
+
 def test_stop_and_go_counts_drops():
     rows = []
     speeds = [30, 30, 10, 12, 30, 8, 30]
