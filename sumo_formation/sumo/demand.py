@@ -547,7 +547,7 @@ class Demand:
         if f.v + f.a * self.step < 0:
             f.a = -f.v / self.step
         f.governed_steps += governed
-        self._hold_back(f, x, np.where(held, cap, np.inf))
+        self._hold_back(f, x, np.where(held, cap, np.inf), v_allow)
 
     def _lateral_guard(self, f: Formation, t: float, x: np.ndarray, v: np.ndarray,
                        traffic: Traffic) -> np.ndarray:
@@ -620,15 +620,20 @@ class Demand:
             cut[i] = bool(ahead.any())
         return cut
 
-    def _hold_back(self, f: Formation, x: np.ndarray, cap: np.ndarray) -> None:
+    def _hold_back(self, f: Formation, x: np.ndarray, cap: np.ndarray,
+                   v_allow: np.ndarray | None = None) -> None:
         """The coming step's rate at which each member's slot is held back behind the
         formation's: a member with a speed cap (``cap`` [m/s], inf: none) drives at most
         that, every member behind it in its lane falls back with it; a free one closes up
-        again (at most RELEASE_MPS faster than its slot) until its slot is its own."""
+        again (at most RELEASE_MPS faster than its slot, and never faster than the speed
+        governor allows it behind the vehicle ahead of it, ``v_allow`` [m/s]) until its
+        slot is its own."""
         step, cfg = self.step, self.sup_cfg
         v_next = f.v + f.a * step  # the formation's speed at the end of the coming step
-        want = np.where(np.isfinite(cap), np.maximum(v_next - cap, 0.0),
-                        -np.minimum(RELEASE_MPS, f.lag / step))
+        release = np.minimum(RELEASE_MPS, f.lag / step)
+        if v_allow is not None:
+            release = np.minimum(release, np.maximum(v_allow - v_next, 0.0))
+        want = np.where(np.isfinite(cap), np.maximum(v_next - cap, 0.0), -release)
         order = np.argsort(-x[:, 0]).tolist()
         # "in its lane": within a lane's width and a vehicle's of it, so that a member
         # changing lanes (between the two) counts in both
