@@ -22,6 +22,8 @@ OUTPUT_NAMES = ("vehicles.csv", "triggers.csv", "events.csv", "summary.json", "f
                 "supervisor.csv", "leader.csv", "sumo", "figures",
                 # formations in the demand (sumo/demand.py)
                 "formations.csv", "trips.csv",
+                # run --screenshot-every (sumo/gui.py)
+                "screenshots",
                 # a streamed run's files while it runs (simulation.stream)
                 ".vehicles.csv.part", ".events.csv.part", ".spacing.csv.part")
 
@@ -39,9 +41,75 @@ def arguments(run: argparse.ArgumentParser) -> argparse.ArgumentParser:
                      help="replace the outputs of an earlier run in --out")
     run.add_argument("--plot", action="store_true",
                      help="after the run, write the figures into OUT/figures")
-    run.add_argument("--gui", action="store_true",
-                     help="show a SUMO scenario live in sumo-gui (through traci)")
+    gui = run.add_argument_group("sumo-gui (a scenario with [road]; each option below "
+                                 "implies --gui)")
+    gui.add_argument("--gui", action="store_true",
+                     help="show the run live in sumo-gui (through traci; the same run): the "
+                     "view follows the formation, its vehicles in the plots' colours and "
+                     "named, the background by vehicle class; the window stays open at the "
+                     "end until you close it")
+    gui.add_argument("--gui-delay", type=float, default=None, metavar="MS",
+                     help="at least MS milliseconds of wall time per SUMO step once the "
+                     "formation is on the road (the warm-up runs at full speed)")
+    gui.add_argument("--gui-quit-on-end", action="store_true",
+                     help="close sumo-gui when the run ends (default: it stays open)")
+    gui.add_argument("--gui-view", type=float, default=None, metavar="M",
+                     help="metres of road across the view that follows the formation "
+                     "(default 120)")
+    gui.add_argument("--gui-settings", default=None, metavar="FILE",
+                     help="your sumo-gui settings file in place of the package's "
+                     "(OUT/sumo/gui-settings.xml)")
+    gui.add_argument("--screenshot-every", type=float, default=None, metavar="S",
+                     help="save a PNG of the view every S seconds of formation time, from "
+                     "t = 0, into OUT/screenshots/ (gui-0025.0s.png: the state at 25 s)")
+    gui.add_argument("--screenshot-size", default=None, metavar="WxH",
+                     help="size of a screenshot in pixels (default 1280x720)")
     return run
+
+
+#: The arguments that ask for sumo-gui (each implies --gui).
+GUI_ARGUMENTS = ("gui_delay", "gui_quit_on_end", "gui_view", "gui_settings",
+                 "screenshot_every", "screenshot_size")
+
+
+def gui_options(args: argparse.Namespace, out: Path):
+    """The :class:`~sumo_formation.sumo.gui.GuiOptions` of the ``--gui*`` and
+    ``--screenshot-*`` arguments, None without them; a bad value raises ValueError with
+    the line to print (naming the argument)."""
+    from ..sumo.gui import SCREENSHOT_DIR, GuiOptions
+
+    given = [a for a in GUI_ARGUMENTS
+             if getattr(args, a, None) is not None and getattr(args, a) is not False]
+    if not (args.gui or given):
+        return None
+    opts: dict = {"quit_on_end": bool(args.gui_quit_on_end),
+                  "screenshot_dir": out / SCREENSHOT_DIR}
+    if args.gui_delay is not None:
+        if not (args.gui_delay >= 0 and args.gui_delay < float("inf")):
+            raise ValueError(f"--gui-delay: must be a number of milliseconds >= 0, "
+                                f"got {args.gui_delay:g}")
+        opts["delay_ms"] = args.gui_delay
+    if args.gui_view is not None:
+        if not (args.gui_view > 0 and args.gui_view < float("inf")):
+            raise ValueError(f"--gui-view: must be metres > 0, got {args.gui_view:g}")
+        opts["view_m"] = args.gui_view
+    if args.screenshot_every is not None:
+        if not (args.screenshot_every > 0 and args.screenshot_every < float("inf")):
+            raise ValueError(f"--screenshot-every: must be seconds > 0, got "
+                                f"{args.screenshot_every:g}")
+        opts["screenshot_every_s"] = args.screenshot_every
+    if args.screenshot_size is not None:
+        m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", args.screenshot_size)
+        if not m or not (16 <= int(m[1]) <= 8192 and 16 <= int(m[2]) <= 8192):
+            raise ValueError(f"--screenshot-size: must be WIDTHxHEIGHT in pixels, 16 to "
+                                f"8192 each (e.g. 1280x720), got {args.screenshot_size!r}")
+        opts["screenshot_size"] = (int(m[1]), int(m[2]))
+    if args.gui_settings is not None:
+        settings = Path(args.gui_settings)
+        if not settings.is_file():
+            raise ValueError(f"--gui-settings {settings}: no such file")
+        opts["settings_file"] = settings.resolve()
+    return GuiOptions(**opts)
 
 
 def folder_name(name: str) -> str:
@@ -66,6 +134,13 @@ def foreign_entry(out: Path) -> str | None:
                                                    ("run.sumocfg", "routes.rou.xml",
                                                     "detectors.add.xml"))):
         return "sumo"
+    shots = out / "screenshots"
+    if shots.exists():
+        if not shots.is_dir():
+            return "screenshots"
+        for f in sorted(shots.iterdir()):
+            if not (f.is_file() and f.suffix == ".png"):
+                return f"screenshots/{f.name}"
     figures = out / "figures"
     if figures.exists():
         if not figures.is_dir():
@@ -102,9 +177,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         while out.is_dir() and any(out.iterdir()) and not args.overwrite:
             out = Path("runs") / f"{name}-{k}"
             k += 1
-    if args.gui and not sc.cosim:
+    try:
+        gui = gui_options(args, out)
+    except ValueError as exc:
+        error(str(exc))
+        return EXIT_USAGE
+    if gui is not None and not sc.cosim:
         error(f"--gui: {path} has no [road]: it runs standalone, without SUMO")
         return EXIT_USAGE
+    if gui is not None and sc.formations is not None:
+        error(f"--gui: {path} has formations in the demand ([formations]); sumo-gui shows "
+              "a run of one formation only (e.g. scenarios/paper.toml)")
+        return EXIT_USAGE
+    args.gui = gui
     if out.exists() and not out.is_dir():
         error(f"--out {out}: exists and is not a folder")
         return EXIT_USAGE

@@ -247,7 +247,7 @@ class StoppedInWarmup(Exception):
 
 
 def open_session(sc: Scenario, sumo_dir: Path, routes: Path, adds: Path, *,
-                 gui: bool = False) -> SumoSession:
+                 gui: "bool | GuiOptions" = False) -> SumoSession:
     """The run's SUMO session (not started): the package's route and detector files after
     the user's own (``sumo.config``'s, ``sumo.route_files``, ``sumo.additional_files``; ids
     checked not to clash), the scenario's SUMO options; ``run.sumocfg`` written beside.
@@ -273,7 +273,7 @@ def warm_up(sess: SumoSession, n_warm: int, beat: np.ndarray,
             progress(k / total)
 
 
-def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
+def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = False,
               progress: Callable[[float], None] | None = None,
               heartbeat: np.ndarray | None = None) -> CoSimResult:
     """Run a co-simulation scenario headless (or in sumo-gui) and collect its outputs.
@@ -284,8 +284,10 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
         With ``[road]``.
     out_dir : path
         SUMO's raw outputs go to ``out_dir/sumo/``.
-    gui : bool
-        Run in sumo-gui through traci (the same code path).
+    gui : bool or GuiOptions
+        Run in sumo-gui through traci (the same code path), the view on the formation
+        (:mod:`sumo_formation.sumo.gui`; ``True``: its defaults, the window left open
+        at the end until it is closed).
     progress : callable, optional
         Called with the fraction done.
     heartbeat : numpy.ndarray, optional
@@ -325,12 +327,16 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
     beat = heartbeat if heartbeat is not None else np.zeros(2)
     stopped = None  # (status, message) of a stop in the warm-up
     with quiet, session as sess:
+        if sess.view is not None:  # where the formation will enter
+            sess.view.look_at(*(float(c) for c in road.to_xy(
+                float(np.mean([v.position_m[0] for v in sc.vehicles])), 0.0)[:2]))
         try:
             warm_up(sess, n_warm, beat, progress, total)
             # a long run streams its record into out_dir as it goes (simulation.stream)
             listener = FormationListener(sc, sess.conn, road,
                                          stream_to=Path(out_dir) if sc.streams else None)
             listener.attach()
+            sess.follow(listener.ids)  # sumo-gui's view (nothing headless)
             sess.conn.addStepListener(listener)
             t_run = time.perf_counter()
             beat[0], beat[1] = 2, 0
@@ -341,6 +347,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: bool = False,
                     progress((n_warm + k) / total)
         except KeyboardInterrupt:
             status = "interrupted"
+            sess.keep_open = False  # sumo-gui closes (and writes its outputs) at once
             if listener is None:  # in the warm-up: SUMO's outputs so far, and when
                 stopped = (status, "interrupted in the warm-up at SUMO time "
                            f"{options.begin_s + beat[1] * options.step_length_s:.3f} s, "

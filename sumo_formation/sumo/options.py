@@ -45,7 +45,7 @@ from . import SumoStartError
 RUN_FILES = frozenset({
     "fcd.xml", "tripinfo.xml", "collisions.xml", "ssm.xml", "sumo.log", "sumo_start.log",
     "console.log", "routes.rou.xml", "detectors.add.xml", "run.sumocfg", "e1.xml",
-    "edgedata.xml", "native.rou.xml",
+    "edgedata.xml", "native.rou.xml", "gui-settings.xml",
 })
 RUN_PREFIXES = ("replay.",)
 

@@ -21,19 +21,24 @@ message. libsumo itself raises ``libsumo.TraCIException`` with a text that is of
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Sequence
 
 import numpy as np
 
 from . import SumoStartError, SumoStepError
 from . import options as _policy
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .gui import GuiOptions
 
 #: Values accepted by SUMO's ``--collision.action``.
 COLLISION_ACTIONS = ("none", "warn", "teleport", "remove")
@@ -510,6 +515,27 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+@contextlib.contextmanager
+def _signals_close(proc: subprocess.Popen) -> Iterator[None]:
+    """Inside: SIGINT and SIGTERM end ``proc`` (sumo-gui) with SIGINT instead of
+    interrupting this process (only in the main thread; elsewhere they act as before)."""
+    def close(signum, frame):
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGINT)
+
+    previous = {}
+    try:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            previous[s] = signal.signal(s, close)
+    except ValueError:  # not the main thread
+        pass
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
 class SumoSession:
     """One running SUMO simulation; a context manager.
 
@@ -536,8 +562,12 @@ class SumoSession:
         ``collisions.xml``, ``ssm.xml``, ``sumo.log`` (SUMO warnings and errors),
         ``sumo_start.log`` (SUMO console output while loading); detector outputs go
         wherever the additional file says (``write_detectors`` puts them here too).
-    gui : bool
-        Run ``sumo-gui`` through traci (starts immediately, quits at the end).
+    gui : bool or GuiOptions
+        Run ``sumo-gui`` through traci (starts immediately); ``True`` is
+        ``GuiOptions()``: the window stays open at the end until it is closed
+        (:meth:`close` waits for it), ``GuiOptions(quit_on_end=True)`` closes it. The
+        view (:attr:`view`, :class:`~sumo_formation.sumo.gui.GuiView`) follows the
+        vehicles given to :meth:`follow`.
     backend : {"libsumo", "traci"} or None
         ``None``: libsumo, or traci when ``gui``. ``"traci"`` with ``gui=False`` runs the
         ``sumo`` binary as a TraCI server (the GUI code path without a display).
@@ -565,8 +595,8 @@ class SumoSession:
     def __init__(self, net_file: str | os.PathLike, route_files: Sequence[str | os.PathLike] = (),
                  additional_files: Sequence[str | os.PathLike] = (),
                  options: SumoOptions | None = None, out_dir: str | os.PathLike = ".",
-                 gui: bool = False, backend: str | None = None, track_vehicles: bool = False,
-                 config_file: str | os.PathLike | None = None):
+                 gui: "bool | GuiOptions" = False, backend: str | None = None,
+                 track_vehicles: bool = False, config_file: str | os.PathLike | None = None):
         if isinstance(route_files, (str, os.PathLike)):
             route_files = [route_files]
         if isinstance(additional_files, (str, os.PathLike)):
@@ -577,6 +607,17 @@ class SumoSession:
         self.options = options if options is not None else SumoOptions()
         self.out_dir = Path(out_dir)
         self.gui = bool(gui)
+        if self.gui:
+            from .gui import GuiOptions
+
+            self.gui_options = gui if isinstance(gui, GuiOptions) else GuiOptions()
+        else:
+            self.gui_options = None
+        #: The sumo-gui view while it runs (None headless).
+        self.view: Any = None
+        #: With ``gui``: wait at :meth:`close` until the window is closed (unless
+        #: ``quit_on_end``); a caller sets it False when the run was interrupted.
+        self.keep_open = self.gui
         self.backend = backend or ("traci" if gui else "libsumo")
         if self.backend not in ("libsumo", "traci"):
             raise ValueError(f"backend must be 'libsumo' or 'traci', got {backend!r}")
@@ -663,7 +704,9 @@ class SumoSession:
             a += ["--additional-files", ",".join(str(p.resolve()) for p in self.additional_files)]
         a += self.options.to_args(self.out_dir)
         if self.gui:
-            a += ["--start", "true", "--quit-on-end", "true"]
+            from .gui import SETTINGS_FILE
+
+            a += self.gui_options.args(self.out_dir / SETTINGS_FILE, self.options.extra_args)
         return a
 
     def start(self) -> "SumoSession":
@@ -685,11 +728,20 @@ class SumoSession:
         ensure_sumo_home()
         binary = sumo_binary("sumo-gui" if self.gui else "sumo")
         self.command = [str(binary)] + self._args()
+        if self.gui and self.gui_options.settings_file is None:
+            from .gui import SETTINGS_FILE, settings_xml
+
+            (self.out_dir / SETTINGS_FILE).write_text(settings_xml())
         if self.backend == "libsumo":
             self._start_libsumo()
         else:
             self._start_traci()
         self._steps = 0
+        if self.gui:
+            from .gui import GuiView
+
+            self.view = GuiView(self.conn, self.gui_options, self.out_dir)
+            self.view.setup()
         if self.track_vehicles:
             self._subscribe_departures()
         return self
@@ -737,9 +789,11 @@ class SumoSession:
                                  f"{exc.strerror or exc}") from exc
         sink.close()  # the child holds its own copy of the descriptor
         conn = None
+        said = io.StringIO()  # traci prints its retries ("Retrying in 1 seconds")
         try:
-            with contextlib.redirect_stdout(sys.stderr):  # traci prints its retries
-                conn = traci.connect(port, numRetries=60, proc=self._proc,
+            with contextlib.redirect_stdout(said):  # 60 s, polled every 0.1 s
+                conn = traci.connect(port, numRetries=600, proc=self._proc,
+                                     waitBetweenRetries=0.1,
                                      label=f"sumo_formation_{os.getpid()}_{id(self)}")
             # SUMO accepts the connection before it has loaded everything (additional
             # files): the first command is answered only after a successful load
@@ -755,7 +809,9 @@ class SumoSession:
                 self._proc.wait()
             text = log.read_text(errors="replace") if log.exists() else ""
             self._proc = None
-            msg = sumo_error_line(text) or _one_line(exc) or type(exc).__name__
+            last = said.getvalue().strip().splitlines()[-1:]
+            msg = (sumo_error_line(text) or _one_line(exc) or _one_line(" ".join(last))
+                   or type(exc).__name__)
             raise SumoStartError(f"SUMO failed to start: {msg}") from exc
         self.conn = conn
         self._constants = traci.constants
@@ -766,17 +822,46 @@ class SumoSession:
         if conn is None:
             return
         try:
-            conn.close()
+            if self.backend == "traci":
+                conn.close(wait=False)  # traci would wait for sumo-gui without end
+            else:
+                conn.close()
         except Exception:  # a dead traci server, or libsumo already closed
             pass
         finally:
             if self._proc is not None:
                 try:
-                    self._proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:  # pragma: no cover
-                    self._proc.kill()
-                    self._proc.wait()
-                self._proc = None
+                    self._wait_for_sumo()
+                finally:
+                    self._proc = None
+            missing = self.view.missing() if self.view is not None else []
+            if missing:
+                sys.stderr.write(f"sumo-formation: warning: sumo-gui did not write "
+                                 f"{len(missing)} of {len(self.view.requested)} "
+                                 f"screenshot(s), e.g. {missing[0]}\n")
+
+    def _wait_for_sumo(self) -> None:
+        """After traci closed: SUMO ends and writes its outputs. sumo-gui kept open
+        (``quit_on_end`` False) ends when its window is closed: wait for that when
+        :attr:`keep_open`, else (and on Ctrl-C) end it with SIGINT, on which it closes
+        its output files as at a normal end."""
+        proc = self._proc
+        held = self.gui and not self.gui_options.quit_on_end
+        if held and self.keep_open and proc.poll() is None:
+            sys.stderr.write("sumo-formation: the run has ended; sumo-gui stays open until "
+                             "its window is closed (or Ctrl-C; --gui-quit-on-end closes "
+                             "it at the end)\n")
+            sys.stderr.flush()
+            with _signals_close(proc):  # Ctrl-C closes the window; the run stands
+                proc.wait()
+        if held and proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            proc.kill()
+            proc.wait()
 
     def _require_open(self) -> None:
         if self.conn is None:
@@ -799,14 +884,25 @@ class SumoSession:
             If SUMO reports an error (one line).
         """
         self._require_open()
+        view = self.view
+        if view is not None:
+            view.before_step(self.options.begin_s + self._steps * self.options.step_length_s)
         try:
             self.conn.simulationStep()
+            if view is not None:
+                view.after_step()
         except Exception as exc:
             raise SumoStepError(f"SUMO step {self._steps + 1} failed: {_one_line(exc)}") from exc
         self._steps += 1
         if self.track_vehicles:
             self._subscribe_departures()
         return self.options.begin_s + self._steps * self.options.step_length_s
+
+    def follow(self, ids: Sequence[str]) -> None:
+        """In sumo-gui: follow these vehicles (the formation) with the view, each in its
+        colour; nothing headless."""
+        if self.view is not None:
+            self.view.follow(ids)
 
     def run_until(self, t_end_s: float) -> float:
         """Step until the simulation time reaches ``t_end_s`` [s]; returns the time."""
