@@ -176,6 +176,17 @@ def test_window_stays_open_until_closed(tmp_path, display):
     assert not any("Retrying" in ln or "Traceback" in ln for ln in lines), lines
 
 
+@pytest.mark.parametrize("n", [4, 10, 11, 25])
+def test_formation_colours_are_the_plots(n):
+    from sumo_formation.plots.style import vehicle_colours
+    from sumo_formation.sumo.gui import formation_colours
+
+    ids = [f"AV{k + 1}" for k in range(n)]
+    want = {v: tuple(int(round(255 * c)) for c in rgba)
+            for v, rgba in vehicle_colours(ids).items()}
+    assert formation_colours(ids) == want
+
+
 # --------------------------------------------------------------------- bad arguments
 @pytest.mark.parametrize("args, words", [
     (["--screenshot-every", "0"], "--screenshot-every: must be seconds > 0"),

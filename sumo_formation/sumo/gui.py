@@ -57,13 +57,22 @@ def frame_name(t_s: float) -> str:
     return f"gui-{t_s:06.1f}s.png"
 
 
-def formation_colours(ids: Sequence[str]) -> dict[str, tuple[int, int, int, int]]:
-    """The formation vehicles' colours as 0..255 RGBA: the plots' colours
-    (:func:`sumo_formation.plots.style.vehicle_colours`)."""
-    from ..plots.style import vehicle_colours
+#: matplotlib's ``tab10`` and ``tab20``, the plots' vehicle colours
+#: (:func:`sumo_formation.plots.style.vehicle_colours`; the sumo layer does not import
+#: the plots, tests/test_gui.py holds the two equal).
+TAB10 = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+         (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+TAB20 = ((31, 119, 180), (174, 199, 232), (255, 127, 14), (255, 187, 120), (44, 160, 44),
+         (152, 223, 138), (214, 39, 40), (255, 152, 150), (148, 103, 189), (197, 176, 213),
+         (140, 86, 75), (196, 156, 148), (227, 119, 194), (247, 182, 210), (127, 127, 127),
+         (199, 199, 199), (188, 189, 34), (219, 219, 141), (23, 190, 207), (158, 218, 229))
 
-    return {vid: tuple(int(round(255 * c)) for c in rgba)
-            for vid, rgba in vehicle_colours(list(ids)).items()}
+
+def formation_colours(ids: Sequence[str]) -> dict[str, tuple[int, int, int, int]]:
+    """The formation vehicles' colours as 0..255 RGBA, as the plots colour them:
+    ``tab10`` in order for up to 10 vehicles, ``tab20`` (cycled) beyond."""
+    table = TAB10 if len(ids) <= 10 else TAB20
+    return {vid: (*table[k % len(table)], 255) for k, vid in enumerate(ids)}
 
 
 @dataclass(frozen=True)

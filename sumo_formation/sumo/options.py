@@ -72,12 +72,15 @@ ESCAPES = {
     "output-suffix": _RENAMES,
     "demo": "restarts the simulation at its end, without end",
     "start": "is set by the package (with --gui)",
-    "quit-on-end": "is set by the package (with --gui)",
+    "quit-on-end": "is set by the package (with --gui; run --gui-quit-on-end)",
+    "delay": ("does not slow sumo-gui while the package drives it through TraCI; use "
+              "run --gui-delay MS"),
 }
 #: Of :data:`ESCAPES`, those also refused in a user's ``.sumocfg`` (``sumo.config``),
 #: when set there away from their default.
 CONFIG_ESCAPES = tuple(k for k in ESCAPES
-                       if k not in ("configuration-file", "demo", "start", "quit-on-end"))
+                       if k not in ("configuration-file", "demo", "start", "quit-on-end",
+                                    "delay"))
 _CLOCK = "the run's clock is the package's"
 #: Options the scenario sets: {long name: (the key(s) to use, why or None)}.
 SCENARIO_KEYS = {
