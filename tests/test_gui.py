@@ -202,6 +202,15 @@ def test_bad_gui_arguments_are_one_line(tmp_path, args, words):
     assert "Traceback" not in proc.stderr and not (tmp_path / "o").exists()
 
 
+@pytest.mark.sumo
+def test_no_display_is_one_line(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    proc = run_cli(PAPER, "--out", tmp_path / "o", "--gui", *SHORT, env=env, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "sumo-gui cannot open a display" in proc.stderr
+    assert "Retrying" not in proc.stderr and not (tmp_path / "o").exists()
+
+
 def test_gui_options_need_a_road(tmp_path):
     """--screenshot-every implies --gui; a standalone scenario has no SUMO to show."""
     proc = run_cli(ROOT / "scenarios" / "paper-standalone.toml", "--out", tmp_path / "o",

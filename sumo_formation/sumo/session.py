@@ -810,8 +810,13 @@ class SumoSession:
             text = log.read_text(errors="replace") if log.exists() else ""
             self._proc = None
             last = said.getvalue().strip().splitlines()[-1:]
-            msg = (sumo_error_line(text) or _one_line(exc) or _one_line(" ".join(last))
-                   or type(exc).__name__)
+            msg = sumo_error_line(text)
+            if not msg and self.gui and "unable to open display" in text:
+                shown = os.environ.get("DISPLAY") or "unset"
+                msg = (f"sumo-gui cannot open a display (DISPLAY {shown}); run it on a "
+                       "desktop or under Xvfb (Xvfb :95 & then DISPLAY=:95 sumo-formation "
+                       "run --gui ...)")
+            msg = msg or _one_line(exc) or _one_line(" ".join(last)) or type(exc).__name__
             raise SumoStartError(f"SUMO failed to start: {msg}") from exc
         self.conn = conn
         self._constants = traci.constants
@@ -848,7 +853,9 @@ class SumoSession:
         proc = self._proc
         held = self.gui and not self.gui_options.quit_on_end
         if held and self.keep_open and proc.poll() is None:
-            sys.stderr.write("sumo-formation: the run has ended; sumo-gui stays open until "
+            tty = sys.stderr.isatty()  # a progress bar's line ends first
+            sys.stderr.write(("\n" if tty else "") +
+                             "sumo-formation: the run has ended; sumo-gui stays open until "
                              "its window is closed (or Ctrl-C; --gui-quit-on-end closes "
                              "it at the end)\n")
             sys.stderr.flush()
