@@ -27,10 +27,18 @@ SHORT = ["--set", "simulation.duration_s=5.0", "--set", "sumo.warmup_s=20.0"]
 
 @pytest.fixture(scope="module")
 def display():
-    proc = subprocess.Popen(["Xvfb", ":97", "-screen", "0", "1280x800x24"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(1.5)
-    yield ":97"
+    """An Xvfb of its own: Xvfb picks a free display number and writes it to a pipe."""
+    r, w = os.pipe()
+    proc = subprocess.Popen(["Xvfb", "-displayfd", str(w), "-screen", "0", "1280x800x24"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            pass_fds=(w,))
+    os.close(w)
+    with os.fdopen(r) as pipe:
+        number = pipe.readline().strip()  # once the server is ready
+    if not number:  # pragma: no cover
+        proc.kill()
+        pytest.skip("Xvfb did not start")
+    yield f":{number}"
     proc.terminate()
     proc.wait(timeout=10)
 
@@ -204,8 +212,9 @@ def test_bad_gui_arguments_are_one_line(tmp_path, args, words):
 
 @pytest.mark.sumo
 def test_no_display_is_one_line(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    proc = run_cli(PAPER, "--out", tmp_path / "o", "--gui", *SHORT, env=env, timeout=120)
+    env = {**os.environ, "DISPLAY": ":6543"}  # no X server there (unset means :0)
+    proc = run_cli(PAPER, "--out", tmp_path / "o", "--gui", "--gui-quit-on-end", *SHORT,
+                   env=env, timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "sumo-gui cannot open a display" in proc.stderr
     assert "Retrying" not in proc.stderr and not (tmp_path / "o").exists()
