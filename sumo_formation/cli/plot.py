@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from .console import EXIT_OK, EXIT_USAGE, error
 
@@ -20,15 +21,22 @@ an --out that is a file or lies under one. A run that ended early (summary.json 
 last line of a table, an incomplete last sample of vehicles.csv and the unfinished last
 time step of sumo/fcd.xml are dropped, each said in one warning line on stderr, and the
 complete rows are plotted; in a finished run the same damage is refused. A run that
-failed before recording anything (no vehicles.csv) is reported with its reason."""
+failed before recording anything (no vehicles.csv) is reported with its reason.
+
+A sweep's output folder (it holds study.json and cases/) gets the study's figures, those
+the sweep draws at its end, in DIR/plots or --out. A sweep's case whose sumo/fcd.xml the
+sweep deleted (keep_fcd = false, the default) gets every figure but those drawn from it;
+what is left out, and why, is said on stderr."""
 
 
 def arguments(plot: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The arguments of ``sumo-formation plot``."""
     plot.description = DESCRIPTION
     plot.formatter_class = argparse.RawDescriptionHelpFormatter
-    plot.add_argument("run_dir", metavar="RUN_DIR")
-    plot.add_argument("--out", default=None, metavar="DIR", help="default: RUN_DIR/figures")
+    plot.add_argument("run_dir", metavar="RUN_DIR",
+                      help="a run folder, a sweep's output folder or one of its cases")
+    plot.add_argument("--out", default=None, metavar="DIR",
+                      help="default: RUN_DIR/figures (a sweep's folder: RUN_DIR/plots)")
     plot.add_argument("--comparison", default=None, metavar="DIR",
                       help="run folder for the trigger table's Rate* column (e.g. a static-rule run)")
     plot.add_argument("--animate", action="store_true",
@@ -40,20 +48,48 @@ def _warn(line: str) -> None:
     print(f"sumo-formation: warning: {line}", file=sys.stderr)
 
 
+def _fcd_deleted(run_dir: Path, spec: dict | None) -> str | None:
+    """Why a sweep's case has no sumo/fcd.xml (None: it is not such a case)."""
+    if spec is None or spec.get("keep_fcd") or (run_dir / "sumo" / "fcd.xml").exists():
+        return None
+    return ("the sweep deletes it once the case is measured; keep_fcd = true in the study "
+            "keeps it")
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from ..plots import plot_run
     from ..plots.traffic import is_traffic_run, traffic_figures
+    from ..study import case_spec, is_sweep_folder, plot_swept
 
+    run_dir = Path(args.run_dir)
     try:
-        if is_traffic_run(args.run_dir):  # formations in the demand (plots/traffic.py)
+        if is_sweep_folder(run_dir):  # the study's figures (study/report.py)
             if args.animate or args.comparison:
-                error("--animate and --comparison are for a single formation's run; "
-                      f"{args.run_dir} has formations in the demand")
+                error(f"--animate and --comparison are for a run folder; {run_dir} is a "
+                      "sweep's folder (plot one of its cases: "
+                      f"{run_dir / 'cases' / '<case id>'})")
                 return EXIT_USAGE
-            paths = traffic_figures(args.run_dir, args.out)
+            paths = plot_swept(run_dir, args.out)
         else:
-            paths = plot_run(args.run_dir, args.out, comparison_dir=args.comparison,
-                             animation=args.animate, warn=_warn)
+            spec = case_spec(run_dir)
+            kind = (spec.get("variant") or {}).get("kind") if spec is not None else None
+            if kind in ("background", "native") and not (run_dir / "vehicles.csv").exists():
+                error(f"{run_dir}: a sweep's case of kind {kind}: no formation of this "
+                      "package ran in it (no vehicles.csv), so no run figures; the study's "
+                      f"figures: sumo-formation plot {run_dir.parent.parent}")
+                return EXIT_USAGE
+            without_fcd = _fcd_deleted(run_dir, spec)
+            if is_traffic_run(run_dir):  # formations in the demand (plots/traffic.py)
+                if args.animate or args.comparison:
+                    error("--animate and --comparison are for a single formation's run; "
+                          f"{args.run_dir} has formations in the demand")
+                    return EXIT_USAGE
+                paths = traffic_figures(run_dir, args.out, warn=_warn,
+                                        without_fcd=without_fcd)
+            else:
+                paths = plot_run(run_dir, args.out, comparison_dir=args.comparison,
+                                 animation=args.animate, warn=_warn,
+                                 without_fcd=without_fcd)
     except FileNotFoundError as exc:  # "...: not a run folder (missing ...)"
         error(str(exc))
         return EXIT_USAGE

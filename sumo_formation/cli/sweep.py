@@ -11,8 +11,10 @@ from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progre
                       add_pool_arguments, pool_settings, where_ran)
 
 DESCRIPTION = ("Run every case of a study file, each in its own SUMO process, on local "
-               "processes or a Dask cluster; rerunning into the same --out resumes. See "
-               "docs/studies.md.")
+               "processes or a Dask cluster; rerunning into the same --out resumes. "
+               "--seeds, --grid and --variants narrow or change the study without a new "
+               "study file (recorded in DIR/study.json, so that report and plot read the "
+               "study as it was run). See docs/studies.md.")
 
 
 def sweep_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -27,15 +29,36 @@ def sweep_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "shared with its workers)",
         "override a scenario key in every case (repeatable), e.g. --set "
         "simulation.duration_s=20")
+    p.add_argument("--seeds", default=None, metavar="S1,S2,...",
+                   help="run these seeds instead of the study's (integers >= 0), e.g. "
+                   "--seeds 0 or --seeds 0,1")
+    p.add_argument("--grid", dest="grid", action="append", default=[],
+                   metavar="KEY=V1,V2,...", help="run these values of a grid key instead of "
+                   "the study's (values read as TOML values, else as strings; repeatable, one "
+                   "key each); a scenario key the study does not sweep becomes a new grid key "
+                   "(use --set to change a key without sweeping it), e.g. --grid "
+                   "traffic.demand_vph=1600")
+    p.add_argument("--variants", default=None, metavar="NAME1,NAME2,...",
+                   help="run only these of the study's variants (in the study's order); the "
+                   "comparisons that need another variant are dropped (said on stderr), "
+                   "e.g. --variants background,formation")
     return p
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``sumo-formation sweep``: exit 0 when every case finished, 1 when some failed,
     2 on a bad study file, 130 when interrupted (rerun to resume)."""
-    from ..study import CASES_DIR, load_study, sweep, write_tables
+    from ..study import CASES_DIR, load_study, parse_selection, sweep, write_tables
 
-    study = load_study(args.study, args.overrides)
+    select = parse_selection(getattr(args, "seeds", None), getattr(args, "grid", ()),
+                             getattr(args, "variants", None))
+    study = load_study(args.study, args.overrides, select=select)
+    if study.dropped:
+        kept = ", ".join(f"{a} - {b}" for a, b in study.comparisons) or "none"
+        print(f"sumo-formation: note: --variants drops the comparison"
+              f"{'s' if len(study.dropped) > 1 else ''} "
+              + ", ".join(f"{a} - {b}" for a, b in study.dropped)
+              + f" (a variant not run); effects.csv compares: {kept}", file=sys.stderr)
     settings = pool_settings(args)
     if settings is None:
         return EXIT_USAGE

@@ -90,6 +90,7 @@ def _md(df: pd.DataFrame, cols: list[str]) -> str:
 
 def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
     """plots/pareto.png and one PNG per metric against each swept key."""
+    from ..plots.labels import label
     from ..plots.style import new_figure
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -147,13 +148,14 @@ def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
                     ax.axhline(r[metric], ls="--", lw=0.8, c=f"C{(k + 1) % 10}", label=r["id"])
             if any(k.key == key and k.log for k in spec.keys):
                 ax.set_xscale("log")
-            ax.set_xlabel(key)
-            ax.set_ylabel(metric)
+            ax.set_xlabel(label(key))
+            ax.set_ylabel(label(metric))
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=7, loc="best")
         for ax in axes[len(keys):]:
             ax.set_visible(False)
-        fig.suptitle(f"{metric}: {COLUMNS_DOC.get(metric, '')}", fontsize=9)
+        doc = COLUMNS_DOC.get(metric)
+        fig.suptitle(f"{label(metric)}: {doc}" if doc else label(metric), fontsize=9)
         save(fig, f"{metric}.png")
     return paths
 

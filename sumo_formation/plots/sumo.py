@@ -463,22 +463,22 @@ def supervisor_figure(leader: pd.DataFrame, supervisor: pd.DataFrame, summary: d
 
 
 def sumo_figures(run: "str | Path | RunData", vehicles: Sequence[str] | None = None,
-                 fcd: pd.DataFrame | None = None, sumo: SumoData | None = None
-                 ) -> dict[str, "Figure"]:
+                 fcd: pd.DataFrame | None = None, sumo: SumoData | None = None,
+                 spacetime: bool = True) -> dict[str, "Figure"]:
     """The figures of a SUMO run (:data:`SUMO_FIGURES`), by name, without writing them;
     ``fcd``: :func:`fcd_road` of the run, ``sumo``: its :class:`SumoData`, if already
-    read."""
+    read; ``spacetime=False``: without the space-time diagram (and without reading
+    ``sumo/fcd.xml``, which only it needs)."""
     d = read_run(run)
     if d.run_dir is None:
         raise ValueError("the SUMO figures need the run folder (RunData.read)")
     sd = sumo if sumo is not None else SumoData.read(d.run_dir, d.summary)
     ids = select_vehicles(d.ids, vehicles)
-    fcd = fcd if fcd is not None else fcd_road(d.run_dir, d.summary, d.ids)
-    out = {
-        "flow": flow_figure(sd.flow, d.summary, d.vehicles),
-        "spacetime": spacetime_figure(fcd, d.summary, ids, collisions=sd.collisions),
-        "ttc": ttc_figure(sd.conflicts, sd.spacing, d.summary, d.ids),
-    }
+    out = {"flow": flow_figure(sd.flow, d.summary, d.vehicles)}
+    if spacetime:
+        fcd = fcd if fcd is not None else fcd_road(d.run_dir, d.summary, d.ids)
+        out["spacetime"] = spacetime_figure(fcd, d.summary, ids, collisions=sd.collisions)
+    out["ttc"] = ttc_figure(sd.conflicts, sd.spacing, d.summary, d.ids)
     if sd.supervisor is not None and sd.leader is not None:
         out["supervisor"] = supervisor_figure(sd.leader, sd.supervisor, d.summary)
     return out

@@ -135,8 +135,13 @@ def formations_figure(formations: pd.DataFrame):
     return fig
 
 
-def traffic_figures(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Write the figures of a run with formations in the demand (see the module notes)."""
+def traffic_figures(run_dir: str | Path, out_dir: str | Path | None = None, *,
+                    warn=None, without_fcd: str | None = None) -> list[Path]:
+    """Write the figures of a run with formations in the demand (see the module notes).
+    ``without_fcd``: why the run has no ``sumo/fcd.xml`` (a sweep's case); then
+    spacetime.png is left out, said through ``warn``, instead of refusing the run. The
+    folders made for the figures are removed again if drawing fails before they hold
+    anything."""
     d = Path(run_dir)
     try:
         summary = json.loads((d / "summary.json").read_text())
@@ -144,9 +149,28 @@ def traffic_figures(run_dir: str | Path, out_dir: str | Path | None = None) -> l
         raise RunFolderError(d / "summary.json", f"cannot be read ({exc})") from None
     formations = _read(d / "formations.csv", ["formation", "entered_s", "status"])
     flow = _read(d / "flow.csv", ["station", "begin_s", "flow_vph", "speed_mps"])
-    fcd = read_fcd_road(d, summary)
+    fcd = None
+    fcd_file = d / "sumo" / "fcd.xml"
+    if without_fcd is not None and not fcd_file.exists():
+        if warn is not None:
+            warn(f"{fcd_file}: missing ({without_fcd}): spacetime.png not drawn (the "
+                 "space-time diagram is drawn from it)")
+    else:
+        fcd = read_fcd_road(d, summary)
     out = Path(out_dir) if out_dir is not None else d / "figures"
-    make_folder(out)
-    return [save_figure(spacetime_figure(fcd, formations, summary), out / "spacetime.png"),
-            save_figure(stations_figure(flow), out / "stations.png"),
-            save_figure(formations_figure(formations), out / "formations.png")]
+    made = make_folder(out)
+    try:
+        written = []
+        if fcd is not None:
+            written.append(save_figure(spacetime_figure(fcd, formations, summary),
+                                       out / "spacetime.png"))
+        written += [save_figure(stations_figure(flow), out / "stations.png"),
+                    save_figure(formations_figure(formations), out / "formations.png")]
+    except BaseException:
+        for folder in made:  # the deepest first; only those still empty
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
+    return written

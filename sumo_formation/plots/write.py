@@ -42,7 +42,8 @@ def save_figure(fig: "Figure", path: str | Path, dpi: int = DPI) -> Path:
 def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None, *,
              comparison_dir: "str | Path | RunData | None" = None, animation: bool = False,
              vehicles: Sequence[str] | None = None, safe_distance_m: float = 0.0,
-             dpi: int = DPI, warn: Callable[[str], None] | None = None) -> list[Path]:
+             dpi: int = DPI, warn: Callable[[str], None] | None = None,
+             without_fcd: str | None = None) -> list[Path]:
     """Write the run's figures (PNG), the trigger table (Markdown and CSV) and, with
     ``animation``, ``formation.gif`` into ``out_dir`` (default ``run_dir/figures``).
 
@@ -57,6 +58,11 @@ def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None,
     called with each line of what was dropped reading a run that ended early
     (:attr:`RunData.notes`).
 
+    ``without_fcd``: why a SUMO run has no ``sumo/fcd.xml`` (a sweep's case: the sweep
+    deletes it unless the study keeps it). The figures that need it are then left out and
+    said through ``warn`` (``spacetime.png``; the snapshots and the animation are drawn
+    without the traffic) instead of refusing the run.
+
     Returns the written paths.
     """
     d = read_run(run_dir)
@@ -66,8 +72,15 @@ def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None,
     if d.is_sumo and d.run_dir is not None and is_sumo_run(d.run_dir):
         sd = SumoData.read(d.run_dir, d.summary)
         notes += sd.notes
-        fcd = fcd_road(d.run_dir, d.summary, d.ids, notes=notes)
-        background = fcd[~fcd.formation]
+        fcd_file = d.run_dir / "sumo" / "fcd.xml"
+        if without_fcd is not None and not fcd_file.exists():
+            notes.append(f"{fcd_file}: missing ({without_fcd}): spacetime.png not drawn (the "
+                         "space-time diagram is drawn from it); snapshots.png"
+                         + (" and formation.gif show" if animation else " shows")
+                         + " the formation without the background traffic")
+        else:
+            fcd = fcd_road(d.run_dir, d.summary, d.ids, notes=notes)
+            background = fcd[~fcd.formation]
     if out_dir is None and d.run_dir is None:
         raise ValueError("a run in memory needs out_dir")
     out = Path(out_dir) if out_dir is not None else d.run_dir / "figures"
@@ -79,9 +92,10 @@ def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None,
         written = [save_figure(fig, out / f"{name}.png", dpi)
                    for name, fig in figures(d, vehicles, safe_distance_m, background).items()]
         written += write_trigger_table(trigger_table(d, comp), out)
-        if fcd is not None:
+        if sd is not None:
             written += [save_figure(fig, out / f"{name}.png", dpi)
-                        for name, fig in sumo_figures(d, vehicles, fcd, sd).items()]
+                        for name, fig in sumo_figures(d, vehicles, fcd, sd,
+                                                      spacetime=fcd is not None).items()]
         if animation:
             animate(d, out / "formation.gif", background=background)
             written.append(out / "formation.gif")

@@ -15,24 +15,27 @@ No module of this package imports :mod:`sumo_formation.cli`; progress is reporte
 through :func:`sweep`'s callback.
 """
 
-from .layout import CASES_DIR, ERROR_FILE, LOG, MARKER, SPEC, jsonable, read_marker
+from .layout import (CASES_DIR, ERROR_FILE, LOG, MARKER, SPEC, case_spec, is_sweep_folder,
+                     jsonable, read_marker)
 from .metrics import (DEFAULT_TTC_THRESHOLDS_S, UNITS, MetricsConfig, fcd_window, measure,
                       merged_conflicts)
 from .report import (INFO_COLUMNS, REPORT_BEGIN, REPORT_END, Tables, case_table,
                      effect_table, plot_study, replace_block, report_markdown,
                      write_tables)
-from .runner import (CHILD_ENV, SweepResult, child_env, load_swept, run_case,
+from .runner import (CHILD_ENV, SweepResult, child_env, load_swept, plot_swept, run_case,
                      run_case_process, sweep)
-from .spec import Case, Study, Variant, case_id, cell_value, fmt_value, load_study, toml_value
+from .spec import (Case, Selection, Study, Variant, case_id, cell_value, fmt_value, load_study,
+                   parse_selection, toml_value)
 from .variants import (KINDS, NATIVE_TYPE, STUDY_SUMO_ARGS, NativeConfig, VariantRun,
                        run_variant, with_study_options)
 
 __all__ = ["CASES_DIR", "CHILD_ENV", "Case", "DEFAULT_TTC_THRESHOLDS_S", "ERROR_FILE",
            "INFO_COLUMNS", "KINDS", "LOG", "MARKER", "MetricsConfig", "NATIVE_TYPE",
-           "NativeConfig", "REPORT_BEGIN", "REPORT_END", "SPEC", "STUDY_SUMO_ARGS", "Study",
-           "SweepResult", "Tables", "UNITS", "Variant", "VariantRun", "case_id",
-           "case_table", "cell_value", "child_env", "effect_table", "fcd_window",
-           "fmt_value", "jsonable", "load_study", "load_swept", "measure",
-           "merged_conflicts", "plot_study", "read_marker", "replace_block", "report_markdown",
-           "run_case", "run_case_process", "run_variant", "sweep", "toml_value",
-           "with_study_options", "write_tables"]
+           "NativeConfig", "REPORT_BEGIN", "REPORT_END", "SPEC", "STUDY_SUMO_ARGS",
+           "Selection", "Study", "SweepResult", "Tables", "UNITS", "Variant", "VariantRun",
+           "case_id", "case_spec", "case_table", "cell_value", "child_env", "effect_table",
+           "fcd_window", "fmt_value", "is_sweep_folder", "jsonable", "load_study",
+           "load_swept", "measure", "merged_conflicts", "parse_selection", "plot_study",
+           "plot_swept", "read_marker", "replace_block", "report_markdown", "run_case",
+           "run_case_process", "run_variant", "sweep", "toml_value", "with_study_options",
+           "write_tables"]

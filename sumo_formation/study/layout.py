@@ -39,6 +39,25 @@ def read_marker(case_dir: Path) -> dict | None:
         return None
 
 
+def is_sweep_folder(path: str | Path) -> bool:
+    """A sweep's output folder: it holds ``study.json`` and ``cases/``."""
+    path = Path(path)
+    return (path / "study.json").is_file() and (path / CASES_DIR).is_dir()
+
+
+def case_spec(run_dir: str | Path) -> dict | None:
+    """The ``spec.json`` of a sweep's case folder (``DIR/cases/<case id>/``), or None when
+    ``run_dir`` is not one."""
+    run_dir = Path(run_dir)
+    if run_dir.parent.name != CASES_DIR or not is_sweep_folder(run_dir.parent.parent):
+        return None
+    try:
+        spec = json.loads((run_dir / SPEC).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return spec if isinstance(spec, dict) else None
+
+
 def write_json(path: Path, data: dict) -> None:
     """``data`` as indented JSON (no NaN), replacing ``path`` atomically."""
     text = json.dumps(data, indent=2, allow_nan=False, sort_keys=False) + "\n"

@@ -151,6 +151,8 @@ def _axis_values(study: Study) -> tuple[list, bool]:
 
 def _series(study: Study, frame, by: str):
     """(label, sub-frame) per value of ``by`` and combination of the other grid keys."""
+    from ..plots.labels import value_label
+
     others = [k for k in study.grid_keys if k != study.plot_x]
     combos = list(itertools.product(*[dict(study.grid)[k] for k in others])) or [()]
     names = ([v.name for v in study.variants] if by == "variant" else list(frame[by].unique()))
@@ -162,8 +164,7 @@ def _series(study: Study, frame, by: str):
                 s = s[s[k] == cell_value(v)]
             if not len(s):
                 continue
-            extra = ", ".join(f"{k.rsplit('.', 1)[-1]}={fmt_value(v)}"
-                              for k, v in zip(others, combo))
+            extra = ", ".join(value_label(k, fmt_value(v)) for k, v in zip(others, combo))
             yield (f"{name} ({extra})" if extra else name), s
 
 
@@ -176,18 +177,15 @@ def plot_study(study: Study, cases, effects, folder: Path) -> list[Path]:
     from matplotlib.figure import Figure
 
     from ..fileio import atomic_save
-    from .metrics import UNITS
+    from ..plots.labels import difference_label, words
+    from ..plots.labels import label as axis_label
 
     folder.mkdir(parents=True, exist_ok=True)
     xs, numeric = _axis_values(study)
     pos = {x: (float(x) if numeric else i) for i, x in enumerate(xs)}
-    xlabel = study.plot_x or ""
+    xlabel = axis_label(study.plot_x) if study.plot_x else ""
     ok = cases[cases.status == "finished"]
     paths = []
-
-    def unit(metric: str) -> str:
-        u = UNITS.get(metric, "")
-        return f"{metric} [{u}]" if u else metric
 
     def save(fig, name: str) -> None:
         path = folder / name
@@ -227,8 +225,9 @@ def plot_study(study: Study, cases, effects, folder: Path) -> list[Path]:
             ax.errorbar(px, py, yerr=[0 if not np.isfinite(e) else e for e in pe],
                         marker="o", capsize=4, label=label)
             drawn += 1
-        ax.set_ylabel(unit(metric))
-        ax.set_title(f"{study.name}: {metric} (mean, 95 % CI over seeds)", fontsize=10)
+        ax.set_ylabel(axis_label(metric))
+        ax.set_title(f"{study.name}: {words(metric)} (mean, 95 % CI over the seeds)",
+                     fontsize=10)
         style_x(ax)
         if drawn:
             ax.legend(fontsize=8)
@@ -256,7 +255,7 @@ def plot_study(study: Study, cases, effects, folder: Path) -> list[Path]:
                 ax.errorbar(px, py, yerr=[0 if not np.isfinite(e) else e for e in pe],
                             marker="o", capsize=3, label=label)
             ax.axhline(0.0, color="0.3", lw=0.8)
-            ax.set_ylabel(f"diff {unit(metric)}", fontsize=8)
+            ax.set_ylabel(difference_label(metric), fontsize=8)
             style_x(ax)
             ax.legend(fontsize=7)
         fig.suptitle(f"{study.name}: paired difference against {base} (mean, 95 % CI)",

@@ -43,9 +43,9 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from ..errors import FormationError
+from ..errors import FormationError, ScenarioError
 from .layout import CASES_DIR, ERROR_FILE, LOG, MARKER, SPEC, jsonable, read_marker, write_json
-from .report import Tables, write_tables
+from .report import Tables, case_table, effect_table, plot_study, write_tables
 from .spec import Study
 
 #: Thread pools of numerical libraries: one per case, so that N cases use N cores and
@@ -547,8 +547,11 @@ def _study_json(study: Study, result: SweepResult | None) -> dict:
             "variants": [v.to_dict() for v in study.variants],
             "comparisons": [list(c) for c in study.comparisons],
             "metrics": asdict(study.metrics),
-            "plot_x": study.plot_x, "keep_fcd": study.keep_fcd,
-            "cases": [c.id for c in study.cases()]}
+            "plot_x": study.plot_x, "keep_fcd": study.keep_fcd}
+    if study.selection is not None:  # --seeds / --grid / --variants (absent: the file's own)
+        data["selection"] = study.selection.to_dict()
+        data["dropped_comparisons"] = [list(c) for c in study.dropped]
+    data["cases"] = [c.id for c in study.cases()]
     if result is not None:
         data["last_sweep"] = {"ran": result.ran, "skipped": result.skipped,
                               "finished": result.finished, "failed": result.failed,
@@ -560,8 +563,9 @@ def _study_json(study: Study, result: SweepResult | None) -> dict:
 def load_swept(out: str | Path, overrides: Iterable[str] = (),
                study_file: str | Path | None = None) -> Study:
     """The study a sweep into ``out`` ran, from its ``study.json``: its study file (or
-    ``study_file``) with the sweep's own overrides, then ``overrides``."""
-    from .spec import load_study
+    ``study_file``) with the sweep's own overrides, then ``overrides``, narrowed as the
+    sweep's ``--seeds`` / ``--grid`` / ``--variants`` narrowed it (``selection``)."""
+    from .spec import Selection, load_study
 
     path = Path(out) / "study.json"
     try:
@@ -570,11 +574,38 @@ def load_swept(out: str | Path, overrides: Iterable[str] = (),
         raise FormationError(f"{out}: not a sweep's output folder (no study.json)") from None
     except (OSError, ValueError) as exc:
         raise FormationError(f"{path}: cannot be read: {exc}") from None
-    source = study_file if study_file is not None else data["study_file"]
+    if not isinstance(data, dict):
+        raise FormationError(f"{path}: not a sweep's study.json (not a JSON object)")
+    source = study_file if study_file is not None else data.get("study_file")
+    if source is None:
+        raise FormationError(f"{path}: names no study_file")
+    select = None
+    if data.get("selection") is not None:
+        try:
+            select = Selection.from_dict(data["selection"])
+        except (AttributeError, TypeError, ValueError) as exc:
+            raise FormationError(f"{path}: selection: cannot be read ({exc})") from None
     study = load_study(source)
     swept = list(data.get("set", []))
     own = list(study.overrides)  # the study file's own set; the sweep's --set follow it
     extra = swept[len(own):] if swept[:len(own)] == own else swept
-    if not extra and not overrides:
+    if not extra and not overrides and select is None:
         return study
-    return load_study(source, [*extra, *overrides])
+    try:
+        return load_study(source, [*extra, *overrides], select=select)
+    except FormationError as exc:
+        if select is None or isinstance(exc, ScenarioError):
+            raise
+        raise FormationError(f"{path}: the sweep ran {select.describe()}, which {source} "
+                             f"no longer has: {exc}") from None
+
+
+def plot_swept(out: str | Path, dest: str | Path | None = None,
+               overrides: Iterable[str] = ()) -> list[Path]:
+    """The study's figures of a sweep's folder (those the sweep draws at its end, from the
+    cases' markers) into ``dest`` (default ``out/plots``); the paths written."""
+    out = Path(out)
+    study = load_swept(out, overrides)
+    cases = case_table(study, out)
+    effects = effect_table(study, cases)
+    return plot_study(study, cases, effects, Path(dest) if dest is not None else out / "plots")

@@ -34,6 +34,13 @@ the variants (:mod:`sumo_formation.study.variants`: ``background``, ``native``,
 Cases are the product grid cell x seed x variant. The seed is the scenario's
 ``simulation.seed`` and so SUMO's ``--seed``: every variant of a (cell, seed) sees the same
 background traffic (checked: ``warmup_sha`` in ``cases.csv``).
+
+A :class:`Selection` (the command line's ``--seeds``, ``--grid`` and ``--variants``,
+:func:`parse_selection`) narrows or changes a study when it is loaded
+(``load_study(path, select=...)``): ``seeds`` replaces the seeds; each ``grid`` key replaces
+that key's values, or, a scenario key the study does not sweep, adds it as a new grid key
+(after the study's own); ``variants`` keeps those variants (in the study's order) and the
+comparisons between them (:attr:`Study.dropped` lists the others).
 """
 
 from __future__ import annotations
@@ -48,7 +55,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from ..errors import ScenarioError
+from ..errors import FormationError, ScenarioError
 
 
 @dataclass(frozen=True)
@@ -97,6 +104,8 @@ class Study:
     plot_x: str | None
     keep_fcd: bool = False
     seed_key: str = "simulation.seed"
+    selection: "Selection | None" = None  # what the command line narrowed (None: the file)
+    dropped: tuple[tuple[str, str], ...] = ()  # comparisons of variants the selection dropped
     _cases: tuple[Case, ...] = field(default=(), compare=False, repr=False)
 
     @property
@@ -191,6 +200,189 @@ def fmt_value(value: Any) -> str:
     return str(value)
 
 
+# --------------------------------------------------------------------------- selection
+@dataclass(frozen=True)
+class Selection:
+    """What ``sweep STUDY --seeds ... --grid ... --variants ...`` keeps of a study (see the
+    module notes); None / empty: the study file's own. Recorded in ``study.json``
+    (:meth:`to_dict`) so that ``report`` and ``plot`` read the study as it was run."""
+
+    seeds: tuple[int, ...] | None = None
+    grid: tuple[tuple[str, tuple], ...] = ()
+    variants: tuple[str, ...] | None = None
+
+    def __bool__(self) -> bool:
+        return self.seeds is not None or bool(self.grid) or self.variants is not None
+
+    def to_dict(self) -> dict:
+        return {"seeds": None if self.seeds is None else list(self.seeds),
+                "grid": {k: list(v) for k, v in self.grid},
+                "variants": None if self.variants is None else list(self.variants)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Selection":
+        seeds, variants = data.get("seeds"), data.get("variants")
+        return cls(None if seeds is None else tuple(seeds),
+                   tuple((k, tuple(v)) for k, v in (data.get("grid") or {}).items()),
+                   None if variants is None else tuple(variants))
+
+    def describe(self) -> str:
+        """One line: ``seeds 0; traffic.demand_vph = 1600; variants background, formation``."""
+        parts = []
+        if self.seeds is not None:
+            parts.append("seeds " + ", ".join(map(str, self.seeds)))
+        parts += [f"{k} = {', '.join(fmt_value(v) for v in vals)}" for k, vals in self.grid]
+        if self.variants is not None:
+            parts.append("variants " + ", ".join(self.variants))
+        return "; ".join(parts)
+
+
+def _option_error(option: str, problem: str) -> FormationError:
+    return FormationError(f"{option}: {problem}")
+
+
+def _split_list(option: str, text: str, what: str) -> list[str]:
+    items = [t.strip() for t in text.split(",")]
+    if not text.strip():
+        raise _option_error(option, f"an empty list; give one or more {what}, separated "
+                            "by commas")
+    if "" in items:
+        raise _option_error(option, f"{text!r} has an empty item; give {what} separated by "
+                            "single commas")
+    dup = next((t for i, t in enumerate(items) if t in items[:i]), None)
+    if dup is not None:
+        raise _option_error(option, f"{dup!r} is given twice")
+    return items
+
+
+def _grid_values(option: str, text: str) -> tuple:
+    """``v1,v2,...`` as TOML values: the whole as the items of a TOML array (so that
+    ``[1, 2],[3, 4]`` or ``"a,b"`` read as TOML reads them), else item by item, each a
+    TOML value or, when it is none, a string (as ``--set`` reads a value)."""
+    if not text.strip():
+        raise _option_error(option, "no values; give one or more, separated by commas")
+    try:
+        values = tomllib.loads(f"v = [{text}]")["v"]
+    except (tomllib.TOMLDecodeError, RecursionError):
+        values = []
+        for item in _split_list(option, text, "values"):
+            try:
+                values.append(tomllib.loads(f"v = {item}")["v"])
+            except (tomllib.TOMLDecodeError, RecursionError):
+                values.append(item)
+    if not values:
+        raise _option_error(option, "no values; give one or more, separated by commas")
+    if _too_deep({"v": values}) is not None:
+        raise _option_error(option, f"values nested deeper than {MAX_NESTING - 1} levels, "
+                            "more than any study needs")
+    if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
+        raise _option_error(option, f"repeats a value ({text})")
+    return tuple(values)
+
+
+def parse_selection(seeds: str | None = None, grid: Iterable[str] = (),
+                    variants: str | None = None) -> Selection:
+    """The command line's ``--seeds 0,1``, ``--grid KEY=V1,V2`` (repeatable) and
+    ``--variants a,b`` as a :class:`Selection`; what is wrong with their text as a
+    one-line :class:`~sumo_formation.errors.FormationError` naming the option (whether
+    the keys and variants exist is checked by :func:`load_study`)."""
+    seed_list = None
+    if seeds is not None:
+        seed_list = []
+        for item in _split_list("--seeds", seeds, "seeds (integers >= 0)"):
+            if not item.isdigit() or not item.isascii():
+                raise _option_error("--seeds", f"{item!r} is not a seed (an integer >= 0)")
+            seed_list.append(int(item))
+        if len(set(seed_list)) != len(seed_list):
+            raise _option_error("--seeds", f"{seeds!r} repeats a seed")
+    cells: list[tuple[str, tuple]] = []
+    for item in grid:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise _option_error("--grid", f"{item!r}: expected KEY=V1,V2,... (a scenario key "
+                                "and its values), e.g. traffic.demand_vph=800,1600")
+        if any(k == key for k, _ in cells):
+            raise _option_error(f"--grid {key}", "given twice; give all its values in one "
+                                f"--grid {key}=V1,V2,...")
+        cells.append((key, _grid_values(f"--grid {key}", text)))
+    var_list = None
+    if variants is not None:
+        var_list = tuple(_split_list("--variants", variants, "variant names"))
+    return Selection(None if seed_list is None else tuple(seed_list), tuple(cells), var_list)
+
+
+def _scenario_value(sc: Any, key: str) -> Any:
+    """The value at a dotted scenario key of a loaded scenario (``to_dict``), or None when
+    it is not found there (the dict flattens some tables)."""
+    node: Any = sc.to_dict()
+    for part in key.split("."):
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, (list, tuple)) and part.isdigit() and int(part) < len(node):
+            node = node[int(part)]
+        else:
+            return None
+    return node
+
+
+def _select_grid(grid: list[tuple[str, tuple]], select: Selection, scenario: Path,
+                 fixed: tuple[str, ...], seed_key: str) -> list[tuple[str, tuple]]:
+    """The study's grid with the selection's keys: a key the study sweeps gets the given
+    values (a number equal to one of the study's values is that value, so that 1600
+    names the case 1600.0 names), any other is added after them. Every value is checked
+    against the base scenario here, so that a bad one is reported as ``--grid KEY``."""
+    from ..sumo.checks import load
+
+    out = list(grid)
+    own = dict(grid)
+    base = None
+    for key, values in select.grid:
+        option = f"--grid {key}"
+        if key == seed_key:
+            raise _option_error(option, "the seed is set by --seeds")
+        if key in own:
+            study_vals = own[key]
+            floats = all(isinstance(v, float) for v in study_vals)
+        else:
+            if base is None:
+                base = load(scenario, list(fixed))
+            current = _scenario_value(base, key)
+            floats = isinstance(current, float)
+            study_vals = ()
+
+        def typed(v: Any) -> Any:
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                same = [s for s in study_vals if isinstance(s, (int, float))
+                        and not isinstance(s, bool) and s == v]
+                if same:
+                    return same[0]
+                if floats and isinstance(v, int):
+                    return float(v)
+            return v
+
+        values = tuple(typed(v) for v in values)
+        if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
+            raise _option_error(option, "repeats a value")
+        for v in values:
+            try:
+                load(scenario, [*fixed, f"{key}={toml_value(v)}"])
+            except ScenarioError as exc:
+                problem = exc.problem.removesuffix(" (from --set)")
+                if exc.key == key or exc.key.startswith(key + "."):
+                    if problem.startswith("unknown key"):
+                        raise _option_error(option, problem.replace(
+                            "unknown key", f"not a key of the scenario {scenario.name}", 1)
+                            ) from None
+                    raise _option_error(f"{option}={fmt_value(v)}", problem) from None
+                raise
+        if key in own:
+            out = [(k, values if k == key else vals) for k, vals in out]
+        else:
+            out.append((key, values))
+    return out
+
+
 #: What a case id or file name may not hold (replaced by ``_``).
 UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
 
@@ -223,8 +415,11 @@ def _too_deep(raw: dict) -> str | None:
     return None
 
 
-def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
-    """Read and validate a study file; ``overrides`` (``key=value``) apply to every case.
+def load_study(path: str | Path, overrides: Iterable[str] = (),
+               select: Selection | None = None) -> Study:
+    """Read and validate a study file; ``overrides`` (``key=value``) apply to every case;
+    ``select`` narrows or changes its seeds, grid and variants (the module notes; what
+    does not fit the study is a one-line FormationError naming the option).
 
     Every case's scenario is loaded and validated here, so that a bad grid value or
     override is reported (as a one-line :class:`~sumo_formation.errors.ScenarioError`)
@@ -309,6 +504,13 @@ def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
         if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
             raise fail(f"grid.{key}", f"must not repeat a value, got {values!r}")
         grid.append((key, tuple(values)))
+    if select:
+        if select.seeds is not None:
+            seeds = tuple(select.seeds)
+        grid = _select_grid(grid, select, scenario, fixed, seed_key)
+        typed = dict(grid)  # the values as the cases take them (1600 -> the study's 1600.0)
+        select = Selection(select.seeds, tuple((k, typed[k]) for k, _ in select.grid),
+                           select.variants)
 
     var_raw = raw.get("variants", ["background", "native", "formation"])
     if isinstance(var_raw, list):
@@ -339,6 +541,11 @@ def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
                        + (")" if kind != "native" else ", or a native setting)"))
         variants.append(Variant(vname, kind, vset, native))
     names = [v.name for v in variants]
+    if select and select.variants is not None:
+        for v in select.variants:
+            if v not in names:
+                raise _option_error("--variants", f"{v!r} is not a variant of {name} "
+                                    f"(its variants: {', '.join(names)})")
 
     base_raw = raw.get("baseline", [names[0]])
     if isinstance(base_raw, str):
@@ -364,6 +571,13 @@ def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
     else:  # every variant against each baseline (a pair once)
         comparisons = tuple((v, b) for i, b in enumerate(base_raw) for v in names
                             if v != b and v not in base_raw[:i])
+
+    dropped: tuple[tuple[str, str], ...] = ()
+    if select and select.variants is not None:
+        keep = set(select.variants)
+        dropped = tuple(c for c in comparisons if not set(c) <= keep)
+        comparisons = tuple(c for c in comparisons if set(c) <= keep)
+        variants = [v for v in variants if v.name in keep]
 
     m_raw = raw.get("metrics", {})
     if not isinstance(m_raw, dict):
@@ -397,7 +611,8 @@ def load_study(path: str | Path, overrides: Iterable[str] = ()) -> Study:
         raise fail("keep_fcd", "must be true or false")
 
     study = Study(name, description, path.resolve(), scenario, fixed, tuple(grid), seeds,
-                  tuple(variants), comparisons, metrics, plot_x, keep_fcd, seed_key)
+                  tuple(variants), comparisons, metrics, plot_x, keep_fcd, seed_key,
+                  selection=select or None, dropped=dropped)
     cases = _enumerate(study)
     _check_cases(study, cases, file)
     return Study(**{**study.__dict__, "_cases": tuple(cases)})
