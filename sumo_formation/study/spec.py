@@ -255,6 +255,29 @@ def _split_list(option: str, text: str, what: str) -> list[str]:
     return items
 
 
+def _split_top(option: str, text: str) -> list[str]:
+    """``text`` split at the commas outside quotes, brackets and braces."""
+    items, depth, quote, start = [], 0, "", 0
+    for i, c in enumerate(text):
+        if quote:
+            if c == quote:
+                quote = ""
+        elif c in "\"'":
+            quote = c
+        elif c in "[{":
+            depth += 1
+        elif c in "]}":
+            depth -= 1
+        elif c == "," and depth == 0:
+            items.append(text[start:i].strip())
+            start = i + 1
+    items.append(text[start:].strip())
+    if "" in items:
+        raise _option_error(option, f"{text!r} has an empty item; give values separated by "
+                            "single commas")
+    return items
+
+
 def _grid_values(option: str, text: str) -> tuple:
     """``v1,v2,...`` as TOML values: the whole as the items of a TOML array (so that
     ``[1, 2],[3, 4]`` or ``"a,b"`` read as TOML reads them), else item by item, each a
@@ -265,7 +288,7 @@ def _grid_values(option: str, text: str) -> tuple:
         values = tomllib.loads(f"v = [{text}]")["v"]
     except (tomllib.TOMLDecodeError, RecursionError):
         values = []
-        for item in _split_list(option, text, "values"):
+        for item in _split_top(option, text):
             try:
                 values.append(tomllib.loads(f"v = {item}")["v"])
             except (tomllib.TOMLDecodeError, RecursionError):
