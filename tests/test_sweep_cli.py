@@ -140,11 +140,11 @@ def test_plot_on_a_sweep_folder_draws_the_study_figures_with_labels(tmp_path, ca
     from matplotlib.figure import Figure
 
     _, out = _fake_sweep(tmp_path, st.parse_selection("0", [], "background,formation"))
-    drawn: dict[str, list[tuple[str, str]]] = {}
+    drawn: list[list[tuple[str, str]]] = []
     save = Figure.savefig
 
     def record(fig, fname, *a, **kw):
-        drawn[Path(str(fname)).name] = [(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes]
+        drawn.append([(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes])
         return save(fig, fname, *a, **kw)
 
     monkeypatch.setattr(Figure, "savefig", record)
@@ -152,7 +152,8 @@ def test_plot_on_a_sweep_folder_draws_the_study_figures_with_labels(tmp_path, ca
     printed = capsys.readouterr().out.split()
     assert str(out / "plots" / "bg_time_loss_s.png") in printed
     assert (out / "plots" / "throughput_vph.png").stat().st_size > 1000
-    labels = {lab for axes in drawn.values() for lab in axes}
+    assert len(drawn) == len(list((out / "plots").glob("*.png")))
+    labels = {lab for axes in drawn for lab in axes}
     assert ("Demand [veh/h]", "Background time loss [s]") in labels
     assert ("Demand [veh/h]", "Collisions [events]") in labels
     assert not any("_" in x or "_" in y for x, y in labels), labels
@@ -195,6 +196,44 @@ def test_every_metric_and_bundled_grid_key_has_a_label():
     assert label("conflicts_ttc_lt_1.5s") == "Conflicts with TTC below 1.5 s [events]"
     assert difference_label("bg_time_loss_s") == "Δ background time loss [s]"
     assert value_label("traffic.demand_vph", "1600") == "demand 1600 veh/h"
+
+
+def test_explore_figures_are_labelled_in_words(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from sumo_formation.explore.report import PLOTTED, plot_front
+
+    rng = np.random.default_rng(0)
+    n = 12
+    df = pd.DataFrame({"id": [f"c{i}" for i in range(n - 1)] + ["paper"],
+                       "marker": [""] * (n - 1) + ["paper"],
+                       "status": ["finished"] * n, "pareto": [i % 3 == 0 for i in range(n)],
+                       "trigger.phi": rng.uniform(0.2, 3.0, n),
+                       "controller.o1": rng.uniform(3.0, 12.0, n),
+                       **{m: rng.uniform(0.1, 1.0, n) for m in PLOTTED}})
+    spec = SimpleNamespace(name="tiny", key_names=["trigger.phi", "controller.o1"],
+                           keys=[SimpleNamespace(key="trigger.phi", log=True)])
+    seen = []
+    save = Figure.savefig
+
+    def record(fig, fname, *a, **kw):  # fname: a temporary name, renamed when written
+        seen.append([(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes
+                     if ax.get_visible()])
+        return save(fig, fname, *a, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    paths = plot_front(spec, df, tmp_path / "plots")
+    drawn = {p.name: axes for p, axes in zip(paths, seen, strict=True)}
+    assert drawn["pareto.png"][0] == ("Lowest trigger savings over the vehicles (10 ms "
+                                      "basis) [%]", "Largest position error at the error "
+                                      "times [m]")
+    assert ("Trigger threshold phi [m/s²]", "Jerk after settling, RMS [m/s³]") in \
+        drawn["jerk_rms_mps3.png"]
+    assert ("Position gain o1 [1/s]", "Smallest footprint gap [m]") in drawn["min_gap_m.png"]
+    assert not any("_" in x + y for axes in drawn.values() for x, y in axes)
 
 
 @pytest.mark.parametrize("name, expected", [

@@ -90,7 +90,7 @@ def _md(df: pd.DataFrame, cols: list[str]) -> str:
 
 def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
     """plots/pareto.png and one PNG per metric against each swept key."""
-    from ..plots.labels import label
+    from ..plots.labels import label as axis_label
     from ..plots.style import new_figure
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -107,8 +107,7 @@ def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
 
     fig = new_figure(12, 5)
     axes = fig.subplots(1, 2)
-    for ax, (col, label) in zip(axes, (("err_max_m", "largest error at the error times [m]"),
-                                       ("jerk_rms_mps3", "RMS jerk after settling [m/s^3]"))):
+    for ax, col in zip(axes, ("err_max_m", "jerk_rms_mps3")):
         ax.scatter(sampled.savings_min_pct, sampled[col], s=6, c="0.75", label="candidates")
         ax.scatter(front.savings_min_pct, front[col], s=14, c="tab:blue", label="Pareto front")
         groups: dict[tuple, list[str]] = {}  # markers on one point: one star, both names
@@ -118,8 +117,8 @@ def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
             name = " = ".join(names)
             ax.scatter([x], [y], s=60, marker="*", zorder=5, c=f"C{(k + 1) % 10}", label=name)
             ax.annotate(name, (x, y), fontsize=8, xytext=(4, 4), textcoords="offset points")
-        ax.set_xlabel("lowest Rate over the vehicles, 10 ms basis [%]")
-        ax.set_ylabel(label)
+        ax.set_xlabel(axis_label("savings_min_pct"))
+        ax.set_ylabel(axis_label(col))
         vals = ok[col].to_numpy(dtype=float)
         if (vals[np.isfinite(vals)] > 0).any():
             ax.set_yscale("log")
@@ -148,14 +147,14 @@ def plot_front(spec: ExploreSpec, df: pd.DataFrame, folder: Path) -> list[Path]:
                     ax.axhline(r[metric], ls="--", lw=0.8, c=f"C{(k + 1) % 10}", label=r["id"])
             if any(k.key == key and k.log for k in spec.keys):
                 ax.set_xscale("log")
-            ax.set_xlabel(label(key))
-            ax.set_ylabel(label(metric))
+            ax.set_xlabel(axis_label(key))
+            ax.set_ylabel(axis_label(metric))
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=7, loc="best")
         for ax in axes[len(keys):]:
             ax.set_visible(False)
         doc = COLUMNS_DOC.get(metric)
-        fig.suptitle(f"{label(metric)}: {doc}" if doc else label(metric), fontsize=9)
+        fig.suptitle(f"{axis_label(metric)}: {doc}" if doc else axis_label(metric), fontsize=9)
         save(fig, f"{metric}.png")
     return paths
 
