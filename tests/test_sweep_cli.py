@@ -246,6 +246,39 @@ def test_unknown_keys_read_as_words_with_their_unit_suffix(name, expected):
     assert label(name) == expected
 
 
+def _traffic_case(folder: Path, speed: str = "30.0") -> Path:
+    """The files plots/traffic.py reads of a case with formations in the demand, without
+    sumo/fcd.xml."""
+    d = folder / "case"
+    (d / "sumo").mkdir(parents=True)
+    (d / "summary.json").write_text("{}")
+    (d / "formations.csv").write_text(
+        "formation,origin,entered_s,status,travel_time_s,time_loss_s,peak_lateral_speed_mps\n"
+        "F0,main,1.0,left,60.0,5.0,0.4\nF1,ramp,9.0,left,65.0,7.0,0.6\n")
+    (d / "flow.csv").write_text("station,begin_s,flow_vph,speed_mps\n"
+                                f"0,0.0,1200.0,{speed}\n0,60.0,1500.0,{speed}\n")
+    return d
+
+
+def test_traffic_case_without_fcd_draws_the_other_figures(tmp_path):
+    from sumo_formation.plots.readers import RunFolderError
+    from sumo_formation.plots.traffic import traffic_figures
+
+    d = _traffic_case(tmp_path)
+    with pytest.raises(RunFolderError, match="fcd.xml: missing"):  # outside a sweep
+        traffic_figures(d)
+    assert not (d / "figures").exists()
+    said: list[str] = []
+    paths = traffic_figures(d, warn=said.append, without_fcd="deleted by the sweep")
+    assert [p.name for p in paths] == ["stations.png", "formations.png"]
+    assert len(said) == 1 and "spacetime.png not drawn" in said[0]
+    # drawing that fails before anything is written leaves no figures/ folder
+    bad = _traffic_case(tmp_path / "bad", speed="fast")
+    with pytest.raises(TypeError):
+        traffic_figures(bad, warn=said.append, without_fcd="deleted by the sweep")
+    assert not (bad / "figures").exists()
+
+
 # --------------------------------------------------------------------------- with SUMO
 @pytest.fixture(scope="module")
 def reduced(tmp_path_factory):
