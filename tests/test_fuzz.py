@@ -570,7 +570,7 @@ def check_command(log: Log, res: dict, where: str, m: Mutant, file: str, allowed
     elif errors:
         log.fail(f"error line on exit {rc}", errors[0], where, m)
         return None
-    elif phase == "validate" and not res["stdout"].startswith(f"{file}: ok ("):
+    elif phase == "validate" and not res["stdout"].startswith(f"# {file}: ok ("):
         log.fail("validate said no ok", res["stdout"][:200], where, m)
         return None
     if listing(folder) != before:
