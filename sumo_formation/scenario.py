@@ -33,6 +33,7 @@ expansion) and footprints that overlap at the start or in a formation phase.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
@@ -525,7 +526,9 @@ class _Reader:
         if not isinstance(val, str):
             raise self.fail(name, f"must be a string, got {_show(val)}")
         if choices is not None and val not in choices:
-            raise self.fail(name, f"must be one of {', '.join(choices)}; got {val!r}")
+            near = difflib.get_close_matches(val, choices, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise self.fail(name, f"must be one of {', '.join(choices)}; got {val!r}{hint}")
         return val
 
     def vector(self, name: str, default: Any = ..., *, length: int | None = None,
@@ -542,8 +545,23 @@ class _Reader:
     def done(self) -> None:
         unknown = sorted(set(self.table) - self.used)
         if unknown:
-            expected = ", ".join(sorted(self.used))
-            raise self.fail(unknown[0], f"unknown key (expected one of: {expected})")
+            name = unknown[0]
+            # the top level's known names are every section's, whatever this file uses
+            known = sorted(set(SECTIONS) | self.used) if not self.prefix else sorted(self.used)
+            value = self.table[name]
+            section = not self.prefix and (isinstance(value, dict) or (
+                isinstance(value, list) and value and all(isinstance(x, dict) for x in value)))
+            raise self.fail(name, f"unknown {'section' if section else 'key'} {name!r} "
+                            f"{did_you_mean(name, known)}")
+
+
+def did_you_mean(name: str, known: Sequence[str]) -> str:
+    """``(did you mean 'x'?)`` for the known name closest to a mistyped ``name``
+    (difflib), else ``(expected one of: ...)`` listing them."""
+    near = difflib.get_close_matches(name, known, n=1)
+    if near:
+        return f"(did you mean {near[0]!r}?)"
+    return f"(expected one of: {', '.join(known)})"
 
 
 def _tname(val: Any) -> str:
@@ -669,7 +687,9 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
             check(sc)
         return sc
     except ScenarioError as exc:
-        if exc.key in keys:
+        # the key set, or the section or array entry it lies in (``--set controler.x=1``)
+        if exc.key in keys or (exc.problem.startswith("unknown ") and
+                               any(k.startswith(f"{exc.key}.") for k in keys)):
             raise ScenarioError(exc.file, exc.key, f"{exc.problem} (from --set)") from None
         raise
 

@@ -75,7 +75,7 @@ def test_bad_scenario_names_the_key(tmp_path, old, new, key, words):
 
 
 def test_unknown_section(tmp_path):
-    with pytest.raises(ScenarioError, match="unknown key") as info:
+    with pytest.raises(ScenarioError, match="unknown section 'warp'") as info:
         scn.load(write(tmp_path, BASE + "\n[warp]\nfactor = 9\n"))
     assert info.value.key == "warp"
 
