@@ -18,7 +18,7 @@ import numpy as np
 from . import _jit
 from . import controller as ctl
 from . import plant as plt_
-from .errors import RunFailed
+from .errors import RunFailed, ScenarioError
 from .fleet import FleetState, PlantState
 from .leader import Leader, Schedule
 from .record import RunResult
@@ -110,6 +110,12 @@ class Simulation:
         Stream vehicles.csv and events.csv into this folder as they are recorded
         (:meth:`sumo_formation.record.RunResult.open`: memory does not grow with the
         simulated time); ``result.write()`` finishes the files there.
+    coupled : bool
+        Whether the caller couples this simulation to SUMO and steps it itself (the
+        co-simulation's :class:`~sumo_formation.sumo.listener.FormationListener` and the
+        formations of ``[formations]``, sumo/demand.py). A scenario with a ``[road]``
+        runs in SUMO: without ``coupled`` it is refused (ScenarioError pointing to
+        ``run_cosim`` and ``attach``), never silently run standalone.
 
     Attributes
     ----------
@@ -121,7 +127,13 @@ class Simulation:
     """
 
     def __init__(self, scenario: Scenario, backend: str = "auto",
-                 stream_to: str | Path | None = None):
+                 stream_to: str | Path | None = None, *, coupled: bool = False):
+        if scenario.road is not None and not coupled:
+            raise ScenarioError(scenario.source, "road", "the scenario runs in SUMO (it has "
+                                "a [road]), and Simulation runs standalone: run it with "
+                                "sumo_formation.sumo.cosim.run_cosim(scenario, out_dir) "
+                                "(or `sumo-formation run`), or plug it into a SUMO you "
+                                "started with sumo_formation.attach(scenario, conn)")
         self.supervisor = None  # set by a co-simulation that governs the references
         base = scenario
         self.scenario = sc = scenario.expanded()
@@ -249,8 +261,9 @@ class Simulation:
                                 f"{self.k * self.dt:.3f} s")
         if sc.on_barrier == "stop" and self.result.barrier_counts.any():
             i, j = np.argwhere(self.result.barrier_counts)[0]
-            raise RunFailed(f"barrier violated (abs z2 >= sigma2) by {self.ids[i]} on axis "
-                            f"{'xy'[j]} by t = {self.k * self.dt:.3f} s")
+            raise RunFailed(f"barrier violated (velocity error |z2| >= controller.sigma2 = "
+                            f"{sc.controller.sigma2:g} m/s, simulation.on_barrier = \"stop\") "
+                            f"by {self.ids[i]} on axis {'xy'[j]} by t = {self.k * self.dt:.3f} s")
 
     def finish(self) -> None:
         """Record the final state at t = duration (the law evaluated, the command held)."""

@@ -263,7 +263,7 @@ def _warm(case_dir: Path) -> None:
             road = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,
                                       sc.road.start_m)
             sc = lanes.to_network(sc, road)
-        sim = Simulation(sc)
+        sim = Simulation(sc, coupled=sc.cosim)
         sim.advance(1)
         if sc.cosim and roadjit is not None:
             X, Y, _, _ = roadjit.pose(road, sim.ps.x + sim.origin, sim.ps.v, 0.5)

@@ -247,7 +247,7 @@ class Demand:
             formation=(FormationStep(0.0, tuple((0.0, 0.0) for _ in ids), 0.0),),
             record_interval_s=sc.duration_s, stream=False, formations=None,
             fleet=dataclasses.replace(sc.fleet, copies=1))
-        self.sim = Simulation(inner)
+        self.sim = Simulation(inner, coupled=True)
         self.sim.supervisor = _References(self)
         self.slot_of = -np.ones(cap, dtype=np.int64)  # formation index per slot
         self.formations = [Formation(k, f"F{k}", origin, due,

@@ -126,7 +126,7 @@ class FormationListener(StepListener):
         self.lane_map = lanes.lane_map(scenario, self.road)
         scenario = lanes.to_network(scenario, self.road)
         lanes.check_on_road(scenario, self.road)
-        self.sim = Simulation(scenario, stream_to=stream_to)
+        self.sim = Simulation(scenario, stream_to=stream_to, coupled=True)
         sc = self.sim.scenario
         self.scenario = sc
         self.ids = self.sim.ids
