@@ -18,7 +18,7 @@ import re
 from dataclasses import asdict
 from typing import Any
 
-from .console import EXIT_OK
+from .console import EXIT_OK, one_line
 
 EXAMPLES = """\
 Examples:
@@ -55,7 +55,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     if args.quiet:
         print(ok_line(args.scenario, sc))
         return EXIT_OK
-    print(f"# {ok_line(args.scenario, sc)}")
+    print(f"# {one_line(ok_line(args.scenario, sc))}")  # a comment of one line, whatever the name
     print("# resolved: every key with its value (defaults filled in, extends merged, --set "
           "applied);\n# this file loads back as the same scenario.")
     print(dumps(resolved(sc)), end="")
