@@ -100,12 +100,12 @@ def _needs(path: Path) -> list[Path]:
     return out
 
 
-def copy_out(name: str, dest: str | Path) -> tuple[Path, list[Path]]:
+def copy_out(name: str, dest: str | Path) -> tuple[Path, list[Path], int]:
     """Copy the bundled ``name`` into ``dest`` as ``dest/scenarios/<name>.toml``, with the
     scenario files it reads beside it and the bundled ``networks/`` beside that folder
     (the layout its relative paths expect). A file already there with the same bytes is
     left; one with other bytes is never overwritten (BundledError, nothing copied).
-    Returns (the copied scenario, the files written)."""
+    Returns (the copied scenario, the files written, how many were there already)."""
     src_root = data_root()
     dest = Path(dest)
     if dest.exists() and not dest.is_dir():
@@ -126,4 +126,4 @@ def copy_out(name: str, dest: str | Path) -> tuple[Path, list[Path]]:
     for src, dst in todo:
         dst.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src, dst)
-    return dest / "scenarios" / main.name, [dst for _, dst in todo]
+    return dest / "scenarios" / main.name, [dst for _, dst in todo], len(pairs) - len(todo)

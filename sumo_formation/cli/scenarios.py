@@ -35,9 +35,9 @@ def arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     if args.copy:
         name, dest = args.copy
-        main, written = copy_out(name, dest)
-        print(f"copied {name} to {main} ({len(written)} file(s) written, the others already "
-              "there)")
+        main, written, kept = copy_out(name, dest)
+        there = f", {kept} identical one(s) already there" if kept else ""
+        print(f"copied {name} to {main} ({len(written)} file(s) written{there})")
         kind = {n: k for n, k, _ in listing()}.get(main.stem, "scenario")
         extra = " --out runs/x" if kind != "scenario" else ""
         print(f"run it: sumo-formation {COMMAND[kind]} {main}{extra}")
