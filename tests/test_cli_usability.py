@@ -242,3 +242,40 @@ def test_the_standalone_scenario_still_runs():
 
     res = Simulation(load(STANDALONE, ["simulation.duration_s=0.1"])).run()
     assert res.status == "finished"
+
+
+# ------------------------------------------------- the round trip, on drawn overrides
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+#: Keys and values a scenario accepts, drawn together (the standalone scenario).
+DRAWN = {
+    "controller.preset": st.sampled_from(["consistent", "literal", "comfort"]),
+    "trigger.rule": st.sampled_from(["dynamic", "static", "continuous", "relative"]),
+    "trigger.rho": st.floats(0.001, 0.05),
+    "plant.saturation_mps2": st.floats(0.5, 1e6),
+    "plant.drag_coefficient": st.floats(0.0, 2.0),
+    "simulation.seed": st.integers(0, 2**40),
+    "metrics.error_times_s": st.lists(st.floats(0.0, 1e4), max_size=5),
+    "vehicles.0.mass_kg": st.floats(1.0, 1e5),
+    "name": st.text(max_size=20),
+    "description": st.text(max_size=40),
+    "plant.disturbance": st.just([]),
+}
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.fixed_dictionaries({}, optional=DRAWN))
+def test_drawn_overrides_survive_the_round_trip(tmp_path, capsys, drawn):
+    sets = []
+    for key, value in drawn.items():
+        text = dumps({"v": value}).removeprefix("v = ").strip()
+        sets.append(f"{key}={text}")
+    try:
+        want = load(STANDALONE, sets)
+    except ScenarioError:  # a combination the scenario refuses (e.g. rho_bar too small)
+        return
+    printed = tmp_path / "resolved.toml"
+    printed.write_text(validate_out(capsys, STANDALONE, *[a for s in sets for a in ("--set", s)]))
+    assert same(load(printed), want)
