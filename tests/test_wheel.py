@@ -4,9 +4,10 @@ repository, and run the main job (``sumo-formation run``, no scenario argument) 
 empty temporary folder: the bundled scenario and its network come from the installed
 package data (sumo_formation/_data/), not from the repository.
 
-It takes about 1.5-3 minutes (the venv's dependencies are installed by pip, from its
-cache when an install of the project filled it, else from the package index), hence
-``slow``; CI (``.ci/run``: ``python -m pytest``) runs it like every other test.
+It takes about 1.5 minutes on 2 cores (measured: build 9 s, venv and install 46 s, the
+run 32 s; 4 minutes when other tests share the cores): the venv's dependencies are
+installed by pip (``--no-compile``) from the package index. Hence ``slow``; CI
+(``.ci/run``: ``python -m pytest``) runs it like every other test.
 """
 
 from __future__ import annotations
