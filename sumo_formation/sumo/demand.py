@@ -4,9 +4,9 @@ the controller at the route's end (``[formations]``, README "Formations in the d
 
 How it runs, every SUMO step (after SUMO computed it):
 
-1. **Observe**: one context subscription on each formation's first vehicle (the road
-   within :data:`CONTEXT_RANGE_M` around it) gives the traffic around every formation,
-   other formations included, in road coordinates.
+1. **Observe**: a context subscription on each formation vehicle (the road within
+   :data:`CONTEXT_RANGE_M` around it) gives the traffic around every formation, other
+   formations included, in road coordinates.
 2. **Decide**, per formation: the leader's speed for the coming step (the supervisor's
    speed governor, :func:`sumo_formation.supervisor.allowed_speed`, over every member,
    capped by the set speed, the road's speed limit and, on an acceleration lane, the
@@ -58,7 +58,7 @@ from . import traffic as trf
 from .actuator import FormationActuator
 from .road import RoadFrame
 
-#: Range of the context subscription on each formation's first vehicle [m].
+#: Range of the context subscription on each formation vehicle [m].
 CONTEXT_RANGE_M = 250.0
 #: Time constant of the cruising leader's speed control [s].
 SPEED_TAU_S = 1.0
@@ -414,9 +414,12 @@ class Demand:
         return d
 
     def _traffic(self, f: Formation, ctx: dict) -> Traffic:
-        """The vehicles around a formation (its first vehicle's context subscription),
-        other formations' included, its own not."""
-        around = ctx.get(f.ids[0], {})
+        """The vehicles around a formation (its members' context subscriptions: a member
+        held back behind a vehicle that cut in may be hundreds of metres behind the
+        first), other formations' included, its own not."""
+        around = dict(ctx.get(f.ids[0], {}))
+        for vid in f.ids[1:]:
+            around.update(ctx.get(vid, {}))
         own = set(f.ids)
         ids = [v for v in around if v not in own]
         if not ids:
@@ -881,8 +884,9 @@ class Demand:
         veh = conn.vehicle
         for vid in f.ids:
             self.dims[vid] = (self.length_m, self.width_m)
-        veh.subscribeContext(f.ids[0], tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M,
-                             (tc.VAR_POSITION, tc.VAR_SPEED))
+        for vid in f.ids:  # every member's: members held back may be far behind
+            veh.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M,
+                                 (tc.VAR_POSITION, tc.VAR_SPEED))
 
     # -- native (SUMO-driven) formations ---------------------------------------------
     def _insert_native(self, f: Formation, route: str, X, Y, ang, speed: float,
