@@ -40,11 +40,13 @@ def cmd_explore(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     out, workers = settings
     quiet = getattr(args, "quiet", False)
-    bar = Progress(spec.name, enabled=not quiet and sys.stderr.isatty())
+    # candidates run in batches of about one cost: the ETA from the mean rate since the
+    # start (smoothing 0), done candidates of a resumed explore left out of it
+    bar = Progress(spec.name, enabled=not quiet and sys.stderr.isatty(), smoothing=0.0)
 
     def progress(done: int, total: int, rows) -> None:
         bar.label = f"{spec.name} {done}/{total} candidates"
-        bar(done / total if total else 1.0)
+        bar.count(done, total)
 
     try:
         res = explore(spec, out, workers=workers, scheduler=args.scheduler, progress=progress,

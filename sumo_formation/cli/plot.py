@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .console import EXIT_OK, EXIT_USAGE, error
+from .console import EXIT_OK, EXIT_USAGE, Progress, error
 
 DESCRIPTION = """\
-Write the figures and the trigger table of a run folder (and, with --animate,
-formation.gif) into RUN_DIR/figures or --out.
+Write the figures and the trigger table of a run folder (and, with --animate, the
+top-down animation formation.mp4 and formation.gif, --format to choose) into
+RUN_DIR/figures or --out. A progress bar with an ETA shows on a terminal while the
+animation is drawn (--quiet: none).
 
 Every file is read and checked before anything is written: a damaged folder (a table
 empty, truncated or missing a column, a value that is not a number, a summary.json that
@@ -32,7 +34,15 @@ def arguments(plot: argparse.ArgumentParser) -> argparse.ArgumentParser:
     plot.add_argument("--comparison", default=None, metavar="DIR",
                       help="run folder for the trigger table's Rate* column (e.g. a static-rule run)")
     plot.add_argument("--animate", action="store_true",
-                      help="also write formation.gif (about 12 s for 50 s)")
+                      help="also write the top-down animation, 1280 px wide, 10 frames per "
+                      "second of the run: formation.mp4 and formation.gif (see --format)")
+    plot.add_argument("--format", dest="animate_format", default=None,
+                      choices=("mp4", "gif", "both"),
+                      help="with --animate: mp4 (H.264, small, plays in a browser), gif "
+                      "(for a page that shows no video, about three times the size) or "
+                      "both (the default)")
+    plot.add_argument("--quiet", action="store_true",
+                      help="no progress bar (the written files are still listed)")
     return plot
 
 
@@ -44,6 +54,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from ..plots import plot_run
     from ..plots.traffic import is_traffic_run, traffic_figures
 
+    if args.animate_format is not None and not args.animate:
+        error("--format is for the animation: give --animate too")
+        return EXIT_USAGE
     try:
         if is_traffic_run(args.run_dir):  # formations in the demand (plots/traffic.py)
             if args.animate or args.comparison:
@@ -52,8 +65,14 @@ def cmd_plot(args: argparse.Namespace) -> int:
                 return EXIT_USAGE
             paths = traffic_figures(args.run_dir, args.out)
         else:
-            paths = plot_run(args.run_dir, args.out, comparison_dir=args.comparison,
-                             animation=args.animate, warn=_warn)
+            bar = Progress("animation", enabled=args.animate and not args.quiet
+                           and sys.stderr.isatty())
+            try:
+                paths = plot_run(args.run_dir, args.out, comparison_dir=args.comparison,
+                                 animation=(args.animate_format or True) if args.animate
+                                 else False, warn=_warn, progress=bar)
+            finally:
+                bar.close()
     except FileNotFoundError as exc:  # "...: not a run folder (missing ...)"
         error(str(exc))
         return EXIT_USAGE

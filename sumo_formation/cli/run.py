@@ -176,6 +176,19 @@ def _numba_without_scipy() -> None:
         sys.meta_path.remove(finder)
 
 
+def _phases(sc) -> tuple:
+    """The parts of a run for its progress bar, each step weighted by its cost
+    (:func:`console.run_phases`): SUMO's warm-up then the formation's (or the traffic's)
+    SUMO steps; a standalone run is one part."""
+    from .console import run_phases
+
+    if sc.formations is None and not sc.cosim:
+        return ()
+    from ..sumo.cosim import steps
+
+    return run_phases(*steps(sc), "traffic" if sc.formations is not None else "formation")
+
+
 def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -> int:
     """Run, then write the outputs whatever signal comes (:class:`guard.Interrupts`)."""
     from ..record.result import write_stopped_summary
@@ -183,7 +196,8 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
 
     _numba_without_scipy()
 
-    bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty())
+    bar = Progress(sc.name, enabled=not args.quiet and sys.stderr.isatty(),
+                   phases=_phases(sc))
     ints = guard.Interrupts().install()
     start = time.perf_counter()
     try:
@@ -203,6 +217,8 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
             else:
                 cosim = None
                 result = Simulation(sc, stream_to=out if sc.streams else None).run(progress=bar)
+            if result.status == "finished":
+                bar(1.0)
         finally:
             ints.disarm()
             bar.close()

@@ -41,7 +41,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     out, workers = settings
     quiet = getattr(args, "quiet", False)
-    bar = Progress(study.name, enabled=not quiet and sys.stderr.isatty())
+    # the cases of a study cost about the same (its cases differ in a few keys): the ETA
+    # from the mean rate since the start (smoothing 0), finished cases of a resumed sweep
+    # left out of it (Progress.count)
+    bar = Progress(study.name, enabled=not quiet and sys.stderr.isatty(), smoothing=0.0)
     failed: list[str] = []
 
     def progress(done: int, total: int, rec: dict | None) -> None:
@@ -52,7 +55,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                   file=sys.stderr)
         bar.label = f"{study.name} {done}/{total} cases" + (f", {len(failed)} failed"
                                                             if failed else "")
-        bar(done / total if total else 1.0)
+        bar.count(done, total)
 
     try:
         res = sweep(study, out, workers=workers, scheduler=args.scheduler, progress=progress,

@@ -1,6 +1,6 @@
 """Figures of one run, after the paper's Section V, read back from its output folder.
 
-    sumo-formation plot RUN_DIR [--out DIR] [--comparison DIR] [--animate]
+    sumo-formation plot RUN_DIR [--out DIR] [--comparison DIR] [--animate [--format F]]
 
 :func:`plot_run` reads ``vehicles.csv``, ``triggers.csv``, ``events.csv`` and
 ``summary.json`` and writes into ``RUN_DIR/figures/`` (or ``--out``):
@@ -13,7 +13,8 @@
 ``trigger_intervals.png``  inter-event intervals per vehicle and axis (Fig. 7)
 ``distances.png``      pairwise centre distance and footprint gap (Fig. 8)
 ``snapshots.png``      the formation from above at six times (cf. Fig. 3)
-``formation.gif``      top-down animation, only with ``animation=True`` (cf. Fig. 3)
+``formation.mp4``      top-down animation, 1280 px, only with ``animation`` (cf. Fig. 3)
+``formation.gif``      the same as a GIF (``animation`` "both" or "gif")
 =====================  ==================================================================
 
 A SUMO run (its folder has ``flow.csv``) adds, from ``flow.csv``, ``spacing.csv``,
@@ -79,7 +80,7 @@ Modules
 ``topdown``
     the top-down road view and :func:`snapshots_figure`;
 ``animation``
-    ``formation.gif`` (:func:`animate`);
+    ``formation.mp4`` and ``formation.gif`` (:func:`animate`);
 ``sumo``
     the figures from SUMO's measurements (:data:`SUMO_FIGURES`, :func:`sumo_figures`);
 ``write``
@@ -92,7 +93,7 @@ functions that draw.
 
 from __future__ import annotations
 
-from .animation import animate, frame_times
+from .animation import FORMATS, animate, animation_paths, frame_times
 from .readers import (MAX_VEHICLES, NotARunFolder, RoadLines, RunData, RunFolderError,
                       SumoData, fcd_road, is_sumo_run, paper_road, read_run, road_frame,
                       road_lines, select_vehicles, vtype_sizes)
@@ -110,7 +111,7 @@ from .write import plot_run, save_figure
 __all__ = [
     "AXIS_NAMES", "DPI", "FIGURES", "LANE_CENTRES_M", "LANE_LINES_M", "MAX_VEHICLES",
     "NotARunFolder", "RoadLines", "RunData", "RunFolderError", "SUMO_FIGURES", "SumoData",
-    "TABLE_COLUMNS", "animate",
+    "FORMATS", "TABLE_COLUMNS", "animate", "animation_paths",
     "collision_points", "distances_figure", "ecdf", "fcd_road", "figures",
     "flow_figure", "frame_times", "inputs_figure", "is_sumo_run", "leader_velocity",
     "paper_road", "plot_run", "plotted_lines", "read_run", "road_frame", "road_lines",

@@ -84,20 +84,23 @@ class RoadView:
         if road.straight is not None:  # lines of constant y: across the whole view
             ax.axhspan(bottom, top, color="0.35", zorder=0)
             ax.hlines([top, bottom], x_lo, x_hi, color="white", lw=1.5, zorder=1)
-            ax.add_collection(LineCollection(
-                [((m, yl), (m + 3.0, yl)) for yl in road.straight[1:-1] for m in marks],
-                colors="white", linewidths=1.2, zorder=1))
+            dashes = [((m, yl), (m + 3.0, yl)) for yl in road.straight[1:-1] for m in marks]
         else:  # the network's lanes as they lie in the road frame
             ax.add_collection(PolyCollection(list(road.surfaces), closed=True,
                                              facecolors="0.35", edgecolors="none", zorder=0))
             ax.add_collection(LineCollection(list(road.borders), colors="white",
                                              linewidths=1.5, zorder=1))
-            ax.add_collection(LineCollection(
-                [np.column_stack([xs, np.interp(xs, line[:, 0], line[:, 1])])
-                 for line in road.lane_lines for m in marks
-                 if line[0, 0] <= m and m + 3.0 <= line[-1, 0]
-                 for xs in [np.linspace(m, m + 3.0, 4)]],
-                colors="white", linewidths=1.2, zorder=1))
+            dashes = [np.column_stack([xs, np.interp(xs, line[:, 0], line[:, 1])])
+                      for line in road.lane_lines for m in marks
+                      if line[0, 0] <= m and m + 3.0 <= line[-1, 0]
+                      for xs in [np.linspace(m, m + 3.0, 4)]]
+        self.dashes = LineCollection(dashes, colors="white", linewidths=1.2, zorder=1)
+        ax.add_collection(self.dashes)
+        # the dashes by where they start, for show() to hand Agg only those in view
+        dashes = (np.asarray(dashes, dtype=float).reshape(len(dashes), -1, 2) if dashes
+                  else np.zeros((0, 2, 2)))
+        order = np.argsort(dashes[:, 0, 0], kind="stable")
+        self._dash_segs, self._dash_x = dashes[order], dashes[order, 0, 0]
         faces = [col[i] for i in ids]
         self.refs = PolyCollection([], closed=True, facecolors="none", linewidths=1.0,
                                    linestyles="--", edgecolors=faces, zorder=2, gid="references")
@@ -114,12 +117,26 @@ class RoadView:
         ax.set_yticks(road.centres)
         ax.tick_params(labelsize=fontsize)
 
+    def moving_artists(self) -> list:
+        """What changes from one instant to the next, in drawing order: the road's
+        lines and surfaces (in data space, they scroll with the view), the vehicles, their
+        slots and labels, the x axis (its ticks follow the view) and the spines (drawn
+        over the road where it meets the frame). The rest of the Axes (its face, the
+        straight road's surface band, the y axis) stays put: an animation draws it once
+        and blits these over it (:func:`~.animation.animate`)."""
+        ax = self.ax
+        arts = list(ax.collections) + list(self.labels) + [ax.xaxis] + list(ax.spines.values())
+        return sorted(arts, key=lambda a: a.get_zorder())
+
     def show(self, x, y, rx, ry, bg: tuple[np.ndarray, ...] | None = None) -> None:
         """Draw one instant; ``bg``: (x, y) of the background vehicles, optionally with
         their lengths and widths (else ``bg_footprint``)."""
         length, width = self.footprint
         centre = float(np.nanmean(x)) - (length / 2 if self.anchor == "front" else 0.0)
-        self.ax.set_xlim(centre - self.window_m / 2, centre + self.window_m / 2)
+        lo, hi = centre - self.window_m / 2, centre + self.window_m / 2
+        self.ax.set_xlim(lo, hi)
+        a, b = np.searchsorted(self._dash_x, (lo - 3.0, hi))
+        self.dashes.set_segments(self._dash_segs[a:b])
         self.avs.set_verts(footprint_boxes(x, y, length, width, self.anchor))
         self.refs.set_verts(footprint_boxes(rx, ry, length, width, self.anchor))
         if bg is not None:

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Sequence
 
 from ..fileio import atomic_save
-from .animation import animate
+from .animation import DEFAULT_FORMAT, animate, animation_paths
 from .readers import RunData, RunFolderError, SumoData, fcd_road, is_sumo_run, read_run
 from .run import figures
 from .style import DPI
@@ -40,11 +40,16 @@ def save_figure(fig: "Figure", path: str | Path, dpi: int = DPI) -> Path:
 
 
 def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None, *,
-             comparison_dir: "str | Path | RunData | None" = None, animation: bool = False,
+             comparison_dir: "str | Path | RunData | None" = None,
+             animation: "bool | str | Sequence[str]" = False,
              vehicles: Sequence[str] | None = None, safe_distance_m: float = 0.0,
-             dpi: int = DPI, warn: Callable[[str], None] | None = None) -> list[Path]:
+             dpi: int = DPI, warn: Callable[[str], None] | None = None,
+             progress: Callable[[float], None] | None = None) -> list[Path]:
     """Write the run's figures (PNG), the trigger table (Markdown and CSV) and, with
-    ``animation``, ``formation.gif`` into ``out_dir`` (default ``run_dir/figures``).
+    ``animation``, the animation into ``out_dir`` (default ``run_dir/figures``):
+    ``True`` for :data:`~.animation.DEFAULT_FORMAT`, else ``"mp4"``, ``"gif"``, ``"both"``
+    (:func:`~.animation.animation_paths`); ``progress`` is called with its share of
+    frames done (:func:`animate`).
 
     A SUMO run (:func:`is_sumo_run`) adds ``flow.png``, ``spacetime.png``, ``ttc.png`` and,
     with the supervisor, ``supervisor.png`` (:func:`sumo_figures`); its animation draws
@@ -83,8 +88,10 @@ def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None,
             written += [save_figure(fig, out / f"{name}.png", dpi)
                         for name, fig in sumo_figures(d, vehicles, fcd, sd).items()]
         if animation:
-            animate(d, out / "formation.gif", background=background)
-            written.append(out / "formation.gif")
+            movie = animation_paths(out / "formation",
+                                    DEFAULT_FORMAT if animation is True else animation)
+            animate(d, movie, background=background, progress=progress)
+            written += movie
     except BaseException:
         for folder in made:  # the deepest first; only those still empty
             try:
