@@ -25,7 +25,7 @@ def test_phase_weights_sum_to_the_whole():
     total = 1200 * STEP_COST["warm-up"] + 501 * STEP_COST["formation"]
     # the end of the warm-up: its share of the cost, not of the steps (70 %)
     assert bar.weighted(1200 / 1701) == pytest.approx(1200 * STEP_COST["warm-up"] / total)
-    assert bar.weighted(1200 / 1701) < 0.25 < 1200 / 1701
+    assert bar.weighted(1200 / 1701) < 0.5 < 1200 / 1701
     assert bar.weighted(0.0) == 0.0 and bar.weighted(1.0) == pytest.approx(1.0)
     # half the formation's steps: the warm-up's cost and half the formation's
     half = (1200 + 250.5) / 1701
@@ -49,10 +49,18 @@ def test_silent_when_not_enabled(capsys):
     assert out == "" and err == ""
 
 
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
 def test_on_a_terminal_it_shows_an_eta():
     stream = io.StringIO()
     bar = Progress("paper", True, phases=run_phases(100, 50, "formation"), file=stream,
-                   mininterval=0.0)
+                   mininterval=0.0, settle_s=0.05)
     for k in range(0, 151, 10):
         bar(k / 150)
         time.sleep(0.03)
@@ -60,30 +68,54 @@ def test_on_a_terminal_it_shows_an_eta():
     bar.close()
     assert "paper" in text and "elapsed" in text
     etas = [part.split("ETA ")[1][:5] for part in text.split("\r") if "ETA " in part]
-    assert any(e[:2].isdigit() for e in etas), etas  # a time, not "?"
-    # the share shown at the end of the warm-up is its share of the cost: 100 of 550
-    assert round(100 * bar.weighted(100 / 150)) == 18
-    assert " 18%|" in text
+    assert etas[0] == "?"  # no rate at the first call
+    assert any(e[:2].isdigit() and e[2] == ":" for e in etas), etas  # then a time
+    assert "100%" in text
+
+
+def test_eta_times_each_part_and_guesses_the_next_by_its_cost():
+    """Warm-up steps of 10 ms, then formation steps of 50 ms (5 warm-up steps, where the
+    prior guess is STEP_COST's): before the formation begins, its steps are guessed at
+    the warm-up's measured rate times their cost; once it has run settle_s, timed."""
+    clock = FakeClock()
+    ratio = STEP_COST["formation"] / STEP_COST["warm-up"]
+    bar = Progress("run", True, phases=run_phases(100, 50, "formation"), file=io.StringIO(),
+                   clock=clock, settle_s=0.5)
+    for k in range(0, 101, 5):  # the warm-up: 0.01 s a step
+        clock.t = 0.01 * k
+        bar(k / 150)
+    assert bar.remaining_s == pytest.approx(50 * ratio * 0.01)
+    for k in range(0, 51, 5):  # the formation: 0.05 s a step
+        clock.t = 1.0 + 0.05 * k
+        bar((100 + k) / 150)
+        if 0.05 * k >= 0.5 and k < 50:  # settled: its own rate
+            assert bar.remaining_s == pytest.approx(0.05 * (50 - k))
+            # the bar is the time share: elapsed over elapsed and left
+            assert bar._share == pytest.approx(clock.t / 3.5)
+    assert bar.remaining_s == 0.0 and bar._share == 1.0
+    bar.close()
 
 
 def test_count_leaves_earlier_items_out_of_the_rate():
-    stream = io.StringIO()
-    bar = Progress("study", True, file=stream, smoothing=0.0)
-    bar.count(8, 10)  # a resumed sweep: 8 done before this run
-    time.sleep(0.25)
-    bar.count(9, 10)
-    fmt = bar.bar.format_dict
+    clock = FakeClock()
+    bar = Progress("study", True, file=io.StringIO(), clock=clock, settle_s=0.0)
+    bar.count(8, 12)  # a resumed sweep: 8 done before this run
+    clock.t = 2.0
+    bar.count(9, 12)
+    # one case in 2 s: 3 left, 6 s (not 9 cases in 2 s: 0.7 s)
+    assert bar.remaining_s == pytest.approx(6.0)
+    assert bar._share == pytest.approx(9 / 12)
+    clock.t = 3.0
+    bar.count(10, 12)  # two in 3 s
+    assert bar.remaining_s == pytest.approx(3.0)
     bar.close()
-    # one case in about 0.25 s: 4 per second, not 9 / 0.25 = 36
-    assert fmt["initial"] == 8 and fmt["n"] == 9
-    assert (fmt["n"] - fmt["initial"]) / fmt["elapsed"] < 8
 
 
 def test_run_off_a_terminal_prints_no_bar(tmp_path, capfd):
     assert main(["run", str(STANDALONE), "--out", str(tmp_path / "r"),
                  "--set", "simulation.duration_s=0.5"]) == 0
     out, err = capfd.readouterr()
-    assert "paper" in out.lower() or out  # the headline
+    assert "finished" in out  # the headline
     assert "ETA" not in err and "ETA" not in out
 
 

@@ -25,13 +25,13 @@ def error(message: str) -> None:
 
 
 #: What one step of each part of a run costs, relative to a SUMO warm-up step (background
-#: traffic only). Measured once on the default run (scenarios/paper.toml: a co-simulated
-#: formation step, 100 controller steps of 1 ms inside one 0.1 s SUMO step, cost 9.2
-#: warm-up steps) and on scenarios/motorway.toml (formations in the demand: 4.0); the bar
-#: weights its steps by these, so that its share and its ETA follow the time and not the
-#: step count (unweighted, the warm-up's 70 % of the steps took 2 s of a 12 s run).
-#: tqdm's moving rate corrects the ETA once a part runs slower or faster than this.
-STEP_COST = {"warm-up": 1.0, "formation": 9.0, "traffic": 4.0, "standalone": 1.0}
+#: traffic only): the ETA's guess for a part not yet begun (a begun part is timed,
+#: :class:`Progress`). Measured on this project's machine: the default run
+#: (scenarios/paper.toml) takes 2.3-4.4 ms a warm-up step and 13-21 ms a co-simulated
+#: formation step (100 controller steps of 1 ms in each 0.1 s SUMO step), ratios 3-9 with
+#: the machine's load; scenarios/motorway.toml (formations in the demand) 3.7 and 14.8 ms,
+#: 4.0. Unweighted, the default run's warm-up (70 % of the steps) passed in 2 s of 12.
+STEP_COST = {"warm-up": 1.0, "formation": 6.0, "traffic": 4.0}
 
 
 def run_phases(n_warm: int, n_run: int, kind: str) -> tuple[tuple[str, int, float], ...]:
@@ -47,42 +47,64 @@ class Progress:
     time and the ETA; silent unless ``enabled`` (the commands pass ``not --quiet and
     stderr is a terminal``). Never on stdout, which holds a command's headline and tables.
 
-    Called with the fraction done (``bar(0.42)``). ``phases``: the parts of the work as
-    ``(name, units, cost per unit)`` (:func:`run_phases`); the fraction a caller passes
-    is then read as the share of all units (e.g. SUMO steps, warm-up first), and the bar
-    shows the share of the cost: a unit of an expensive part moves it further. Without
-    ``phases`` the fraction is shown as it is. ``file``: where to write (default: a
-    stream of its own on the terminal's fd 2, since SUMO's console may redirect fd 2);
-    tests pass a StringIO. ``smoothing``: tqdm's, the weight of the latest rate in the
-    ETA's moving average (0: the mean rate since the start). ``mininterval``: at most
-    one redraw in that many seconds."""
+    Called with the fraction done (``bar(0.42)``), or :meth:`count` with items done.
+    ``phases``: the parts of the work as ``(name, units, cost per unit)``
+    (:func:`run_phases`); the fraction a caller passes is then read as the share of all
+    units (e.g. SUMO steps, warm-up first). The ETA is the rest of the current part at
+    the rate measured in it (once it has run ``settle_s``) plus the parts to come at
+    their cost relative to it: so the prior costs only matter for parts not yet begun.
+    The bar shows the time share, elapsed / (elapsed + ETA), never going back; before
+    any rate is known, the share of the cost (:meth:`weighted`). Without ``phases`` the
+    work is one part. ``remaining_s``: the ETA last shown [s].
 
-    #: the bar's resolution: its counter runs to this many cost units
+    ``file``: where to write (default: a stream of its own on the terminal's fd 2, since
+    SUMO's console may redirect fd 2); tests pass a StringIO. ``mininterval``: at most
+    one redraw in that many seconds. ``clock``: seconds (tests pass a fake one)."""
+
+    #: the bar's resolution: its counter runs to this many
     SCALE = 1000
 
     def __init__(self, label: str, enabled: bool, *,
                  phases: "tuple[tuple[str, int, float], ...] | None" = None,
-                 file=None, smoothing: float = 0.3, mininterval: float = 0.2):
+                 file=None, mininterval: float = 0.2, settle_s: float = 1.0,
+                 clock=time.perf_counter):
         self.enabled = enabled
         self._label = label
         self.start = time.perf_counter()
-        self.phases = tuple(phases or ())
-        units = [max(int(n), 0) for _, n, _ in self.phases]
-        costs = [n * float(w) for n, (_, _, w) in zip(units, self.phases)]
-        self._units, self._costs = units, costs
-        self._total_units, self._total_cost = sum(units), sum(costs)
+        self.settle_s, self.clock = settle_s, clock
+        self._set_phases(phases or (("work", 1, 1.0),))
+        self._t0 = self._c0 = None  # time and cost done at the first call
+        self._first: dict[int, tuple[float, float]] = {}  # part -> the same at its first
+        self._share = 0.0
+        self._counted = False
+        self.remaining_s: float | None = None
         self.bar = None
         self.stream = None
-        self._counted = False
         if enabled:
             from tqdm import tqdm
 
+            width = 0
             if file is None:
                 self.stream = file = os.fdopen(os.dup(sys.stderr.fileno()), "w")
+                try:
+                    width = os.get_terminal_size(self.stream.fileno()).columns
+                except OSError:
+                    width = 0
+            # the terminal's width as it changes; 100 columns where it tells none (a
+            # pseudo terminal without a size, a test's StringIO)
             self.bar = tqdm(total=self.SCALE, desc=label, file=file, leave=True,
-                            smoothing=smoothing, dynamic_ncols=self.stream is not None,
-                            mininterval=mininterval, miniters=1, bar_format="{desc} {percentage:3.0f}%|{bar}| "
-                            "{elapsed} elapsed, ETA {remaining}")
+                            dynamic_ncols=width > 0, ncols=None if width > 0 else 100,
+                            mininterval=mininterval, miniters=1,
+                            bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed} elapsed"
+                            "{postfix}", postfix="ETA ?")
+
+    def _set_phases(self, phases) -> None:
+        self.phases = tuple(phases)
+        self._units = [max(int(n), 0) for _, n, _ in self.phases]
+        self._w = [float(w) for _, _, w in self.phases]
+        self._ends = [sum(self._units[:i + 1]) for i in range(len(self._units))]
+        self._total_units = sum(self._units)
+        self._total_cost = sum(n * w for n, w in zip(self._units, self._w))
 
     @property
     def label(self) -> str:
@@ -94,41 +116,81 @@ class Progress:
         if self.bar is not None:
             self.bar.set_description_str(text, refresh=False)
 
+    def _cost(self, units: float) -> float:
+        """The cost of the first ``units`` units."""
+        cost, lo = 0.0, 0
+        for n, w, end in zip(self._units, self._w, self._ends):
+            cost += w * min(max(units - lo, 0.0), n)
+            lo = end
+        return cost
+
     def weighted(self, frac: float) -> float:
         """The share of the cost done when ``frac`` of the units is (no ``phases``:
         ``frac`` itself), in [0, 1]."""
         frac = min(max(float(frac), 0.0), 1.0)
         if not self._total_units or self._total_cost <= 0:
             return frac
-        done, cost = frac * self._total_units, 0.0
-        for n, c in zip(self._units, self._costs):
-            if n:
-                cost += c * min(max(done, 0.0), n) / n
-            done -= n
-        return cost / self._total_cost
+        return self._cost(frac * self._total_units) / self._total_cost
+
+    def estimate(self, units: float, now: float) -> tuple[float, float | None]:
+        """(share to show, seconds left or None) with ``units`` done at ``now``."""
+        if self._t0 is None:
+            self._t0, self._c0 = now, self._cost(units)
+        i = next((k for k, end in enumerate(self._ends) if units < end), len(self._ends) - 1)
+        t_i, c_i = self._first.setdefault(i, (now, self._cost(units)))
+        cost = self._cost(units)
+        per_cost = None  # seconds per unit of cost
+        if now - t_i >= self.settle_s and cost > c_i:  # the current part's own rate
+            per_cost = (now - t_i) / (cost - c_i)
+        elif c_i > self._c0 and t_i > self._t0:  # just begun: the parts before it
+            per_cost = (t_i - self._t0) / (c_i - self._c0)
+        elif cost > self._c0 and now - self._t0 >= self.settle_s:  # the first part
+            per_cost = (now - self._t0) / (cost - self._c0)
+        left = None if per_cost is None else per_cost * (self._total_cost - cost)
+        if self._counted:  # items: the share of them done, those done before included
+            return units / max(self._total_units, 1), left
+        if left is None:  # no rate yet: the share of the cost
+            return max(self._share, cost / self._total_cost if self._total_cost > 0
+                       else 1.0), None
+        elapsed = now - self._t0
+        share = elapsed / (elapsed + left) if elapsed + left > 0 else 1.0
+        return max(self._share, share), left
+
+    def _show(self, units: float) -> None:
+        share, left = self.estimate(units, self.clock())
+        if units >= self._total_units:
+            share, left = 1.0, 0.0
+        self._share, self.remaining_s = share, left
+        if self.bar is None:
+            return
+        from tqdm import tqdm
+
+        self.bar.set_postfix_str("ETA ?" if left is None else
+                                 f"ETA {tqdm.format_interval(left)}", refresh=False)
+        n = int(round(share * self.SCALE))
+        self.bar.update(n - self.bar.n)  # a redraw (at most one per mininterval)
 
     def __call__(self, frac: float) -> None:
         if self.bar is None:
             return
-        n = int(round(self.weighted(frac) * self.SCALE))
-        if n != self.bar.n:
-            self.bar.update(n - self.bar.n)
+        self._show(min(max(float(frac), 0.0), 1.0) * self._total_units)
 
     def count(self, done: int, total: int) -> None:
         """``done`` of ``total`` items of about one cost each (a sweep's cases, an
         explore's candidates). What is done at the first call (a resumed sweep's
-        finished cases) does not count into the rate."""
+        finished cases) is not part of the rate."""
         if self.bar is None:
             return
-        if not self._counted:
-            self._counted = True
-            self.bar.reset(total=max(total, 1))
-            self.bar.initial = self.bar.n = self.bar.last_print_n = done
-            self.bar.refresh()
-            return
-        self.bar.total = max(total, 1)
-        if done != self.bar.n:
-            self.bar.update(done - self.bar.n)
+        if not self._counted or total != self._total_units:
+            skip = done if not self._counted else self._skip
+            self._counted, self._skip = True, skip
+            # the items left are the one part whose rate is measured; those done before are
+            # a part of no cost
+            self._set_phases((("done before", skip, 0.0),
+                              ("items", max(total - skip, 0), 1.0)))
+            self._first.clear()
+            self._t0 = None
+        self._show(done)
 
     def newline(self) -> None:
         """Make room for a message printed now on stderr (the bar is drawn again below
