@@ -123,4 +123,5 @@ def test_cli_animate_bar_on_a_terminal(run_dir, tmp_path, capfd, monkeypatch):
     stdout, stderr = capfd.readouterr()
     assert "animation" in stderr and "ETA" in stderr and "100%" in stderr
     assert "ETA" not in stdout
-    assert {"formation.mp4", "formation.gif"} <= {Path(p).name for p in stdout.split()}
+    listed = {Path(p).name for p in stdout.split()}
+    assert "formation.mp4" in listed and "formation.gif" not in listed  # the default: MP4

@@ -74,9 +74,9 @@ def test_on_a_terminal_it_shows_an_eta():
 
 
 def test_eta_times_each_part_and_guesses_the_next_by_its_cost():
-    """Warm-up steps of 10 ms, then formation steps of 50 ms (5 warm-up steps, where the
-    prior guess is STEP_COST's): before the formation begins, its steps are guessed at
-    the warm-up's measured rate times their cost; once it has run settle_s, timed."""
+    """Warm-up steps of 10 ms, then formation steps of 50 ms (5 warm-up steps, where
+    STEP_COST guesses fewer): before the formation begins, its steps are guessed at the
+    warm-up's measured rate times their cost; once it has run settle_s, timed."""
     clock = FakeClock()
     ratio = STEP_COST["formation"] / STEP_COST["warm-up"]
     bar = Progress("run", True, phases=run_phases(100, 50, "formation"), file=io.StringIO(),
@@ -90,8 +90,10 @@ def test_eta_times_each_part_and_guesses_the_next_by_its_cost():
         bar((100 + k) / 150)
         if 0.05 * k >= 0.5 and k < 50:  # settled: its own rate
             assert bar.remaining_s == pytest.approx(0.05 * (50 - k))
-            # the bar is the time share: elapsed over elapsed and left
-            assert bar._share == pytest.approx(clock.t / 3.5)
+            # the bar is the time share, elapsed over elapsed and left, never back
+            assert bar._share >= clock.t / 3.5 - 1e-12
+            if k >= 30:  # past what the guess showed earlier
+                assert bar._share == pytest.approx(clock.t / 3.5)
     assert bar.remaining_s == 0.0 and bar._share == 1.0
     bar.close()
 

@@ -26,12 +26,13 @@ def error(message: str) -> None:
 
 #: What one step of each part of a run costs, relative to a SUMO warm-up step (background
 #: traffic only): the ETA's guess for a part not yet begun (a begun part is timed,
-#: :class:`Progress`). Measured on this project's machine: the default run
-#: (scenarios/paper.toml) takes 2.3-4.4 ms a warm-up step and 13-21 ms a co-simulated
-#: formation step (100 controller steps of 1 ms in each 0.1 s SUMO step), ratios 3-9 with
-#: the machine's load; scenarios/motorway.toml (formations in the demand) 3.7 and 14.8 ms,
-#: 4.0. Unweighted, the default run's warm-up (70 % of the steps) passed in 2 s of 12.
-STEP_COST = {"warm-up": 1.0, "formation": 6.0, "traffic": 4.0}
+#: :class:`Progress`). Measured once, in-process with the kernel compiled (the first run
+#: of a new checkout compiles it: its formation steps then cost more): the default run
+#: (scenarios/paper.toml) 1.05-1.12 ms a warm-up step, 3.7-4.1 ms a co-simulated formation
+#: step (100 controller steps of 1 ms in each 0.1 s SUMO step), ratio 3.3-3.9;
+#: scenarios/motorway.toml (formations in the demand) 1.27 and 5.23 ms, 4.1. Unweighted,
+#: the default run's warm-up (70 % of the steps) passed in 2 s of 12.
+STEP_COST = {"warm-up": 1.0, "formation": 3.6, "traffic": 4.1}
 
 
 def run_phases(n_warm: int, n_run: int, kind: str) -> tuple[tuple[str, int, float], ...]:

@@ -9,7 +9,7 @@ from .console import EXIT_OK, EXIT_USAGE, Progress, error
 
 DESCRIPTION = """\
 Write the figures and the trigger table of a run folder (and, with --animate, the
-top-down animation formation.mp4 and formation.gif, --format to choose) into
+top-down animation formation.mp4, or formation.gif with --format gif or both) into
 RUN_DIR/figures or --out. A progress bar with an ETA shows on a terminal while the
 animation is drawn (--quiet: none).
 
@@ -35,12 +35,12 @@ def arguments(plot: argparse.ArgumentParser) -> argparse.ArgumentParser:
                       help="run folder for the trigger table's Rate* column (e.g. a static-rule run)")
     plot.add_argument("--animate", action="store_true",
                       help="also write the top-down animation, 1280 px wide, 10 frames per "
-                      "second of the run: formation.mp4 and formation.gif (see --format)")
+                      "second of the run: formation.mp4 (see --format)")
     plot.add_argument("--format", dest="animate_format", default=None,
                       choices=("mp4", "gif", "both"),
-                      help="with --animate: mp4 (H.264, small, plays in a browser), gif "
-                      "(for a page that shows no video, about three times the size) or "
-                      "both (the default)")
+                      help="with --animate: mp4 (the default: H.264, plays in a browser or "
+                      "any player), gif (formation.gif, for a page that shows images only; "
+                      "about three times the size, twice the time) or both")
     plot.add_argument("--quiet", action="store_true",
                       help="no progress bar (the written files are still listed)")
     return plot

@@ -20,7 +20,7 @@ from .topdown import Background, RoadView, auto_window_m, nearest_samples, road_
 FORMATS = ("mp4", "gif")
 
 #: What ``sumo-formation plot --animate`` writes unless ``--format`` says otherwise.
-DEFAULT_FORMAT = "both"
+DEFAULT_FORMAT = "mp4"
 
 #: Frame width [px] and the figure's width [in]: the fonts are set in points on a
 #: 12.8 in wide figure, so that at the default 1280 px (100 dpi) the clock is 19 px tall
