@@ -41,8 +41,8 @@ def cmd_explore(args: argparse.Namespace) -> int:
     out, workers = settings
     quiet = getattr(args, "quiet", False)
     # candidates run in batches of about one cost: the ETA from the mean rate since the
-    # start (smoothing 0), done candidates of a resumed explore left out of it
-    bar = Progress(spec.name, enabled=not quiet and sys.stderr.isatty(), smoothing=0.0)
+    # start, done candidates of a resumed explore left out of it (Progress.count)
+    bar = Progress(spec.name, enabled=not quiet and sys.stderr.isatty())
 
     def progress(done: int, total: int, rows) -> None:
         bar.label = f"{spec.name} {done}/{total} candidates"

@@ -42,9 +42,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out, workers = settings
     quiet = getattr(args, "quiet", False)
     # the cases of a study cost about the same (its cases differ in a few keys): the ETA
-    # from the mean rate since the start (smoothing 0), finished cases of a resumed sweep
-    # left out of it (Progress.count)
-    bar = Progress(study.name, enabled=not quiet and sys.stderr.isatty(), smoothing=0.0)
+    # from the mean rate since the start, finished cases of a resumed sweep left out of
+    # it (Progress.count)
+    bar = Progress(study.name, enabled=not quiet and sys.stderr.isatty())
     failed: list[str] = []
 
     def progress(done: int, total: int, rec: dict | None) -> None:
