@@ -210,9 +210,12 @@ def animate(run_dir: "str | Path | RunData", out_path: "str | Path | Sequence[st
     with it), their height even (H.264's 4:2:0).
 
     Drawing: what does not move (the frame, the verge, a straight road's surface, the y
-    axis, the captions) is drawn once; each frame restores that and draws only what moves
-    (:meth:`RoadView.moving_artists`, the clock) onto Agg's buffer (blitting), which goes
-    to the writers as it is, without a copy for the MP4.
+    axis, the legend) is drawn once; each frame restores that, draws only what moves
+    (:meth:`RoadView.moving_artists`) onto Agg's buffer (blitting) and stamps the text
+    that changes into it (the clock, the vehicles' labels, the scrolling x axis:
+    :class:`_Stamps`, :class:`_ScrollingXAxis`); the buffer goes to the writers as it
+    is, without a copy for the MP4. ``progress``: called with the share of frames done
+    after each frame.
 
     For a SUMO run read from its folder, ``background=None`` and ``sumo_background``
     draw SUMO's traffic from ``sumo/fcd.xml`` (:func:`fcd_road`, every vehicle but the
@@ -221,7 +224,6 @@ def animate(run_dir: "str | Path | RunData", out_path: "str | Path | Sequence[st
     beside the paper's t.
 
     ``start_s``, ``end_s``: only that part of the run (default: all of it).
-    ``progress``: called with the share of frames done after each frame.
 
     Returns the number of frames, ``floor(T / every_s) + 1`` with T the last recorded
     time (:func:`frame_times`), or ``floor((end_s - start_s) / every_s) + 1``; every frame
