@@ -6,11 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from .console import EXIT_OK, EXIT_USAGE, error
+from .console import EXIT_OK, EXIT_USAGE, Progress, error
 
 DESCRIPTION = """\
-Write the figures and the trigger table of a run folder (and, with --animate,
-formation.gif) into RUN_DIR/figures or --out.
+Write the figures and the trigger table of a run folder (and, with --animate, the
+top-down animation formation.mp4, or formation.gif with --format gif or both) into
+RUN_DIR/figures or --out. A progress bar with an ETA shows on a terminal while the
+animation is drawn (--quiet: none).
 
 Every file is read and checked before anything is written: a damaged folder (a table
 empty, truncated or missing a column, a value that is not a number, a summary.json that
@@ -40,7 +42,15 @@ def arguments(plot: argparse.ArgumentParser) -> argparse.ArgumentParser:
     plot.add_argument("--comparison", default=None, metavar="DIR",
                       help="run folder for the trigger table's Rate* column (e.g. a static-rule run)")
     plot.add_argument("--animate", action="store_true",
-                      help="also write formation.gif (about 12 s for 50 s)")
+                      help="also write the top-down animation, 1280 px wide, 10 frames per "
+                      "second of the run: formation.mp4 (see --format)")
+    plot.add_argument("--format", dest="animate_format", default=None,
+                      choices=("mp4", "gif", "both"),
+                      help="with --animate: mp4 (the default: H.264, plays in a browser or "
+                      "any player), gif (formation.gif, for a page that shows images only; "
+                      "about three times the size, twice the time) or both")
+    plot.add_argument("--quiet", action="store_true",
+                      help="no progress bar (the written files are still listed)")
     return plot
 
 
@@ -62,6 +72,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from ..study import case_spec, is_sweep_folder, plot_swept
 
     run_dir = Path(args.run_dir)
+    if args.animate_format is not None and not args.animate:
+        error("--format is for the animation: give --animate too")
+        return EXIT_USAGE
     try:
         if is_sweep_folder(run_dir):  # the study's figures (study/report.py)
             if args.animate or args.comparison:
@@ -87,9 +100,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
                 paths = traffic_figures(run_dir, args.out, warn=_warn,
                                         without_fcd=without_fcd)
             else:
-                paths = plot_run(run_dir, args.out, comparison_dir=args.comparison,
-                                 animation=args.animate, warn=_warn,
-                                 without_fcd=without_fcd)
+                bar = Progress("animation", enabled=args.animate and not args.quiet
+                               and sys.stderr.isatty())
+                try:
+                    paths = plot_run(run_dir, args.out, comparison_dir=args.comparison,
+                                     animation=(args.animate_format or True) if args.animate
+                                     else False, warn=_warn, without_fcd=without_fcd,
+                                     progress=bar)
+                finally:
+                    bar.close()
     except FileNotFoundError as exc:  # "...: not a run folder (missing ...)"
         error(str(exc))
         return EXIT_USAGE

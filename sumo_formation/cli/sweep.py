@@ -64,6 +64,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     out, workers = settings
     quiet = getattr(args, "quiet", False)
+    # the cases of a study cost about the same (its cases differ in a few keys): the ETA
+    # from the mean rate since the start, finished cases of a resumed sweep left out of
+    # it (Progress.count)
     bar = Progress(study.name, enabled=not quiet and sys.stderr.isatty())
     failed: list[str] = []
 
@@ -75,7 +78,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                   file=sys.stderr)
         bar.label = f"{study.name} {done}/{total} cases" + (f", {len(failed)} failed"
                                                             if failed else "")
-        bar(done / total if total else 1.0)
+        bar.count(done, total)
 
     try:
         res = sweep(study, out, workers=workers, scheduler=args.scheduler, progress=progress,
