@@ -96,6 +96,9 @@ GUARD_LONG_M = 2.0
 #: How fast a lane change's clock slows to a pause and speeds up again (from full rate
 #: to stop) [s]: the lateral reference's velocity stays continuous.
 WARP_SLEW_S = 0.5
+#: The fastest a lane change's clock runs (a lane change timed at a crawl, the member
+#: now faster: at most this many times its planned rate) [-].
+MAX_WARP = 20.0
 #: Below this speed the heading follows the road [m/s].
 HEADING_MIN_SPEED_MPS = 0.5
 #: The columns of formations.csv.
@@ -556,8 +559,10 @@ class Demand:
                        traffic: Traffic) -> np.ndarray:
         """Each member's lane-change clock rate at the end of the coming step: 0 (paused)
         where its planned lateral move would come too close to a vehicle alongside on the
-        side it moves to (GUARD_* above), else 1; slewed over WARP_SLEW_S. A member with
-        no lane change running keeps its clock at 1."""
+        side it moves to (GUARD_* above), else 1, or more where the lane change was timed
+        at a lower speed than the member drives now (its heading limit, MAX_WARP); slewed
+        by at most 1 per WARP_SLEW_S. A member with no lane change running keeps its clock
+        at 1."""
         n = self.size
         tau = t - f.t0
         delta = f.cur[:, 1] - f.prev[:, 1]
@@ -572,8 +577,9 @@ class Demand:
             half_w = (traffic.width + self.width_m) / 2
             for i in np.flatnonzero(running).tolist():
                 side = 1.0 if delta[i] > 0 else -1.0
-                q, _ = _quintic(np.array([min(float(tau[i]) + GUARD_LOOKAHEAD_S,
-                                              float(f.T[i]))]), 0.0, float(f.T[i]))
+                ahead = GUARD_LOOKAHEAD_S * max(float(f.w[i]), 1.0)  # on its clock
+                q, _ = _quintic(np.array([min(float(tau[i]) + ahead, float(f.T[i]))]), 0.0,
+                                float(f.T[i]))
                 move = max(side * (f.prev[i, 1] + delta[i] * float(q[0]) - x[i, 1]), 0.0)
                 beyond = side * (traffic.d - x[i, 1])
                 ci = x[i, 0] - self.length_m / 2
@@ -584,6 +590,12 @@ class Demand:
                     target[i] = 0.0
         if (target < 1.0).any():
             f.paused_steps += 1
+        # a lane change timed at a crawl (its heading limit at the speed it started at)
+        # speeds up to what the heading limit allows at the member's speed now
+        for i in np.flatnonzero(running & (target > 0.0)).tolist():
+            need = self._lane_change_s(abs(float(delta[i])), float(v[i, 0]))
+            if need > 0.0 and f.T[i] > need:
+                target[i] = min(f.T[i] / need, MAX_WARP)
         rate = self.step / WARP_SLEW_S
         return np.where(running, np.clip(target, f.w - rate, f.w + rate), 1.0)
 

@@ -188,6 +188,27 @@ def test_lane_change_pauses_for_a_vehicle_alongside():
     assert (d._lateral_guard(f2, 10.0, x2, v2, alongside) == 1.0).all()
 
 
+def test_lane_change_timed_at_a_crawl_speeds_up():
+    """A lane change timed at a crawl (80 s: its heading limit at 0.5 m/s) speeds its clock
+    up by at most the slew rate a step towards what the heading limit allows at the
+    member's speed now, never past MAX_WARP; one timed at its speed keeps 1."""
+    sc = load(MOTORWAY)
+    d = _demand_for(sc)
+    d.step = 0.1
+    slew = d.step / dm.WARP_SLEW_S
+    f, x, v = _changing(d, T=80.0, tau=10.0)
+    w = d._lateral_guard(f, 10.0, x, v, dm.Traffic.empty())
+    assert w[0] == pytest.approx(1.0 + slew) and (w[1:] == 1.0).all()
+    f.w[0] = 16.1
+    w = d._lateral_guard(f, 10.0, x, v, dm.Traffic.empty())
+    assert w[0] == pytest.approx(min(80.0 / 5.0, dm.MAX_WARP))  # 16: 5 s at 25 m/s
+    # a vehicle alongside still pauses it
+    w = d._lateral_guard(f, 10.0, x, v, _one(x[0, 0] + 1.0, 2.7, 25.0))
+    assert w[0] == pytest.approx(16.1 - slew)
+    f2, x2, v2 = _changing(d, T=5.0, tau=2.0)
+    assert (d._lateral_guard(f2, 10.0, x2, v2, dm.Traffic.empty()) == 1.0).all()
+
+
 def test_paused_reference_is_continuous_and_stops():
     """While the clock slows from 1 to 0 the lateral reference's position and velocity
     stay continuous across SUMO steps, and at 0 the member's reference stands still
