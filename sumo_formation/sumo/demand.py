@@ -559,9 +559,10 @@ class Demand:
                        traffic: Traffic) -> np.ndarray:
         """Each member's lane-change clock rate at the end of the coming step: 0 (paused)
         where its planned lateral move would come too close to a vehicle alongside on the
-        side it moves to (GUARD_* above), else 1, or more where the lane change was timed
-        at a lower speed than the member drives now (its heading limit, MAX_WARP); slewed
-        by at most 1 per WARP_SLEW_S. A member with no lane change running keeps its clock
+        side it moves to (GUARD_* above), else the rate its heading limit allows at its
+        speed now against the speed its lane change was timed at (more than 1 for one
+        begun at a crawl, up to MAX_WARP; less for a member that has braked); slewed by at
+        most 1 per WARP_SLEW_S. A member with no lane change running keeps its clock
         at 1."""
         n = self.size
         tau = t - f.t0
@@ -590,11 +591,12 @@ class Demand:
                     target[i] = 0.0
         if (target < 1.0).any():
             f.paused_steps += 1
-        # a lane change timed at a crawl (its heading limit at the speed it started at)
-        # speeds up to what the heading limit allows at the member's speed now
+        # its heading limit at the member's speed now: a lane change timed at a crawl
+        # speeds up once the member is faster, one timed at speed slows down with a
+        # member that brakes (it moves sideways no faster than its heading allows)
         for i in np.flatnonzero(running & (target > 0.0)).tolist():
             need = self._lane_change_s(abs(float(delta[i])), float(v[i, 0]))
-            if need > 0.0 and f.T[i] > need:
+            if need > 0.0:
                 target[i] = min(f.T[i] / need, MAX_WARP)
         rate = self.step / WARP_SLEW_S
         return np.where(running, np.clip(target, f.w - rate, f.w + rate), 1.0)

@@ -209,6 +209,23 @@ def test_lane_change_timed_at_a_crawl_speeds_up():
     assert (d._lateral_guard(f2, 10.0, x2, v2, dm.Traffic.empty()) == 1.0).all()
 
 
+def test_lane_change_slows_with_a_member_that_brakes():
+    """A lane change timed at 25 m/s (5 s) whose member has braked to 2 m/s slows its
+    clock towards the rate the heading limit allows at 2 m/s (about 0.25)."""
+    sc = load(MOTORWAY)
+    d = _demand_for(sc)
+    d.step = 0.1
+    f, x, v = _changing(d, T=5.0, tau=2.0)
+    v[0, 0] = 2.0
+    need = d._lane_change_s(3.75, 2.0)
+    assert need > 5.0
+    w = 1.0
+    for _ in range(10):
+        f.w[0] = w
+        w = float(d._lateral_guard(f, 10.0, x, v, dm.Traffic.empty())[0])
+    assert w == pytest.approx(5.0 / need)
+
+
 def test_paused_reference_is_continuous_and_stops():
     """While the clock slows from 1 to 0 the lateral reference's position and velocity
     stay continuous across SUMO steps, and at 0 the member's reference stands still
