@@ -3,7 +3,8 @@
 The bottom layer with :mod:`sumo_formation.errors` and :mod:`sumo_formation._jit`: it
 imports nothing of the package. Every output file of the package goes through
 :func:`atomic_write` (text) or :func:`atomic_save` (anything written to a path), and
-every JSON document through :func:`jsonable`.
+every JSON document through :func:`jsonable`, every CSV table through
+:func:`write_csv` / :func:`csv_text` (numbers at the precision of :data:`CSV_DECIMALS`).
 """
 
 from __future__ import annotations
@@ -106,3 +107,80 @@ def versions() -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             out[dist] = None
     return out
+
+
+#: Decimals a CSV column keeps, by the unit suffix of its name (the longest suffix that
+#: matches): positions and distances 0.1 mm, speeds, accelerations, jerks and times 1e-6,
+#: angles, percentages and emissions 1e-4. A float column with any other name (inputs,
+#: constants, counts held as floats, unknown units) keeps the shortest repr that round-
+#: trips. See :func:`csv_round`.
+CSV_DECIMALS: dict[str, int] = {
+    "_m": 4,      # positions, distances, gaps [m]: 0.1 mm
+    "_mps": 6,    # speeds [m/s]
+    "_mps2": 6,   # accelerations [m/s^2]
+    "_mps3": 6,   # jerks [m/s^3]
+    "_s": 6,      # times, durations, headways [s]
+    "_deg": 4,    # angles [deg]
+    "_pct": 4,    # percentages [%]
+    "_g": 4,      # emissions [g]
+}
+_SUFFIXES = sorted(CSV_DECIMALS, key=len, reverse=True)
+
+
+def csv_decimals(name: str) -> int | None:
+    """The decimals :data:`CSV_DECIMALS` gives a column of this name (None: all)."""
+    for suffix in _SUFFIXES:
+        if str(name).endswith(suffix):
+            return CSV_DECIMALS[suffix]
+    return None
+
+
+def csv_round(values, decimals: int | None):
+    """Float values as a CSV column writes them: rounded to ``decimals`` (None: as they
+    are), a negative zero (also one that rounding gives) made 0.0, NaN kept (an empty
+    field). The shortest repr of the result is what the file holds, so ``98.60000000000001``
+    at 6 decimals is written ``98.6`` and ``5.0`` stays ``5.0``. Values too large for
+    their decimals to be held in a float (|x| * 10**decimals >= 2**52) are kept."""
+    import numpy as np
+
+    x = np.asarray(values, dtype=float)
+    if decimals is not None:
+        r = np.round(x, decimals)
+        big = np.abs(x) >= 2.0 ** 52 / 10.0 ** decimals
+        if big.any():
+            r = np.where(big, x, r)
+        x = r
+    return x + 0.0  # -0.0 + 0.0 is 0.0
+
+
+def csv_frame(frame):
+    """``frame`` with every float column rounded as :func:`csv_round` rounds it for its
+    name (a copy; int, bool, string and object columns as they are)."""
+    import numpy as np
+
+    out = None
+    for j, (name, dtype) in enumerate(zip(frame.columns, frame.dtypes)):
+        if dtype.kind != "f" or dtype.itemsize != 8:
+            continue
+        if out is None:
+            out = frame.copy()
+        out.isetitem(j, csv_round(frame.iloc[:, j].to_numpy(), csv_decimals(name)))
+    return frame if out is None else out
+
+
+def to_csv(frame, f, header: bool = True) -> None:
+    """Write ``frame`` (no index) to the open text file ``f`` as every CSV table of the
+    package is written: numbers at the precision of :data:`CSV_DECIMALS` (see
+    :func:`csv_round`), NaN an empty field."""
+    csv_frame(frame).to_csv(f, index=False, header=header)
+
+
+def csv_text(frame, header: bool = True) -> str:
+    """The text :func:`to_csv` writes for ``frame``."""
+    return csv_frame(frame).to_csv(index=False, header=header)
+
+
+def write_csv(path: str | Path, frame) -> None:
+    """Write ``frame`` to ``path`` atomically (:func:`atomic_write`), formatted as
+    :func:`to_csv` formats it."""
+    atomic_write(path, lambda f: to_csv(frame, f))

@@ -358,7 +358,7 @@ def _kept_triggers(sc, out: Path) -> dict:
     ``steps`` and ``simulated_time_s`` of that record."""
     import pandas as pd
 
-    from ..fileio import atomic_write
+    from ..fileio import write_csv
     from ..record.result import trigger_table_of
 
     try:
@@ -370,7 +370,7 @@ def _kept_triggers(sc, out: Path) -> dict:
     if steps == 0:  # the first sample only: no step to count a Rate over
         return {}
     table = trigger_table_of(sc, events, steps)
-    atomic_write(out / "triggers.csv", lambda f: table.to_csv(f, index=False))
+    write_csv(out / "triggers.csv", table)
     return {"steps": steps, "simulated_time_s": round(steps * sc.dt_s, 9),
             "recording": {"mode": "streamed", "rows": int(len(times)),
                           "events": int((events.time_s < steps * sc.dt_s).sum())}}

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..fileio import atomic_save, atomic_write
+from ..fileio import atomic_save, atomic_write, write_csv
 from .measure import COLUMNS_DOC, OBJECTIVES
 from .pareto import pareto_mask
 from .spec import ExploreSpec
@@ -165,10 +165,10 @@ def write_outputs(spec: ExploreSpec, out: Path, rows: list[dict], res, plots: bo
     written."""
     df = table(spec, rows)
     written = []
-    atomic_write(out / "candidates.csv", lambda f: df.to_csv(f, index=False))
+    write_csv(out / "candidates.csv", df)
     written.append("candidates.csv")
     front = df[df.pareto].sort_values("savings_min_pct", ascending=False)
-    atomic_write(out / "pareto.csv", lambda f: front.to_csv(f, index=False))
+    write_csv(out / "pareto.csv", front)
     written.append("pareto.csv")
     if plots and (df.status == "finished").any():
         for p in plot_front(spec, df, out / "plots"):

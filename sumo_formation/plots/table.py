@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..fileio import atomic_write
+from ..fileio import atomic_write, write_csv
 from .readers import RunData, read_run
 
 TABLE_COLUMNS = ("No.", "Continuous-time Longitudinal", "Continuous-time Lateral",
@@ -65,6 +65,6 @@ def write_trigger_table(table: pd.DataFrame, out_dir: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     md, csv = out / "trigger_table.md", out / "trigger_table.csv"
     atomic_write(md, lambda f: f.write(trigger_table_markdown(table)))
-    atomic_write(csv, lambda f: table.to_csv(f, index=False))
+    write_csv(csv, table)
     return [md, csv]
 

@@ -5,7 +5,9 @@ w, u, a) and feeds every chunk it completes to the run's
 :class:`~sumo_formation.record.metrics.RunningMetrics`; an *event sink* keeps the
 triggers and feeds them likewise. Both kinds write the same bytes:
 :class:`StreamedSamples` formats rows as pandas' ``to_csv`` formats the frame of
-:class:`MemorySamples` (the shortest repr, NaN as an empty field).
+:class:`MemorySamples` once :func:`~sumo_formation.fileio.csv_round` has rounded each
+column to its kind's decimals (the shortest repr of the rounded value, no ``-0.0``, NaN as
+an empty field).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..fileio import atomic_write
+from ..fileio import atomic_write, csv_decimals, csv_round
 from .metrics import AXES
 
 VEHICLE_COLUMNS = ("time_s", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x_m", "ref_y_m",
@@ -31,10 +33,16 @@ FLUSH_ROWS = 50_000
 #: buffer or not: a process that dies loses at most about this much of its record.
 SYNC_S = 1.0
 _NAMES = ("x", "v", "ref", "err", "w", "u", "a")
+#: Decimals of vehicles.csv's time and of each of x ... a (their x columns' names).
+_TIME_DEC = csv_decimals("time_s")
+_DECIMALS = tuple(csv_decimals(c) for c in ("x_m", "vx_mps", "ref_x_m", "err_x_m",
+                                            "w_x_mps2", "u_x_mps2", "a_x_mps2"))
+_VALUE_DEC = csv_decimals(EVENT_COLUMNS[3])
 
 
 def _num(v: float) -> str:
-    """A float as pandas' to_csv writes it: the shortest repr, NaN as an empty field."""
+    """A (rounded) float as pandas' to_csv writes it: the shortest repr, NaN as an empty
+    field."""
     return "" if v != v else repr(v)
 
 
@@ -47,8 +55,12 @@ def _field(text: str) -> str:
 
 def sample_text(times, x, v, ref, err, w, u, a, id_fields) -> str:
     """vehicles.csv's lines of these samples (``times`` rounded, (m,); the rest (m, n,
-    2)), as pandas' ``to_csv`` writes their frame: the shortest repr, NaN an empty
-    field, the ids quoted as the csv module quotes them (``id_fields``)."""
+    2)), as :func:`~sumo_formation.fileio.to_csv` writes their frame: each column rounded
+    to its decimals (:data:`~sumo_formation.fileio.CSV_DECIMALS`), the shortest repr, NaN
+    an empty field, the ids quoted as the csv module quotes them (``id_fields``)."""
+    times = csv_round(times, _TIME_DEC)
+    x, v, ref, err, w, u, a = (csv_round(arr, d) for arr, d in
+                               zip((x, v, ref, err, w, u, a), _DECIMALS))
     cols = np.stack([x[..., 0], x[..., 1], v[..., 0], v[..., 1], ref[..., 0], ref[..., 1],
                      err[..., 0], err[..., 1], w[..., 0], w[..., 1], u[..., 0], u[..., 1],
                      a[..., 0], a[..., 1]], axis=-1).tolist()  # (m, n, 14)
@@ -67,17 +79,18 @@ def sample_text(times, x, v, ref, err, w, u, a, id_fields) -> str:
 
 def event_text(k, i, j, values, dt: float, id_fields) -> str:
     """events.csv's lines of these triggers (global step, vehicle, axis, value), as
-    pandas' ``to_csv`` writes their frame (see :func:`sample_text`)."""
+    :func:`~sumo_formation.fileio.to_csv` writes their frame (see :func:`sample_text`)."""
     k = np.asarray(k, dtype=np.int64)
     # a step's time is formatted once for all its triggers (1000 vehicles: ~10 a step)
     steps, at = np.unique(k, return_inverse=True)
-    times = [repr(tt) + "," for tt in np.round(steps * dt, 9).tolist()]
+    times = [repr(tt) + "," for tt in csv_round(np.round(steps * dt, 9), _TIME_DEC).tolist()]
+    values = csv_round(values, _VALUE_DEC)
     id_axis = [f"{v},{ax}" for v in id_fields for ax in AXES]
     g = (np.asarray(i, dtype=np.int64) * 2 + np.asarray(j, dtype=np.int64)).tolist()
     text = "".join([f"{times[a]}{id_axis[b]},{val!r}\n" for a, b, val in
                     zip(at.tolist(), g, np.asarray(values).tolist())])
     if "nan" in text:  # NaN is an empty field, as pandas writes it
-        t = np.round(k * dt, 9).tolist()
+        t = csv_round(np.round(k * dt, 9), _TIME_DEC).tolist()
         text = "".join(f"{_num(tt)},{id_fields[a]},{AXES[b]},{_num(val)}\n" for tt, a, b, val
                        in zip(t, np.asarray(i).tolist(), np.asarray(j).tolist(),
                               np.asarray(values).tolist()))
@@ -184,7 +197,7 @@ class MemorySamples(_Rows):
         self.flush()
 
     def write(self, out: Path) -> None:
-        """vehicles.csv: the bytes ``frame().to_csv(index=False)`` writes, formatted as
+        """vehicles.csv: the bytes ``fileio.to_csv(frame(), f)`` writes, formatted as
         the streamed record formats them (:func:`sample_text`, a few times faster)."""
         m = self.n_recorded
         ids = [_field(v) for v in self.ids]
@@ -341,7 +354,7 @@ class MemoryEvents:
         self.flush()
 
     def write(self, out: Path) -> None:
-        """events.csv: the bytes ``frame().to_csv(index=False)`` writes, formatted as
+        """events.csv: the bytes ``fileio.to_csv(frame(), f)`` writes, formatted as
         the streamed record formats them (:func:`event_text`)."""
         ids = [_field(v) for v in self.ids]
 

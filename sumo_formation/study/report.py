@@ -113,13 +113,13 @@ class Tables:
 
 def write_tables(study: Study, out: str | Path, plots: bool = True) -> Tables:
     """Write cases.csv, effects.csv and the plots from the markers in ``out``."""
-    from ..fileio import atomic_write
+    from ..fileio import write_csv
 
     out = Path(out)
     cases = case_table(study, out)
     effects = effect_table(study, cases)
-    atomic_write(out / "cases.csv", lambda f: cases.to_csv(f, index=False))
-    atomic_write(out / "effects.csv", lambda f: effects.to_csv(f, index=False))
+    write_csv(out / "cases.csv", cases)
+    write_csv(out / "effects.csv", effects)
     paths = plot_study(study, cases, effects, out / "plots") if plots else []
     counts = cases.status.value_counts()
     return Tables(out, cases, effects, int(counts.get("finished", 0)),

@@ -378,7 +378,7 @@ class _NativePlatoon:
 def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: float) -> None:
     """flow.csv, conflicts.csv, collisions.csv and traffic.csv, as run_cosim writes them."""
     from ..sumo import cosim
-    from ..fileio import atomic_write
+    from ..fileio import write_csv
     from ..sumo import detectors as det
     from ..sumo.session import OUTPUT_FILES
 
@@ -392,4 +392,4 @@ def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: floa
         "traffic": cosim.traffic_table(sumo_dir, t0),
     }
     for name, frame in frames.items():
-        atomic_write(out / f"{name}.csv", lambda f, fr=frame: fr.to_csv(f, index=False))
+        write_csv(out / f"{name}.csv", frame)

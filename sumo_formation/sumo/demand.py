@@ -49,7 +49,7 @@ from traci import constants as tc
 
 from .. import controller as ctl
 from ..errors import ScenarioError
-from ..fileio import atomic_write, jsonable, versions
+from ..fileio import atomic_write, jsonable, versions, write_csv
 from ..scenario import (FormationStep, LeaderSegment, Scenario, Vehicle)
 from ..supervisor import Traffic, allowed_speed, refusing_vehicle, required_gap
 from . import SumoError, SumoStepError
@@ -1079,7 +1079,7 @@ class TrafficRun:
                             ("vehicles.csv", self.vehicles), ("triggers.csv", self.triggers),
                             ("trips.csv", self.trips), ("flow.csv", self.flow),
                             ("traffic.csv", self.traffic), ("collisions.csv", self.collisions)):
-            atomic_write(out / name, lambda f, frame=frame: frame.to_csv(f, index=False))
+            write_csv(out / name, frame)
         atomic_write(out / "summary.json",
                      lambda f: f.write(json.dumps(jsonable(self.summary()), indent=2) + "\n"))
         return out

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from .._jit import njit
-from ..fileio import atomic_write
+from ..fileio import to_csv, write_csv
 from ..record.metrics import footprint_gap
 
 SPACING_COLUMNS = ("time_s", "sumo_time_s", "vehicle", "relation", "other", "gap_m",
@@ -157,7 +157,7 @@ class SpacingRecorder:
             self.min_ttc_s = float(ttc)
         if self.part is not None:
             with open(self.part, "a", newline="") as f:
-                fr.to_csv(f, index=False, header=False)
+                to_csv(fr, f, header=False)
         else:
             self._chunks.append(fr)
         self._steps, self._others, self._row = [], [], 0
@@ -179,7 +179,7 @@ class SpacingRecorder:
         self.flush()
         path = Path(path)
         if self.part is None:
-            atomic_write(path, lambda f: self.frame().to_csv(f, index=False))
+            write_csv(path, self.frame())
         elif self.part != path:
             if self.part.parent == path.parent:
                 os.replace(self.part, path)
