@@ -1,6 +1,6 @@
 """The in-memory record writes vehicles.csv and events.csv with the streamed record's
-formatter (record/sinks.py: sample_text, event_text): the same bytes as pandas' to_csv
-of their frames, with NaN, infinities, -0.0, tiny and huge values and ids that need
+formatter (record/sinks.py: sample_text, event_text): the same bytes as fileio.to_csv
+(pandas' to_csv of the rounded columns) of their frames, with NaN, infinities, -0.0, tiny and huge values and ids that need
 quoting."""
 
 from __future__ import annotations
@@ -9,6 +9,7 @@ import io
 
 import numpy as np
 
+from sumo_formation import fileio
 from sumo_formation.record import sinks
 
 
@@ -34,7 +35,7 @@ def test_samples_written_as_pandas_writes_them(tmp_path):
         mem.record(k, k * 0.1 + 1e-12, *arrs)
     mem.write(tmp_path)
     buf = io.StringIO()
-    mem.frame().to_csv(buf, index=False)
+    fileio.to_csv(mem.frame(), buf)
     assert (tmp_path / "vehicles.csv").read_text(encoding="utf-8") == buf.getvalue()
 
 
@@ -43,12 +44,12 @@ def test_events_written_as_pandas_writes_them(tmp_path):
     ev = sinks.MemoryEvents(ids, 0.001, _NoMetrics())
     ev.write(tmp_path)  # no trigger: the header only
     buf = io.StringIO()
-    ev.frame().to_csv(buf, index=False)
+    fileio.to_csv(ev.frame(), buf)
     assert (tmp_path / "events.csv").read_text() == buf.getvalue()
     ev.add([0, 0, 3, 7], np.array([0, 1, 1, 0]), np.array([0, 1, 0, 1]),
            np.array([1.5, np.nan, -0.0, 1e-300]))
     ev.add([9], np.array([1]), np.array([1]), np.array([np.inf]))
     ev.write(tmp_path)
     buf = io.StringIO()
-    ev.frame().to_csv(buf, index=False)
+    fileio.to_csv(ev.frame(), buf)
     assert (tmp_path / "events.csv").read_text() == buf.getvalue()
