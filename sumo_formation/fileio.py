@@ -154,8 +154,8 @@ def csv_round(values, decimals: int | None):
 
 
 def csv_frame(frame):
-    """``frame`` with every float column rounded as :func:`csv_round` rounds it for its
-    name (a copy; int, bool, string and object columns as they are)."""
+    """``frame`` with every float64 column rounded as :func:`csv_round` rounds it for its
+    name (a copy; int, bool, string, object and other float columns as they are)."""
     import numpy as np
 
     out = None
