@@ -81,7 +81,7 @@ def test_small_buffers_and_streaming_give_the_same_table(tmp_path):
     assert len(small._chunks) > 5  # flushed along the way
     pd.testing.assert_frame_equal(small.frame(), one.frame(), check_exact=True)
     streamed.finish(tmp_path / "spacing.csv")
-    one.frame().to_csv(tmp_path / "memory.csv", index=False)
+    one.finish(tmp_path / "memory.csv")  # the in-memory writer (fileio.write_csv)
     assert (tmp_path / "spacing.csv").read_bytes() == (tmp_path / "memory.csv").read_bytes()
     assert not (tmp_path / ".spacing.csv.part").exists()
 
