@@ -52,7 +52,8 @@ def test_run_writes_complete_outputs(tmp_path):
     veh = pd.read_csv(out / "vehicles.csv")
     assert tuple(veh.columns) == VEHICLE_COLUMNS
     assert len(veh) == 4 * 201 and veh.time_s.iloc[-1] == 2.0
-    assert (veh.err_x_m - (veh.x_m - veh.ref_x_m)).abs().max() < 1e-9
+    # each of the three written at 4 decimals (fileio.CSV_DECIMALS): 3 half units
+    assert (veh.err_x_m - (veh.x_m - veh.ref_x_m)).abs().max() < 1.5e-4 + 1e-9
     tr = pd.read_csv(out / "triggers.csv")
     assert tuple(tr.columns) == TRIGGER_COLUMNS
     assert list(tr.axis[:3]) == ["x", "y", "both"]

@@ -15,6 +15,7 @@ import pytest
 
 from conftest import PAPER, ROOT
 from sumo_formation import load
+from sumo_formation.fileio import csv_frame
 from sumo_formation.sumo.cosim import run_cosim, sumo_options, write_inputs
 from sumo_formation.record import FLUSH_ROWS
 from sumo_formation.sumo.road import RoadFrame
@@ -138,7 +139,7 @@ def test_coupling_does_not_change_the_controller(tmp_path):
     cos.write(tmp_path / "cos")
     alone = Simulation(load(PAPER)).run()
     a = pd.read_csv(tmp_path / "cos" / "vehicles.csv")
-    b = alone.to_frame()
+    b = csv_frame(alone.to_frame())  # at the decimals vehicles.csv keeps
     assert list(a.vehicle) == list(b.vehicle)
     for col in ("x_m", "y_m", "vx_mps", "vy_mps", "u_x_mps2", "a_y_mps2"):
         assert np.abs(a[col].to_numpy() - b[col].to_numpy()).max() <= 1e-9, col

@@ -204,9 +204,12 @@ def test_tiny_explore_and_resume(tmp_path):
     sc = load(PAPER, [*spec.overrides, "simulation.stream=false"])
     ref = measure(Simulation(sc, backend="numba").run(), spec.settle_s)
     row = df.set_index("id").loc["preset-consistent"]
+    from sumo_formation.fileio import csv_decimals, csv_round
+
     for col in ("rate_10ms_pct_AV2_both", "err_20_max_m", "min_gap_m", "barrier_steps"):
-        assert row[col] == pytest.approx(ref[col], abs=1e-9), col
-    assert row.jerk_rms_mps3 == pytest.approx(ref["jerk_rms_mps3"], rel=1e-6)
+        want = ref[col] if csv_decimals(col) is None else csv_round(ref[col], csv_decimals(col))
+        assert row[col] == pytest.approx(want, abs=1e-9), col  # at candidates.csv's decimals
+    assert row.jerk_rms_mps3 == pytest.approx(ref["jerk_rms_mps3"], rel=1e-6, abs=0.5e-6)
     front = pd.read_csv(out / "pareto.csv")
     assert set(front.id) == set(df[df.pareto].id) and len(front) >= 1
     assert (out / "plots" / "pareto.png").stat().st_size > 10_000
