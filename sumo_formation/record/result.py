@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from ..fileio import atomic_write, jsonable, versions, write_csv
+from ..fileio import atomic_write, jsonable, to_csv, versions
 from .metrics import AXES, TRIGGER_COLUMNS, RunningMetrics, per_vehicle_axis
 from .sinks import MemoryEvents, MemorySamples, StreamedEvents, StreamedSamples
 
@@ -255,7 +255,7 @@ class RunResult:
         self.close()
         self.samples.write(out)
         self.event_sink.write(out)
-        write_csv(out / "triggers.csv", self.trigger_table())
+        atomic_write(out / "triggers.csv", lambda f: to_csv(self.trigger_table(), f))
         summary = self.summary()
         atomic_write(out / "summary.json",
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False) + "\n"))

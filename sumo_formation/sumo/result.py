@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..fileio import atomic_write, write_csv
+from ..fileio import atomic_write, to_csv
 from ..record import RunResult
 from .spacing import SpacingRecorder
 
@@ -156,7 +156,7 @@ class CoSimResult:
         for name, frame in frames:
             if frame is None:  # not measured here
                 continue
-            write_csv(out / f"{name}.csv", frame)
+            atomic_write(out / f"{name}.csv", lambda f, fr=frame: to_csv(fr, f))
         summary = json.loads((out / "summary.json").read_text())
         summary["sumo"] = self.sumo_summary()
         summary["wall_time_s"] = round(self.wall_time_s, 3)
