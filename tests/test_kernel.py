@@ -360,8 +360,9 @@ def test_streamed_tracking_rms_covers_every_sample(tmp_path, monkeypatch, backen
     streamed.write()
     frame = pd.read_csv(tmp_path / "vehicles.csv")
     want = float(np.sqrt(np.mean(frame.err_x_m ** 2 + frame.err_y_m ** 2)))
-    assert ref.tracking_rms() == pytest.approx(want, rel=1e-12)
-    assert streamed.tracking_rms() == pytest.approx(want, rel=1e-12)
+    # vehicles.csv holds err at 4 decimals (fileio.CSV_DECIMALS): the rms within 1e-4
+    assert ref.tracking_rms() == pytest.approx(want, abs=1e-4)
+    assert streamed.tracking_rms() == pytest.approx(ref.tracking_rms(), rel=1e-12)
     # what the streamed record still holds in memory is one buffer, not the run
     held = streamed.err[: streamed.n_recorded - streamed.samples.base]
     assert held.shape[0] < len(frame) // len(streamed.ids)

@@ -136,7 +136,8 @@ def test_trigger_intervals_come_from_events_and_match_triggers_csv(data, csv):
             np.testing.assert_array_equal(y, np.diff(t))
             assert x.size + 1 == tr.triggers[vid, ax]
             assert y.min() == pytest.approx(tr.min_interval_s[vid, ax], abs=1e-9)
-            assert y.mean() == pytest.approx(tr.mean_interval_s[vid, ax], abs=1e-8)
+            # triggers.csv holds mean_interval_s at 6 decimals (fileio.CSV_DECIMALS)
+            assert y.mean() == pytest.approx(tr.mean_interval_s[vid, ax], abs=0.5e-6 + 1e-8)
     assert lines == {}
 
 
@@ -167,7 +168,8 @@ def test_distances_are_pairwise_and_the_gap_is_the_metric(data, csv):
             lowest = min(lowest, gap.min())
     assert lines == {}
     m = summary["metrics"]["min_footprint_gap_m"]
-    assert lowest == pytest.approx(m["gap_m"], abs=1e-9)
+    # the plot's gap is of vehicles.csv's positions, at 4 decimals (fileio.CSV_DECIMALS)
+    assert lowest == pytest.approx(m["gap_m"], abs=1.5e-4)
     assert lowest == pytest.approx(min_footprint_gap(X, fp)[0], abs=1e-12)
 
 
