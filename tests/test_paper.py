@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from conftest import PAPER
+from sumo_formation.fileio import csv_decimals, csv_round
 from sumo_formation.cli import main
 from sumo_formation.record import min_footprint_gap
 
@@ -56,7 +57,8 @@ def test_consistent_preset_meets_the_paper(runs):
     xy = np.stack([pos["x_m"].to_numpy(), pos["y_m"].to_numpy()], axis=-1)
     gap, _, _ = min_footprint_gap(xy, (5.0, 1.8))
     assert gap > 0
-    assert summary["metrics"]["min_footprint_gap_m"]["gap_m"] == pytest.approx(gap)
+    # the CSV's positions are at 0.1 mm (fileio.CSV_DECIMALS): the gap within two of them
+    assert summary["metrics"]["min_footprint_gap_m"]["gap_m"] == pytest.approx(gap, abs=2e-4)
     both = tr[tr.axis == "both"]
     assert (both.rate_10ms_pct >= 92).all() and (both.rate_pct >= 99).all()
     assert (both.samples == 100_000).all()
@@ -89,7 +91,9 @@ def test_static_rule_holds_until_the_fixed_threshold(runs):
         steps = np.round(e.time_s.to_numpy() * 1000).astype(int)
         rec = np.round(g.time_s.to_numpy()[:-1] * 1000).astype(int)
         last = np.searchsorted(steps, rec, side="right") - 1
-        assert np.array_equal(g.u_x_mps2.to_numpy()[:-1], e.value.to_numpy()[last])
+        # vehicles.csv holds u at its column's decimals, events.csv's value all of them
+        held = csv_round(e.value.to_numpy()[last], csv_decimals("u_x_mps2"))
+        assert np.array_equal(g.u_x_mps2.to_numpy()[:-1], held)
 
 
 def test_event_counts_match_the_table(runs):
