@@ -23,7 +23,7 @@ import pandas as pd
 
 from .readers import RunFolderError, road_frame
 from .style import new_figure
-from .write import make_folder, save_figure
+from .write import make_folder, remove_made, save_figure
 
 
 def is_traffic_run(run_dir: str | Path) -> bool:
@@ -167,10 +167,6 @@ def traffic_figures(run_dir: str | Path, out_dir: str | Path | None = None, *,
         written += [save_figure(stations_figure(flow), out / "stations.png"),
                     save_figure(formations_figure(formations), out / "formations.png")]
     except BaseException:
-        for folder in made:  # the deepest first; only those still empty
-            try:
-                folder.rmdir()
-            except OSError:
-                break
+        remove_made(made)
         raise
     return written

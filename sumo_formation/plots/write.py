@@ -107,14 +107,20 @@ def plot_run(run_dir: "str | Path | RunData", out_dir: str | Path | None = None,
             animate(d, movie, background=background, progress=progress)
             written += movie
     except BaseException:
-        for folder in made:  # the deepest first; only those still empty
-            try:
-                folder.rmdir()
-            except OSError:
-                break
+        remove_made(made)
         raise
     return written
 
+
+
+def remove_made(made: list[Path]) -> None:
+    """Remove the folders :func:`make_folder` made (the deepest first), as far as they are
+    still empty: a figure run that failed leaves no empty folder behind."""
+    for folder in made:
+        try:
+            folder.rmdir()
+        except OSError:
+            break
 
 
 def make_folder(out: str | Path) -> list[Path]:
