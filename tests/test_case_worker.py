@@ -63,7 +63,7 @@ def test_a_killed_case_costs_that_case_and_the_worker_runs_the_next(tmp_path):
             kids = children(worker.proc.pid)
             time.sleep(0.02)
         assert kids, "the worker forked no case process"
-        time.sleep(0.5)  # inside the case
+        time.sleep(0.1)  # inside the case (a short one: a case can end within 0.5 s)
         os.kill(kids[0], signal.SIGKILL)
         code = worker.answer()
         assert code == -signal.SIGKILL
