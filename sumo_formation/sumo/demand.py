@@ -207,6 +207,12 @@ class Formation:
     w_next: np.ndarray | None = None  # ... at the end of the coming step
     paused_steps: int = 0  # SUMO steps with a member's lane change paused
 
+    @property
+    def warped(self) -> bool:
+        """Whether a member's lane-change clock runs off its full rate over the coming
+        step (a pause, a re-timing): the references then follow the warped clock."""
+        return not ((self.w == 1.0).all() and (self.w_next == 1.0).all())
+
 
 class _References:
     """The kernel's references for all slots (``Simulation.supervisor``): the cruising
@@ -321,7 +327,7 @@ class Demand:
             h = ts - t_now
             s = f.s + f.v * h + 0.5 * f.a * h * h
             v = f.v + f.a * h
-            if (f.w == 1.0).all() and (f.w_next == 1.0).all():
+            if not f.warped:
                 q, dq = _quintic(ts[:, None], f.t0[None, :], f.T[None, :])  # (K, n) each
             else:  # a lane change pausing or going on: its clock runs at w (linear in h)
                 dw = (f.w_next - f.w)[None, :] / self.step
@@ -390,7 +396,7 @@ class Demand:
                 f.s += f.v * h + 0.5 * f.a * h * h
                 f.v = max(f.v + f.a * h, 0.0)
                 f.lag = np.maximum(f.lag + f.lag_rate * h, 0.0)
-                if not ((f.w == 1.0).all() and (f.w_next == 1.0).all()):
+                if f.warped:
                     # a paused clock: the transition's effective start moves on
                     dw = f.w_next - f.w
                     with np.errstate(invalid="ignore"):
@@ -638,7 +644,7 @@ class Demand:
         return cut
 
     def _hold_back(self, f: Formation, x: np.ndarray, cap: np.ndarray,
-                   v_allow: np.ndarray | None = None) -> None:
+                   v_allow: np.ndarray) -> None:
         """The coming step's rate at which each member's slot is held back behind the
         formation's: a member with a speed cap (``cap`` [m/s], inf: none) drives at most
         that, every member behind it in its lane falls back with it; a free one closes up
@@ -647,9 +653,8 @@ class Demand:
         slot is its own."""
         step, cfg = self.step, self.sup_cfg
         v_next = f.v + f.a * step  # the formation's speed at the end of the coming step
-        release = np.minimum(RELEASE_MPS, f.lag / step)
-        if v_allow is not None:
-            release = np.minimum(release, np.maximum(v_allow - v_next, 0.0))
+        release = np.minimum(np.minimum(RELEASE_MPS, f.lag / step),
+                             np.maximum(v_allow - v_next, 0.0))
         want = np.where(np.isfinite(cap), np.maximum(v_next - cap, 0.0), -release)
         order = np.argsort(-x[:, 0]).tolist()
         # "in its lane": within a lane's width and a vehicle's of it, so that a member
