@@ -58,6 +58,19 @@ from . import traffic as trf
 from .actuator import FormationActuator
 from .road import RoadFrame
 
+try:  # the compiled road maps (numba), as the listener's
+    from . import roadjit
+except ImportError:  # pragma: no cover - without numba: RoadFrame's own NumPy maps
+    roadjit = None
+
+
+def _to_road(road: RoadFrame, X, Y) -> tuple[np.ndarray, np.ndarray]:
+    """``RoadFrame.to_road`` of 1-D arrays, compiled where numba is (the same bits:
+    roadjit.py)."""
+    if roadjit is not None:
+        return roadjit.to_road(road, X, Y)
+    return tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in road.to_road(X, Y))
+
 #: Range of the context subscription on each formation vehicle [m].
 CONTEXT_RANGE_M = 250.0
 #: Time constant of the cruising leader's speed control [s].
@@ -315,33 +328,53 @@ class Demand:
         """References of every slot at the times ``ts`` [s] (within the coming SUMO
         step), (K, n, 2) each: the cruising leader (constant acceleration over the step)
         plus each formation's offsets (blended along leader.ramp while a transition
-        runs); an idle slot's reference is the origin at rest."""
+        runs); an idle slot's reference is the origin at rest. Vectorised over the
+        formations (element by element the same operations as one formation at a time)."""
         sim = self.sim
-        K, n = len(ts), sim.n
+        K, n, N = len(ts), sim.n, self.size
         ref_x = np.zeros((K, n, 2))
         ref_v = np.zeros((K, n, 2))
+        slots = np.flatnonzero(self.slot_of >= 0)
+        if not slots.size:
+            return ref_x, ref_v
+        fs = [self.formations[int(self.slot_of[j])] for j in slots.tolist()]
         t_now = self.t_lead
-        for slot in np.flatnonzero(self.slot_of >= 0).tolist():
-            f = self.formations[int(self.slot_of[slot])]
-            rows = slice(slot * self.size, (slot + 1) * self.size)
-            h = ts - t_now
-            s = f.s + f.v * h + 0.5 * f.a * h * h
-            v = f.v + f.a * h
-            if not f.warped:
-                q, dq = _quintic(ts[:, None], f.t0[None, :], f.T[None, :])  # (K, n) each
-            else:  # a lane change pausing or going on: its clock runs at w (linear in h)
-                dw = (f.w_next - f.w)[None, :] / self.step
-                hh = h[:, None]
-                tau = (t_now - f.t0)[None, :] + f.w[None, :] * hh + 0.5 * dw * hh * hh
-                q, dq = _quintic(tau, 0.0, f.T[None, :])
-                dq = dq * (f.w[None, :] + dw * hh)
-            delta = f.cur - f.prev
-            off = f.prev[None] + delta[None] * q[..., None]
-            back = f.lag[None, :] + f.lag_rate[None, :] * h[:, None]  # held back [m]
-            ref_x[:, rows, 0] = s[:, None] + off[..., 0] - back
-            ref_x[:, rows, 1] = off[..., 1]
-            ref_v[:, rows] = delta[None] * dq[..., None]
-            ref_v[:, rows, 0] += v[:, None] - f.lag_rate[None, :]
+        h = ts - t_now  # (K,)
+        S, V, A = (np.array([getattr(f, a) for f in fs], dtype=float)[:, None]
+                   for a in ("s", "v", "a"))
+        s = S + V * h + 0.5 * A * h * h  # (m, K)
+        v = V + A * h
+        T0 = np.array([f.t0 for f in fs], dtype=float)  # (m, N)
+        TT = np.array([f.T for f in fs], dtype=float)
+        warped = np.array([f.warped for f in fs])
+        q = np.empty((len(fs), K, N))
+        dq = np.empty((len(fs), K, N))
+        nw = ~warped
+        if nw.any():
+            q[nw], dq[nw] = _quintic(ts[None, :, None], T0[nw][:, None, :], TT[nw][:, None, :])
+        if warped.any():  # a lane change pausing or going on: its clock runs at w (linear in h)
+            W = np.array([f.w for f in fs if f.warped], dtype=float)[:, None, :]
+            WN = np.array([f.w_next for f in fs if f.warped], dtype=float)[:, None, :]
+            dw = (WN - W) / self.step
+            hh = h[None, :, None]
+            tau = (t_now - T0[warped])[:, None, :] + W * hh + 0.5 * dw * hh * hh
+            qw, dqw = _quintic(tau, 0.0, TT[warped][:, None, :])
+            q[warped], dq[warped] = qw, dqw * (W + dw * hh)
+        P = np.array([f.prev for f in fs], dtype=float)  # (m, N, 2)
+        delta = np.array([f.cur for f in fs], dtype=float) - P
+        off = P[:, None] + delta[:, None] * q[..., None]  # (m, K, N, 2)
+        LAG = np.array([f.lag for f in fs], dtype=float)[:, None, :]
+        LR = np.array([f.lag_rate for f in fs], dtype=float)[:, None, :]
+        back = LAG + LR * h[None, :, None]  # held back [m], (m, K, N)
+        rx = np.empty((len(fs), K, N, 2))
+        rx[..., 0] = s[:, :, None] + off[..., 0] - back
+        rx[..., 1] = off[..., 1]
+        rv = delta[:, None] * dq[..., None]
+        rv[..., 0] += v[:, :, None] - LR
+        by_slot_x = ref_x.reshape(K, -1, N, 2)  # views: (K, slots, members, 2)
+        by_slot_v = ref_v.reshape(K, -1, N, 2)
+        by_slot_x[:, slots] = rx.transpose(1, 0, 2, 3)
+        by_slot_v[:, slots] = rv.transpose(1, 0, 2, 3)
         return ref_x, ref_v
 
     def offsets_at(self, f: Formation, t: float) -> np.ndarray:
@@ -436,7 +469,7 @@ class Demand:
         pos, spd = tc.VAR_POSITION, tc.VAR_SPEED
         a = np.array([(*around[v][pos], around[v][spd], *self._dims(v)) for v in ids],
                      dtype=float).T
-        s, d = (np.atleast_1d(np.asarray(c, dtype=float)) for c in self.road.to_road(a[0], a[1]))
+        s, d = _to_road(self.road, a[0], a[1])  # compiled where numba is (the same bits)
         return Traffic(ids, s, d, a[2], a[3], a[4])
 
     def _check_present(self, active: list) -> None:
@@ -683,8 +716,6 @@ class Demand:
 
     # -- placing --------------------------------------------------------------------
     def _pose(self, x: np.ndarray, v: np.ndarray):
-        from . import roadjit
-
         return roadjit.pose(self.road, x, v, HEADING_MIN_SPEED_MPS)
 
     def _place(self, active: list) -> None:
@@ -995,17 +1026,17 @@ def _quintic(t, t0, T):
     """``leader.ramp``'s path ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` and its rate,
     element-wise over arrays of times ``t``, starts ``t0`` (inf: not started) and
     durations ``T`` [s] (0: a step at ``t0``)."""
-    T = np.broadcast_to(np.asarray(T, dtype=float), np.broadcast(t, t0).shape)
+    T = np.asarray(T, dtype=float)
     step = ~(T > 0)
+    den = np.where(step, 1.0, T)
     with np.errstate(invalid="ignore", divide="ignore"):
-        tau = np.clip((t - t0) / np.where(step, 1.0, T), 0.0, 1.0)
-    tau = np.nan_to_num(tau, nan=0.0)
-    q = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
-    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = (t - t0) / den
+        # clipped to [0, 1], NaN (and anything not above 0) to 0
+        tau = np.where(tau > 0.0, np.minimum(tau, 1.0), 0.0)
         dq = np.where((tau > 0) & (tau < 1) & ~step,
-                      tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / np.where(step, 1.0, T),
-                      0.0)
-    q = np.where(step, (t >= t0).astype(float), q)
+                      tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / den, 0.0)
+        q = np.where(step, (t >= t0).astype(float),
+                     tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)))
     return q, dq
 
 
