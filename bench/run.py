@@ -31,8 +31,10 @@
 5. A study: scenarios/study-switch-impact.toml (90 cases; ``--study-set`` shortens
    them) swept with the case workers on 2 and on 1 worker, and with the runner as it
    was (a fresh process per case, ``sweep(fresh=True)``) on 2, one after the other.
-6. The motorway hour with formations in the demand (scenarios/motorway-penetration.toml):
-   a slot that runs once that scenario exists, skipped until then.
+6. The motorway hour with formations in the demand (scenarios/motorway-penetration.toml,
+   an hour after a 300 s warm-up): ``sumo-formation run`` (whole process) against the same
+   command with ``formations.control="none"``, one pair (A then B: about 20 minutes);
+   where A's time goes from its summary.json.
 """
 
 from __future__ import annotations
@@ -328,10 +330,10 @@ def part_scaling(duration: float, long_duration: float, record: float) -> dict:
 
 # -- 4 ------------------------------------------------------------------------------------
 
-def _timed(cmd: list[str], env=None) -> float:
+def _timed(cmd: list[str], env=None, timeout: float = 600) -> float:
     t = time.perf_counter()
     proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                          env=env, timeout=600)
+                          env=env, timeout=timeout)
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr[-2000:]}")
@@ -426,34 +428,62 @@ def part_study(overrides: list[str]) -> dict:
 
 # -- 6 ------------------------------------------------------------------------------------
 
-def part_motorway(repeats: int = 3) -> dict | None:
-    """THE SLOT for the motorway hour with formations in the demand (the "formations as
-    traffic" issue): its co-simulation against the same traffic with the formation
-    vehicles as plain SUMO vehicles, required at most 1.5x. Skipped while
-    scenarios/motorway-penetration.toml does not exist."""
+def part_motorway(pairs: int = 1, overrides: list[str] = ()) -> dict | None:
+    """The motorway hour with formations in the demand: ``sumo-formation run
+    scenarios/motorway-penetration.toml`` (A) against the same command with
+    ``--set formations.control="none"`` (B: the same demand, the formations' share of it
+    as ordinary SUMO vehicles in the background flows), whole processes, A B A B ...;
+    where A's time goes from its summary.json (``timing``)."""
     say("## 6. The motorway hour with formations in the demand")
     say()
     if not MOTORWAY.exists():
-        say(f"Skipped: {MOTORWAY.relative_to(ROOT)} does not exist yet.")
+        say(f"Skipped: {MOTORWAY.relative_to(ROOT)} does not exist.")
         say()
         return None
-    sc = load(MOTORWAY)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    base = [sys.executable, "-m", "sumo_formation", "run", str(MOTORWAY), "--overwrite",
+            "--quiet", *(a for kv in overrides for a in ("--set", kv))]
+    if overrides:
+        say("With " + ", ".join(f"`{kv}`" for kv in overrides) + " (not the whole hour).")
+        say()
+    rows, timing = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        plain, cosim = [], []
-        for r in range(repeats):
-            plain.append(run_plain_sumo(sc, Path(tmp) / f"plain{r}")["wall_s"])
-            t = time.perf_counter()
-            run_cosim(sc, Path(tmp) / f"cosim{r}")
-            cosim.append(time.perf_counter() - t)
-    ratio = min(cosim) / min(plain)
-    table(["run", "best [s]", "all runs [s]"], [
-        ["plain SUMO: the formation vehicles as SUMO vehicles", f"{min(plain):.2f}",
-         " ".join(f"{x:.1f}" for x in plain)],
-        ["co-simulation", f"{min(cosim):.2f}", " ".join(f"{x:.1f}" for x in cosim)]])
+        for k in range(pairs):
+            a_out, b_out = Path(tmp) / f"a{k}", Path(tmp) / f"b{k}"
+            a = _timed(base + ["--out", str(a_out)], env, timeout=7200)
+            b = _timed(base + ["--out", str(b_out), "--set", 'formations.control="none"'],
+                       env, timeout=7200)
+            sa = json.loads((a_out / "summary.json").read_text())
+            sb = json.loads((b_out / "summary.json").read_text())
+            rows.append((a, b, sa, sb))
+    ratios = [a / b for a, b, _, _ in rows]
+    a, b, sa, sb = rows[-1]
+    sim = float(sa["simulated_time_s"]) + float(sa["scenario"]["sumo"]["warmup_s"])
+    ta, tb = sa["timing"], sb["timing"]
+    table(["whole process, start to exit", "wall [s]", "faster than real time",
+           "warm-up [s]", "SUMO steps with the formations [s]",
+           "of it in the formations' Python [s]", "of it SUMO's own [s]"], [
+        ["A: sumo-formation run scenarios/motorway-penetration.toml", f"{a:.1f}",
+         f"{sim / a:.1f}x", f"{ta['warmup_s']:.1f}", f"{ta['formation_steps_s']:.1f}",
+         f"{ta['formations_s']:.1f}", f"{ta['formation_steps_s'] - ta['formations_s']:.1f}"],
+        ['B: the same, --set formations.control="none"', f"{b:.1f}", f"{sim / b:.1f}x",
+         f"{tb['warmup_s']:.1f}", f"{tb['formation_steps_s']:.1f}",
+         f"{tb['formations_s']:.1f}", f"{tb['formation_steps_s'] - tb['formations_s']:.1f}"],
+    ])
     say()
-    say(f"Co-simulation / plain SUMO: **{ratio:.2f}x** (required: at most 1.5x).")
+    f = sa["formations"]
+    say(f"A / B: **{statistics.median(ratios):.2f}x** ({len(rows)} pair(s): "
+        f"{' '.join(f'{r:.2f}' for r in ratios)}; required: at most 1.5x). {sim:.0f} s of "
+        f"SUMO per run (warm-up included). A: {f['due']} formations due, {f['entered']} "
+        f"entered, {f['completed']} completed the route; SUMO's collisions "
+        f"{sa['collisions']['total']} ({sa['collisions']['involving_formation']} with "
+        "formation vehicles). B has no formation vehicles: its background flows carry their "
+        "share, without the SSM device the formation vehicles carry in A (and without A's "
+        "context subscriptions and moveToXY).")
     say()
-    return {"plain_s": plain, "cosim_s": cosim, "ratio": ratio}
+    return {"a_s": [r[0] for r in rows], "b_s": [r[1] for r in rows], "ratios": ratios,
+            "ratio": statistics.median(ratios), "a_timing": ta, "b_timing": tb,
+            "simulated_s": sim}
 
 
 def main(argv=None) -> int:
@@ -465,6 +495,9 @@ def main(argv=None) -> int:
     ap.add_argument("--study-set", action="append", default=None,
                     help="override of the study's cases in part 5 (default: "
                     "simulation.duration_s=10)")
+    ap.add_argument("--motorway-set", action="append", default=[],
+                    help="override of both motorway runs in part 6 (e.g. "
+                    "simulation.duration_s=300 for a short check; default: the hour)")
     ap.add_argument("--markdown", type=Path, help="also write the output to this file")
     args = ap.parse_args(argv)
     say("# sumo_formation benchmark")
@@ -495,7 +528,7 @@ def main(argv=None) -> int:
         out["study"] = part_study(args.study_set if args.study_set is not None
                                   else ["simulation.duration_s=10"])
     if 6 in args.part:
-        out["motorway"] = part_motorway()
+        out["motorway"] = part_motorway(overrides=args.motorway_set)
     say(f"(bench wall time {time.perf_counter() - t0:.0f} s; load average at the end "
         f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs)")
     if args.markdown:
