@@ -282,6 +282,19 @@ def part_scaling(duration: float, long_duration: float, record: float) -> dict:
                  f"{twin['wall_per_sim_s'] * 1e3:.1f}",
                  f"{twin['ms_per_vehicle_sim_s'] * 1e3:.0f}",
                  f"{twin['real_time_factor']:.1f}x", f"{twin['peak_rss_mb']:.0f}"])
+    # SUMO's fcd.xml of 1000+ vehicles every 0.1 s is most of the twin's cost: the same
+    # pair with fcd.xml once a second (sumo.fcd_period_s = 1, as the motorway hour has it)
+    fcd1 = ["--set", "sumo.fcd_period_s=1"]
+    slow_fcd = {"cosim": scaling_run(250, duration, record, sumo_set + fcd1),
+                "twin": scaling_run(250, duration, record, sumo_set + fcd1 + ["--plain"])}
+    for label, r in (("250, fcd.xml once a second", slow_fcd["cosim"]),
+                     ("250, plain SUMO twin, fcd.xml once a second", slow_fcd["twin"])):
+        rows.append([label, r["vehicles"], r["background_at_start"], f"{r['duration_s']:g}",
+                     f"{r['run_wall_s']:.2f}",
+                     "" if r["plain"] else f"{r['listener_wall_s']:.2f}",
+                     f"{r['wall_per_sim_s'] * 1e3:.1f}",
+                     f"{r['ms_per_vehicle_sim_s'] * 1e3:.0f}",
+                     f"{r['real_time_factor']:.1f}x", f"{r['peak_rss_mb']:.0f}"])
     table(["formations", "controlled vehicles", "background at start", "simulated [s]",
            "wall [s]", "of it in the listener [s]", "wall per simulated s [ms]", "per vehicle and simulated s [us]",
            "faster than real time", "peak RSS [MB]"], rows)
@@ -289,7 +302,12 @@ def part_scaling(duration: float, long_duration: float, record: float) -> dict:
     say("The plain SUMO twin: the same 1000 vehicles inserted as ordinary SUMO vehicles "
         "(Krauss), no controller, no moveToXY: SUMO's own cost of the same traffic. The "
         "250-formation row is the better of two runs (" +
-        ", ".join(f"{x:.1f}x" for x in rtf_250) + ").")
+        ", ".join(f"{x:.1f}x" for x in rtf_250) + "). The last two rows: the same pair "
+        "with SUMO writing fcd.xml once a second instead of every 0.1 s step "
+        "(`sumo.fcd_period_s = 1`; every other output as above): "
+        f"the twin {slow_fcd['twin']['real_time_factor']:.1f}x instead of "
+        f"{twin['real_time_factor']:.1f}x, the co-simulation "
+        f"{slow_fcd['cosim']['real_time_factor']:.1f}x.")
     say()
     bigs = [scaling_run(250, long_duration, record, sumo_set) for _ in range(2)]
     big = max(bigs, key=lambda x: x["real_time_factor"])
@@ -325,7 +343,7 @@ def part_scaling(duration: float, long_duration: float, record: float) -> dict:
         f"{fine['run_wall_s'] / runs[-1]['run_wall_s']:.2f}x.")
     say()
     return {"runs": runs, "long": big, "long_runs": bigs, "rtf_250": rtf_250,
-            "plain_twin": twin, "record_0_1": fine}
+            "plain_twin": twin, "record_0_1": fine, "fcd_once_a_second": slow_fcd}
 
 
 # -- 4 ------------------------------------------------------------------------------------
