@@ -17,9 +17,12 @@ import os
 import time
 from pathlib import Path
 
+import sys
+
 import numpy as np
 import pandas as pd
 
+from .._jit import HAVE_NUMBA, njit
 from ..fileio import atomic_write, csv_decimals, csv_round
 from .metrics import AXES
 
@@ -63,7 +66,13 @@ def sample_text(times, x, v, ref, err, w, u, a, id_fields) -> str:
                                zip((x, v, ref, err, w, u, a), _DECIMALS))
     cols = np.stack([x[..., 0], x[..., 1], v[..., 0], v[..., 1], ref[..., 0], ref[..., 1],
                      err[..., 0], err[..., 1], w[..., 0], w[..., 1], u[..., 0], u[..., 1],
-                     a[..., 0], a[..., 1]], axis=-1).tolist()  # (m, n, 14)
+                     a[..., 0], a[..., 1]], axis=-1)  # (m, n, 14)
+    if "numba" in sys.modules and HAVE_NUMBA and times.size and len(id_fields):
+        # a run (numba is loaded): the compiled formatter
+        text = _compiled_text(times, cols, id_fields)
+        if text is not None:
+            return text
+    cols = cols.tolist()
     fmt = "%s,%s," + ",".join(["%r"] * 14) + "\n"
     lines = []
     for tt, rows in zip(times.tolist(), cols):
@@ -75,6 +84,137 @@ def sample_text(times, x, v, ref, err, w, u, a, id_fields) -> str:
                        for ts_, rows in zip(map(_num, times.tolist()), cols)
                        for vid, row in zip(id_fields, rows))
     return text
+
+
+#: Decimals of vehicles.csv's 16 columns (time, then the 14 numbers), for the compiled
+#: formatter.
+_ROW_DECIMALS = np.array((_TIME_DEC,) + tuple(d for d in _DECIMALS for _ in AXES),
+                         dtype=np.int64)
+
+
+def _compiled_text(times, cols, id_fields) -> str | None:
+    """:func:`sample_text`'s lines written by :func:`_format_samples` (compiled), None
+    when a value is one it leaves to ``repr`` (infinities, |x| >= 1e8)."""
+    ids = [f.encode("utf-8") for f in id_fields]
+    id_bytes = np.frombuffer(b"".join(ids) or b"\0", dtype=np.uint8)
+    id_end = np.cumsum([len(b) for b in ids], dtype=np.int64)
+    m, n = cols.shape[0], cols.shape[1]
+    # a line: 16 numbers, 15 commas and the newline, and the vehicle's field
+    out = np.empty(m * (n * 16 * (_WIDEST + 1) + int(id_end[-1])), dtype=np.uint8)
+    end = _format_samples(np.ascontiguousarray(times, dtype=float),
+                          np.ascontiguousarray(cols, dtype=float), _ROW_DECIMALS, id_bytes,
+                          id_end, out)
+    return None if end < 0 else out[:end].tobytes().decode("utf-8")
+
+
+#: The most characters :func:`_put_number` writes for one value: '-', 8 digits, '.', 6.
+_WIDEST = 16
+
+
+@njit(cache=True, nogil=True)
+def _put_digits(k, out, pos):
+    """Write the decimal digits of the integer ``k`` >= 0; the position after them."""
+    digits = 1
+    t = k
+    while t >= 10:
+        t //= 10
+        digits += 1
+    for p in range(digits - 1, -1, -1):
+        out[pos + p] = 48 + k % 10
+        k //= 10
+    return pos + digits
+
+
+@njit(cache=True, nogil=True)
+def _put_number(y, decimals, out, pos):
+    """Write ``y`` (a float rounded to ``decimals`` by csv_round) into ``out`` at ``pos``
+    as pandas' to_csv writes it (``repr(y)``, NaN an empty field); the position after
+    it, or -1 for a value this leaves to ``repr`` (infinities, |y| >= 1e8).
+
+    Why this is repr: y is the double nearest to k / 10**decimals (numpy's round: rint
+    of y * 10**decimals, divided by 10**decimals), k an integer below 1e14; a decimal of
+    at most 15 significant digits is the only one of that length or shorter that reads
+    back as its double, so the shortest repr is k / 10**decimals without its trailing
+    zeros, which Python writes positionally from 1e-4 up (one digit kept after the
+    point) and below as d.ddde-XX."""
+    if y != y:  # NaN: an empty field
+        return pos
+    if y == 0.0:
+        out[pos] = 48
+        out[pos + 1] = 46
+        out[pos + 2] = 48
+        return pos + 3
+    a = abs(y)
+    if not a < 1e8:
+        return -1
+    if y < 0.0:
+        out[pos] = 45
+        pos += 1
+    scale = 1
+    for _ in range(decimals):
+        scale *= 10
+    k = np.int64(np.rint(a * scale))
+    if a < 1e-4:  # d[.ddd]e-XX: k's digits without trailing zeros
+        exponent = decimals
+        t = k
+        while t >= 10:
+            t //= 10
+            exponent -= 1
+        while k % 10 == 0:
+            k //= 10
+        first = pos
+        pos = _put_digits(k, out, pos + 1)
+        out[first] = out[first + 1]  # the first digit, then the point (if any more)
+        if pos == first + 2:
+            pos -= 1
+        else:
+            out[first + 1] = 46
+        out[pos] = 101
+        out[pos + 1] = 45
+        out[pos + 2] = 48 + exponent // 10
+        out[pos + 3] = 48 + exponent % 10
+        return pos + 4
+    pos = _put_digits(k // scale, out, pos)
+    out[pos] = 46
+    frac = k % scale
+    if frac == 0:
+        out[pos + 1] = 48
+        return pos + 2
+    keep = decimals
+    while frac % 10 == 0:  # trailing zeros dropped
+        frac //= 10
+        keep -= 1
+    for p in range(keep, 0, -1):
+        out[pos + p] = 48 + frac % 10
+        frac //= 10
+    return pos + keep + 1
+
+
+@njit(cache=True, nogil=True)
+def _format_samples(times, cols, decimals, id_bytes, id_end, out):
+    """vehicles.csv's lines of ``times`` (m,) and ``cols`` (m, n, 14), each value
+    rounded to its column's ``decimals`` (time first), the vehicles' fields ``id_bytes``
+    (UTF-8, the i-th ending at ``id_end[i]``), into ``out``: the bytes written, or -1
+    when a value is one :func:`_put_number` leaves to ``repr``."""
+    pos = 0
+    for r in range(cols.shape[0]):
+        for i in range(cols.shape[1]):
+            pos = _put_number(times[r], decimals[0], out, pos)
+            if pos < 0:
+                return -1
+            out[pos] = 44
+            pos += 1
+            for b in range(id_end[i - 1] if i > 0 else 0, id_end[i]):
+                out[pos] = id_bytes[b]
+                pos += 1
+            for c in range(cols.shape[2]):
+                out[pos] = 44
+                pos = _put_number(cols[r, i, c], decimals[c + 1], out, pos + 1)
+                if pos < 0:
+                    return -1
+            out[pos] = 10
+            pos += 1
+    return pos
 
 
 def event_text(k, i, j, values, dt: float, id_fields) -> str:
