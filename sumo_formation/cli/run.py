@@ -76,12 +76,12 @@ def gui_options(args: argparse.Namespace, out: Path):
     """The :class:`~sumo_formation.sumo.gui.GuiOptions` of the ``--gui*`` and
     ``--screenshot-*`` arguments, None without them; a bad value raises ValueError with
     the line to print (naming the argument)."""
-    from ..sumo.gui import SCREENSHOT_DIR, GuiOptions
-
     given = [a for a in GUI_ARGUMENTS
              if getattr(args, a, None) is not None and getattr(args, a) is not False]
     if not (args.gui or given):
         return None
+    from ..sumo.gui import SCREENSHOT_DIR, GuiOptions  # only for a run in sumo-gui
+
     opts: dict = {"quit_on_end": bool(args.gui_quit_on_end),
                   "screenshot_dir": out / SCREENSHOT_DIR}
     if args.gui_delay is not None:
@@ -228,37 +228,48 @@ def _in_child(args, sc, out: Path, created: bool, beat: guard.Heartbeat) -> int:
         return EXIT_INTERRUPTED
 
 
-class _NoSciPyBlas:
-    """An import finder that refuses ``scipy.linalg.cython_blas`` (see _numba_without_scipy)."""
+class _Refused:
+    """An import finder that refuses the modules numba looks for but a run never uses
+    (see :func:`_numba_without_scipy`)."""
 
-    @staticmethod
-    def find_spec(name, path=None, target=None):
-        if name == "scipy" or name.startswith("scipy."):
+    def __init__(self, names: tuple[str, ...]):
+        self.names = names
+
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] in self.names:
             raise ImportError(f"{name}: not imported by sumo-formation run")
         return None
 
 
 def _numba_without_scipy() -> None:
-    """Import numba's array-math registry with SciPy refused. numba asks once per
-    process whether SciPy's BLAS is there (for np.dot and np.linalg in compiled code,
-    which the package's compiled code never calls): importing scipy.linalg for that costs
-    about 0.3 s of a run's 4 s. Only in the run command's own process; a library user's
-    process is left alone. Nothing when numba is missing or already loaded it."""
+    """Import numba and its array-math registry with SciPy refused (and PyYAML, unless
+    a ``.numba_config.yaml`` is there for numba to read). numba asks once per process
+    whether SciPy is there (its version, then its BLAS for np.dot and np.linalg in
+    compiled code, which the package's compiled code never calls): importing
+    scipy.linalg for that costs about 0.3 s of a run's 4 s; numba's config imports
+    PyYAML (20 ms) for that file only. Only in the run command's own process; a library
+    user's process is left alone. Nothing when numba is missing or already loaded it."""
+    import os
+
     from .. import _jit
 
     if not _jit.HAVE_NUMBA or "numba.np.arraymath" in sys.modules:
         return
     if "scipy.linalg.cython_blas" in sys.modules:
         return
-    _jit.numba()
-    finder = _NoSciPyBlas()
+    refused: tuple[str, ...] = ("scipy",)
+    if "yaml" not in sys.modules and not os.path.exists(".numba_config.yaml"):
+        refused += ("yaml",)
+    finder = _Refused(refused)
     sys.meta_path.insert(0, finder)
     try:
+        _jit.numba()
         import numba.np.arraymath  # noqa: F401 - its BLAS check, with SciPy refused
     except ImportError:  # pragma: no cover - an unexpected numba: it loads as it will
         pass
     finally:
         sys.meta_path.remove(finder)
+    _jit.numba()
 
 
 def _phases(sc) -> tuple:

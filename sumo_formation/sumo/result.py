@@ -122,7 +122,7 @@ class CoSimResult:
                 if sel.size == 0:
                     continue
                 seen[p] = True
-                pos = np.array([leader.at(t)[0] for t in times[sel]])  # (k, 2)
+                pos = leader.block(times[sel])[0]  # (k, 2): Leader.at's bits, at once
                 pos[:, 0] -= lag[sel]
                 slot = pos[:, None, :] + np.array(sc.formation[p].offsets_m)[None]
                 err = np.abs(x[sel] - slot).max(axis=(1, 2))
