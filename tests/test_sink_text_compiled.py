@@ -2,7 +2,8 @@
 is loaded) writes the bytes of the Python formatter, which writes what pandas' to_csv
 writes (tests/test_sink_text.py): values of every magnitude, the small ones repr writes
 as d.ddde-XX, NaN, -0.0, infinities and huge values (left to repr), ids that need
-quoting or are not ASCII."""
+quoting or are not ASCII; and events.csv of an in-memory record written in batches of
+chunks (MemoryEvents.write), the bytes of pandas' to_csv."""
 
 from __future__ import annotations
 
@@ -68,3 +69,26 @@ def test_small_values_as_repr_writes_them():
         arrs[6][0, 0, 0] = v  # a_x_mps2: 6 decimals
         text.append(sinks.sample_text(times, *arrs, ["AV1"]).split(",")[14])
     assert text == ["1e-06", "2.5e-05", "-7e-05", "0.0001", "1.2e-05", "0.5", "10.0"]
+
+
+@pytest.mark.parametrize("batch", [1, 3, 100_000])
+def test_events_written_in_batches_as_pandas_writes_them(tmp_path, monkeypatch, batch):
+    import io
+
+    from sumo_formation import fileio
+
+    monkeypatch.setattr(sinks, "WRITE_EVENTS", batch)
+    rng = np.random.default_rng(batch)
+    ev = sinks.MemoryEvents(("AV1", "a,b", "AV3"), 0.001, None)
+    for step in range(40):
+        n = int(rng.integers(0, 4))  # steps without a trigger too
+        vals = rng.normal(size=n) * 10.0 ** rng.integers(-7, 5, size=n)
+        if step == 17 and n:
+            vals[0] = np.nan
+        ev.add(np.full(n, step * 7, dtype=np.int64), rng.integers(0, 3, n),
+               rng.integers(0, 2, n), vals)
+    ev.add([], np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
+    ev.write(tmp_path)
+    buf = io.StringIO()
+    fileio.to_csv(ev.frame(), buf)
+    assert (tmp_path / "events.csv").read_text() == buf.getvalue()

@@ -215,7 +215,8 @@ class RunResult:
                        for t, i, j in self.onsets[:MAX_ONSETS]],
             "onsets_total": self.onsets_total,
         }
-        table = self.trigger_table().query("axis == 'both'")
+        table = self.trigger_table()
+        table = table[table.axis == "both"]  # (DataFrame.query: its parser, 5 ms more)
         out["triggers"] = {
             r.vehicle: {"x": int(self.trigger_counts[i, 0]), "y": int(self.trigger_counts[i, 1]),
                         "rate_pct": float(r.rate_pct), "rate_10ms_pct": float(r.rate_10ms_pct)}

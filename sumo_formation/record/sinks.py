@@ -239,6 +239,8 @@ def event_text(k, i, j, values, dt: float, id_fields) -> str:
 
 #: Samples formatted at a time when an in-memory record is written.
 WRITE_SAMPLES = 5_000
+#: Triggers formatted at a time (at least) when an in-memory record is written.
+WRITE_EVENTS = 100_000
 
 
 class _Rows:
@@ -500,9 +502,19 @@ class MemoryEvents:
 
         def write(f) -> None:
             f.write(",".join(EVENT_COLUMNS) + "\n")
-            for k, i, j, val in self._chunks:
-                if len(k):
+            batch: list = []
+            held = 0
+            for n, chunk in enumerate(self._chunks):
+                if len(chunk[0]):
+                    batch.append(chunk)
+                    held += len(chunk[0])
+                if batch and (held >= WRITE_EVENTS or n == len(self._chunks) - 1):
+                    # the chunks' rows at once (a step's chunk: a few triggers), the
+                    # same lines as chunk by chunk
+                    k, i, j, val = (np.concatenate([np.asarray(c) for c in part])
+                                    for part in zip(*batch))
                     f.write(event_text(k, i, j, val, self.dt, ids))
+                    batch, held = [], 0
 
         atomic_write(out / "events.csv", write)
 
