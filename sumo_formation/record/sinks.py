@@ -7,17 +7,17 @@ triggers and feeds them likewise. Both kinds write the same bytes:
 :class:`StreamedSamples` formats rows as pandas' ``to_csv`` formats the frame of
 :class:`MemorySamples` once :func:`~sumo_formation.fileio.csv_round` has rounded each
 column to its kind's decimals (the shortest repr of the rounded value, no ``-0.0``, NaN as
-an empty field).
+an empty field). Once numba is loaded (a run), vehicles.csv's lines are written by a
+compiled twin of that formatter (:func:`_format_samples`, the same bytes).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 from pathlib import Path
-
-import sys
 
 import numpy as np
 import pandas as pd
