@@ -1,6 +1,7 @@
 """What the run command's process imports and what its writing costs (issue 18, the
 whole command): numba without SciPy and PyYAML (cli/run.py: _numba_without_scipy), no
-sumo-gui module without a --gui option, and switch_completion's leader positions at
+sumo-gui module without a --gui option, no pandas in a standalone run (triggers.csv
+written without it, the bytes pandas writes), and switch_completion's leader positions at
 once (Leader.block) with Leader.at's bits."""
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -61,3 +63,42 @@ def test_leader_block_has_the_bits_of_leader_at():
     block = lead.block(ts)[0]
     assert at.shape == block.shape
     assert at.tobytes() == block.tobytes()
+
+
+def test_a_standalone_run_imports_no_pandas(tmp_path):
+    code = ("import sys; from sumo_formation.cli import main; "
+            f"code = main(['run', 'scenarios/paper-standalone.toml', '--out', {str(tmp_path / 'o')!r}, "
+            "'--quiet', '--set', 'simulation.duration_s=2']); "
+            "print(code, 'pandas' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["0", "False"]
+    assert (tmp_path / "o" / "triggers.csv").is_file()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_triggers_csv_is_the_text_pandas_writes(seed):
+    import io
+
+    import pandas as pd
+
+    from sumo_formation import fileio
+    from sumo_formation.record.metrics import TRIGGER_COLUMNS
+    from sumo_formation.record.result import trigger_csv_text
+
+    rng = np.random.default_rng(seed)
+    specials = [np.nan, np.inf, 0.0, -0.0, 1e-7, 123456.123456789, 100.0, 5e-5]
+    rows = []
+    for vid in ("AV1", 'we,ird "id"', "Straße", "7")[: seed + 1]:
+        for axis in ("x", "y", "both"):
+            vals = rng.normal(size=4) * 10.0 ** rng.integers(-6, 4, size=4)
+            vals[rng.random(4) < 0.3] = rng.choice(specials)
+            rows.append({"vehicle": vid, "axis": axis, "samples": int(rng.integers(0, 10**6)),
+                         "triggers": int(rng.integers(0, 1000)), "rate_pct": float(vals[0]),
+                         "rate_10ms_pct": float(vals[1]), "min_interval_s": float(vals[2]),
+                         "mean_interval_s": float(vals[3])})
+    for table in (rows, []):
+        buf = io.StringIO()
+        fileio.to_csv(pd.DataFrame(table, columns=TRIGGER_COLUMNS), buf)
+        assert trigger_csv_text(table) == buf.getvalue()

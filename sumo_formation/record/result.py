@@ -17,13 +17,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
-from ..fileio import atomic_write, jsonable, to_csv, versions
+from ..fileio import atomic_write, csv_decimals, csv_round, jsonable, versions
 from .metrics import AXES, TRIGGER_COLUMNS, RunningMetrics, per_vehicle_axis
-from .sinks import MemoryEvents, MemorySamples, StreamedEvents, StreamedSamples
+from .sinks import MemoryEvents, MemorySamples, StreamedEvents, StreamedSamples, _field
 
-if TYPE_CHECKING:  # pragma: no cover
+if TYPE_CHECKING:  # pragma: no cover - pandas is imported where a table is asked for
+    import pandas as pd
+
     from ..scenario import Scenario
 
 #: Barrier onsets kept for summary.json (the count is kept in full).
@@ -189,11 +190,16 @@ class RunResult:
         streamed record read back ``rows`` lines at a time."""
         return self.samples.chunks(rows)
 
+    def trigger_rows(self) -> list[dict[str, Any]]:
+        """:meth:`trigger_table`'s rows (dicts by column)."""
+        return self._folded().trigger_rows(self.steps, self.trigger_counts)
+
     def trigger_table(self) -> pd.DataFrame:
         """Per vehicle and axis (x, y, both): samples, triggers, savings, intervals (see
         :meth:`RunningMetrics.trigger_rows`)."""
-        rows = self._folded().trigger_rows(self.steps, self.trigger_counts)
-        return pd.DataFrame(rows, columns=TRIGGER_COLUMNS)
+        import pandas as pd
+
+        return pd.DataFrame(self.trigger_rows(), columns=TRIGGER_COLUMNS)
 
     def tracking_rms(self) -> float:
         """RMS over every recorded sample and vehicle of the position error's norm [m]."""
@@ -215,12 +221,13 @@ class RunResult:
                        for t, i, j in self.onsets[:MAX_ONSETS]],
             "onsets_total": self.onsets_total,
         }
-        table = self.trigger_table()
-        table = table[table.axis == "both"]  # (DataFrame.query: its parser, 5 ms more)
+        both = [r for r in self.trigger_rows() if r["axis"] == "both"]
         out["triggers"] = {
-            r.vehicle: {"x": int(self.trigger_counts[i, 0]), "y": int(self.trigger_counts[i, 1]),
-                        "rate_pct": float(r.rate_pct), "rate_10ms_pct": float(r.rate_10ms_pct)}
-            for i, r in enumerate(table.itertuples())
+            r["vehicle"]: {"x": int(self.trigger_counts[i, 0]),
+                           "y": int(self.trigger_counts[i, 1]),
+                           "rate_pct": float(r["rate_pct"]),
+                           "rate_10ms_pct": float(r["rate_10ms_pct"])}
+            for i, r in enumerate(both)
         }
         return out
 
@@ -256,11 +263,29 @@ class RunResult:
         self.close()
         self.samples.write(out)
         self.event_sink.write(out)
-        atomic_write(out / "triggers.csv", lambda f: to_csv(self.trigger_table(), f))
+        rows = self.trigger_rows()
+        atomic_write(out / "triggers.csv", lambda f: f.write(trigger_csv_text(rows)))
         summary = self.summary()
         atomic_write(out / "summary.json",
                      lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False) + "\n"))
         return out
+
+
+def trigger_csv_text(rows: list[dict[str, Any]]) -> str:
+    """triggers.csv of :meth:`RunningMetrics.trigger_rows`: the bytes
+    :func:`~sumo_formation.fileio.to_csv` writes for their DataFrame (pandas' inference:
+    vehicle and axis strings, samples and triggers int64, the rest float64, each rounded
+    to its column's decimals, the shortest repr, NaN an empty field), without pandas (a
+    standalone run never imports it)."""
+    lines = [",".join(TRIGGER_COLUMNS) + "\n"]
+    if rows:
+        floats = [csv_round([r[c] for r in rows], csv_decimals(c)).tolist()
+                  for c in TRIGGER_COLUMNS[4:]]
+        for r, *vals in zip(rows, *floats):
+            lines.append(f"{_field(str(r['vehicle']))},{_field(str(r['axis']))},"
+                         f"{int(r['samples'])},{int(r['triggers'])},"
+                         + ",".join("" if v != v else repr(v) for v in vals) + "\n")
+    return "".join(lines)
 
 
 def write_stopped_summary(out_dir: str | Path, scenario: "Scenario", status: str,
@@ -283,6 +308,8 @@ def trigger_table_of(scenario: "Scenario", events: pd.DataFrame, steps: int) -> 
     """triggers.csv of a record that kept only its events (a run whose process died): the
     table :meth:`RunResult.trigger_table` writes, over the first ``steps`` control steps
     (events at later steps are left out)."""
+    import pandas as pd
+
     sc = scenario.expanded()
     ids = tuple(v.id for v in sc.vehicles)
     running = RunningMetrics(sc, ids, sc.record_every, sc.dt_s)

@@ -18,13 +18,16 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .._jit import HAVE_NUMBA, njit
 from ..fileio import atomic_write, csv_decimals, csv_round
 from .metrics import AXES
+
+if TYPE_CHECKING:  # pragma: no cover - pandas is imported where a table is asked for
+    import pandas as pd
 
 VEHICLE_COLUMNS = ("time_s", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x_m", "ref_y_m",
                    "err_x_m", "err_y_m", "w_x_mps2", "w_y_mps2", "u_x_mps2", "u_y_mps2",
@@ -317,6 +320,8 @@ class MemorySamples(_Rows):
 
     def frame(self) -> pd.DataFrame:
         """The recorded samples as a long table, one row per sample and vehicle."""
+        import pandas as pd
+
         m = self.n_recorded
         n = len(self.ids)
         cols = {
@@ -434,12 +439,16 @@ class StreamedSamples(_Rows, _StreamedFile):
 
     def frame(self) -> pd.DataFrame:
         """vehicles.csv read back (everything recorded so far)."""
+        import pandas as pd
+
         if not self.closed:
             self.flush()
         return pd.read_csv(self.path)
 
     def chunks(self, rows: int = 200_000):
         """(times [s], x [m] (k, n, 2)) read back from the file ``rows`` lines at a time."""
+        import pandas as pd
+
         n = len(self.ids)
         if not self.closed:
             self.flush()
@@ -480,6 +489,8 @@ class MemoryEvents:
 
     def frame(self) -> pd.DataFrame:
         """Every trigger: time_s, vehicle, axis, value (the new held command [m/s^2])."""
+        import pandas as pd
+
         if self._chunks:
             k, i, j, val = (np.concatenate(c) for c in zip(*self._chunks))
         else:
@@ -551,6 +562,8 @@ class StreamedEvents(_StreamedFile):
 
     def frame(self) -> pd.DataFrame:
         """events.csv read back."""
+        import pandas as pd
+
         self.flush()
         return pd.read_csv(self.path)
 
