@@ -4,7 +4,7 @@ Each formation vehicle's motion comes from the controller's own plant model; SUM
 shows it to the background traffic. Per vehicle and step, :meth:`FormationActuator.place`
 sends
 
-* ``vehicle.moveToXY(id, "", -1, x, y, angle, keepRoute=3)``: "The vehicle (the center
+* ``vehicle.moveToXY(id, "", -1, x, y, angle, keepRoute=2)``: "The vehicle (the center
   of its front bumper) is moved to the network position that best matches the given x,y
   network coordinates" and, with keepRoute bit1 set, "is mapped to the exact position in
   the network (including the exact lateral position)" (SUMO docs, TraCI/Change Vehicle
@@ -56,12 +56,13 @@ import numpy as np
 
 from . import SumoStepError
 
-#: ``keepRoute`` of moveToXY: bit1 = exact position (incl. lateral), bit0 = keep the
-#: route: the position is matched against the vehicle's own route only, not against every
-#: lane of the network around it (2, bit0 off, searched the network's lanes within range
-#: and could replace the route by a single mapped edge off it; 3 costs 20 % less wall
-#: time at 1000 vehicles, bench/RESULTS.md part 3).
-KEEP_ROUTE_EXACT = 3
+#: ``keepRoute`` of moveToXY: bit1 = exact position (incl. lateral), bit0 = 0: map to
+#: the closest edge of the network (a route of that edge only if it is not on the route).
+#: 3 (bit0 set: matched against the vehicle's own route only) costs 20 % less wall time
+#: at 1000 vehicles and gives the paper scenarios' outputs byte for byte, but at a merge
+#: SUMO then keeps a formation vehicle on its route's lane rather than the one it
+#: overlaps: the motorway hour had a ramp vehicle run into a member (docs/cosimulation.md).
+KEEP_ROUTE_EXACT = 2
 #: Speed mode "all checks off" (bit5 set: also disregard right of way in intersections).
 SPEED_MODE_ALL_CHECKS_OFF = 32
 #: Lane-change mode: no autonomous lane changes at all, no safety checks for TraCI ones.
@@ -108,8 +109,8 @@ class FormationActuator:
         every plant speed, else SUMO warns about the implied speed each step.
     route_id : str
         Route of the formation vehicles (must exist; should cover every edge they drive
-        on: moveToXY with keepRoute=3 matches the position against the route's edges
-        only).
+        on: moveToXY with keepRoute=2 replaces the route by the single mapped edge when
+        that edge is not on it).
     front_offset_m : float
         Distance [m] from the plant's reference point forward to the front bumper along
         the heading. SUMO positions (moveToXY, fcd.xml, getPosition) are front-bumper
