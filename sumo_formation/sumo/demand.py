@@ -58,18 +58,12 @@ from . import traffic as trf
 from .actuator import FormationActuator
 from .road import RoadFrame
 
-try:  # the compiled road maps (numba), as the listener's
+from .listener import to_road
+
+try:  # the compiled pose (numba), as the listener's
     from . import roadjit
-except ImportError:  # pragma: no cover - without numba: RoadFrame's own NumPy maps
+except ImportError:  # pragma: no cover - without numba
     roadjit = None
-
-
-def _to_road(road: RoadFrame, X, Y) -> tuple[np.ndarray, np.ndarray]:
-    """``RoadFrame.to_road`` of 1-D arrays, compiled where numba is (the same bits:
-    roadjit.py)."""
-    if roadjit is not None:
-        return roadjit.to_road(road, X, Y)
-    return tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in road.to_road(X, Y))
 
 #: Range of the context subscription on each formation vehicle [m].
 CONTEXT_RANGE_M = 250.0
@@ -353,8 +347,8 @@ class Demand:
         if nw.any():
             q[nw], dq[nw] = _quintic(ts[None, :, None], T0[nw][:, None, :], TT[nw][:, None, :])
         if warped.any():  # a lane change pausing or going on: its clock runs at w (linear in h)
-            W = np.array([f.w for f in fs if f.warped], dtype=float)[:, None, :]
-            WN = np.array([f.w_next for f in fs if f.warped], dtype=float)[:, None, :]
+            W = np.array([f.w for f in fs], dtype=float)[warped][:, None, :]
+            WN = np.array([f.w_next for f in fs], dtype=float)[warped][:, None, :]
             dw = (WN - W) / self.step
             hh = h[None, :, None]
             tau = (t_now - T0[warped])[:, None, :] + W * hh + 0.5 * dw * hh * hh
@@ -469,7 +463,7 @@ class Demand:
         pos, spd = tc.VAR_POSITION, tc.VAR_SPEED
         a = np.array([(*around[v][pos], around[v][spd], *self._dims(v)) for v in ids],
                      dtype=float).T
-        s, d = _to_road(self.road, a[0], a[1])  # compiled where numba is (the same bits)
+        s, d = to_road(self.road, a[0], a[1])
         return Traffic(ids, s, d, a[2], a[3], a[4])
 
     def _check_present(self, active: list) -> None:
@@ -846,8 +840,7 @@ class Demand:
             if others is None:
                 ids = list(veh.getIDList())
                 xy = np.array([veh.getPosition(v) for v in ids], dtype=float).reshape(-1, 2)
-                S, D = (np.atleast_1d(np.asarray(c, dtype=float)) for c in
-                        self.road.to_road(xy[:, 0], xy[:, 1])) if ids else (np.zeros(0),) * 2
+                S, D = to_road(self.road, xy[:, 0], xy[:, 1]) if ids else (np.zeros(0),) * 2
                 V = np.array([veh.getSpeed(v) for v in ids], dtype=float)
                 LW = np.array([self._dims(v) for v in ids], dtype=float).reshape(-1, 2)
                 others = [ids, S, D, V, LW[:, 0], LW[:, 1]]

@@ -44,7 +44,9 @@ except ImportError:  # pragma: no cover - without numba
     roadjit = None
 
 
-def _to_road(road, X, Y):
+def to_road(road: RoadFrame, X, Y) -> tuple[np.ndarray, np.ndarray]:
+    """``RoadFrame.to_road`` of 1-D arrays of network coordinates, compiled where numba
+    is (roadjit.py: the same bits); the listener's observation and the demand's."""
     return roadjit.to_road(road, X, Y) if roadjit is not None else road.to_road(X, Y)
 from ..supervisor import Supervisor, Traffic
 from . import SumoStepError
@@ -349,7 +351,7 @@ class FormationListener(StepListener):
                 dims[vid] = (float(veh.getLength(vid)), float(veh.getWidth(vid)))
         pos, speed = tc.VAR_POSITION, tc.VAR_SPEED
         a = np.array([(*r[pos], r[speed], *dims[v]) for v, r in zip(ids, rows)], dtype=float).T
-        s, d = (np.asarray(c) for c in _to_road(self.road, a[0], a[1]))
+        s, d = (np.asarray(c) for c in to_road(self.road, a[0], a[1]))
         return {
             "ids": ids, "s": s, "d": d,
             "v": a[2], "length": a[3], "width": a[4],
