@@ -18,6 +18,19 @@ def paper_path() -> Path:
     return PAPER
 
 
+def cli_run(tmp_path_factory, name: str, scenario: Path, *sets: str) -> Path:
+    """``sumo-formation run SCENARIO --out <fresh folder>/run --quiet --set ...`` in this
+    process (asserting exit code 0); the run folder."""
+    from sumo_formation.cli import main
+
+    out = tmp_path_factory.mktemp(name) / "run"
+    args = ["run", str(scenario), "--out", str(out), "--quiet"]
+    for kv in sets:
+        args += ["--set", kv]
+    assert main(args) == 0
+    return out
+
+
 def run_paper(*overrides: str):
     return Simulation(scn.load(PAPER, list(overrides))).run()
 

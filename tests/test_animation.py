@@ -15,6 +15,7 @@ from PIL import Image  # noqa: E402
 
 from sumo_formation import plots  # noqa: E402
 from sumo_formation.cli import main  # noqa: E402
+from conftest import cli_run  # noqa: E402
 from sumo_formation.plots.animation import WIDTH_PX, _Stamps  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,10 +25,7 @@ DURATION = 2.0
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("anim") / "run"
-    assert main(["run", str(STANDALONE), "--out", str(out), "--quiet",
-                 "--set", f"simulation.duration_s={DURATION}"]) == 0
-    return out
+    return cli_run(tmp_path_factory, "anim", STANDALONE, f"simulation.duration_s={DURATION}")
 
 
 def test_animation_paths():

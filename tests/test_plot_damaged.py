@@ -15,6 +15,7 @@ import pytest
 pytest.importorskip("matplotlib")  # a guard only: matplotlib is a dependency
 
 from sumo_formation.cli import main  # noqa: E402
+from conftest import cli_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-standalone.toml"
@@ -24,19 +25,14 @@ FAILED = "SUMO died (signal 11, SIGSEGV) at t = 0.5 s"
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
     """A finished standalone run of 1 s (4 vehicles, 101 samples)."""
-    out = tmp_path_factory.mktemp("damaged") / "run"
-    assert main(["run", str(PAPER), "--out", str(out), "--quiet",
-                 "--set", "simulation.duration_s=1.0"]) == 0
-    return out
+    return cli_run(tmp_path_factory, "damaged", PAPER, "simulation.duration_s=1.0")
 
 
 @pytest.fixture(scope="module")
 def sumo_dir(tmp_path_factory) -> Path:
     """A short SUMO run: 5 s warm-up, 2 s of formation."""
-    out = tmp_path_factory.mktemp("damaged-sumo") / "run"
-    assert main(["run", str(ROOT / "scenarios" / "paper.toml"), "--out", str(out), "--quiet",
-                 "--set", "sumo.warmup_s=5.0", "--set", "simulation.duration_s=2.0"]) == 0
-    return out
+    return cli_run(tmp_path_factory, "damaged-sumo", ROOT / "scenarios" / "paper.toml",
+                   "sumo.warmup_s=5.0", "simulation.duration_s=2.0")
 
 
 def copy(src: Path, tmp_path: Path) -> Path:

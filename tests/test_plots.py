@@ -17,7 +17,7 @@ pytest.importorskip("matplotlib")  # a guard only: matplotlib is a dependency
 from PIL import Image  # noqa: E402  (pillow comes with matplotlib)
 
 from sumo_formation import plots  # noqa: E402
-from sumo_formation.cli import main  # noqa: E402
+from conftest import cli_run  # noqa: E402
 from sumo_formation.record import min_footprint_gap  # noqa: E402
 
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper-standalone.toml"
@@ -26,10 +26,7 @@ DURATION = 3.0
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("plots") / "run"
-    assert main(["run", str(PAPER), "--out", str(out), "--quiet",
-                 "--set", f"simulation.duration_s={DURATION}"]) == 0
-    return out
+    return cli_run(tmp_path_factory, "plots", PAPER, f"simulation.duration_s={DURATION}")
 
 
 @pytest.fixture(scope="module")
@@ -315,11 +312,8 @@ SUMO_DURATION = 10.0
 @pytest.fixture(scope="module")
 def sumo_dir(tmp_path_factory) -> Path:
     """A short SUMO run of the main job: 30 s warm-up, 10 s of formation."""
-    out = tmp_path_factory.mktemp("plots-sumo") / "run"
-    assert main(["run", str(ROOT / "scenarios" / "paper.toml"), "--out", str(out), "--quiet",
-                 "--set", "sumo.warmup_s=30.0",
-                 "--set", f"simulation.duration_s={SUMO_DURATION}"]) == 0
-    return out
+    return cli_run(tmp_path_factory, "plots-sumo", ROOT / "scenarios" / "paper.toml",
+                   "sumo.warmup_s=30.0", f"simulation.duration_s={SUMO_DURATION}")
 
 
 @pytest.fixture(scope="module")

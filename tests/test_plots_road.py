@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from sumo_formation import plots  # noqa: E402
-from sumo_formation.cli import main  # noqa: E402
+from conftest import cli_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-standalone.toml"
@@ -42,10 +42,7 @@ def nets_32(tmp_path_factory) -> dict[str, Path]:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> plots.RunData:
-    out = tmp_path_factory.mktemp("run") / "run"
-    assert main(["run", str(PAPER), "--out", str(out), "--quiet",
-                 "--set", "simulation.duration_s=2.0"]) == 0
-    return plots.RunData.read(out)
+    return plots.RunData.read(cli_run(tmp_path_factory, "run", PAPER, "simulation.duration_s=2.0"))
 
 
 def _as_sumo_run(run: plots.RunData, net: Path, ref: int = 2) -> plots.RunData:
