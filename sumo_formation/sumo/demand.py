@@ -35,6 +35,7 @@ SUMO then drives them and this module only inserts them and keeps their books.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import json
 import math
@@ -461,8 +462,9 @@ class Demand:
         if not ids:
             return Traffic.empty()
         pos, spd = tc.VAR_POSITION, tc.VAR_SPEED
-        a = np.array([(*around[v][pos], around[v][spd], *self._dims(v)) for v in ids],
-                     dtype=float).T
+        dims, size = self.dims, self._dims
+        a = np.array([(*r[pos], r[spd], *(dims.get(v) or size(v)))
+                      for v, r in zip(ids, map(around.__getitem__, ids))], dtype=float).T
         s, d = to_road(self.road, a[0], a[1])
         return Traffic(ids, s, d, a[2], a[3], a[4])
 
@@ -735,35 +737,64 @@ class Demand:
 
     def _comfort(self, active: list) -> None:
         """Jerk of the motion each vehicle drives (its acceleration from one SUMO step to
-        the next), its lateral speed and heading, its footprint gaps to the members."""
-        for f in active:
-            x, v = self._members(f)
-            if f.last_acc is not None:
-                acc = (v - f.last_v) / self.step
-                if f.jerk_n:  # jerk from the second acceleration on
-                    j = (acc - f.last_acc) / self.step
-                    f.jerk_sq += (j ** 2).sum(axis=1)
-                    f.peak_jerk = max(f.peak_jerk, float(np.sqrt((j ** 2).sum(axis=1)).max()))
+        the next), its lateral speed and heading, its footprint gaps to the members.
+
+        Every active formation at once, (F, members, 2): the same element-wise operations
+        as one formation at a time, each formation's maxima and means over its own
+        members (a handful of NumPy calls a step instead of a dozen per formation)."""
+        if not active:
+            return
+        n, step = self.size, self.step
+        slots = [f.slot for f in active]
+        X = self.sim.ps.x.reshape(-1, n, 2)[slots]  # copies: (F, n, 2)
+        V = self.sim.ps.v.reshape(-1, n, 2)[slots]
+        seen = [k for k, f in enumerate(active) if f.last_acc is not None]
+        if seen:
+            acc = (V[seen] - np.array([active[k].last_v for k in seen])) / step
+            jerked = [q for q, k in enumerate(seen) if active[k].jerk_n]
+            if jerked:  # jerk from the second acceleration on
+                last = np.array([active[seen[q]].last_acc for q in jerked])
+                j = (acc[jerked] - last) / step
+                j2 = (j ** 2).sum(axis=2)
+                peak = np.sqrt(j2).max(axis=1).tolist()
+                for r, q in enumerate(jerked):
+                    f = active[seen[q]]
+                    f.jerk_sq += j2[r]
+                    f.peak_jerk = max(f.peak_jerk, peak[r])
+            for q, k in enumerate(seen):
+                f = active[k]
                 f.jerk_n += 1
-                f.last_acc = acc
-            else:
-                f.last_acc = np.zeros_like(v)
-            f.last_v = v.copy()
-            f.peak_lat = max(f.peak_lat, float(np.abs(v[:, 1]).max()))
-            moving = np.abs(v[:, 0]) > HEADING_MIN_SPEED_MPS
-            if moving.any():
-                head = np.degrees(np.arctan2(np.abs(v[moving, 1]), np.abs(v[moving, 0])))
-                f.peak_heading = max(f.peak_heading, float(head.max()))
-            if self.size > 1:
-                dx = np.abs(x[:, None, 0] - x[None, :, 0]) - self.length_m
-                dy = np.abs(x[:, None, 1] - x[None, :, 1]) - self.width_m
-                gap = np.where((dx > 0) & (dy > 0), np.hypot(dx, dy), np.maximum(dx, dy))
-                np.fill_diagonal(gap, np.inf)
-                f.min_gap = min(f.min_gap, float(gap.min()))
-            speed = float(v[:, 0].mean())
-            ideal = min(self.cfg.cruise_mps, self.speed_limit(f.s))
-            f.distance_m += speed * self.step
-            f.time_loss_s += max(1.0 - speed / ideal, 0.0) * self.step
+                f.last_acc = acc[q]
+        lat = np.abs(V[:, :, 1]).max(axis=1).tolist()
+        moving = np.abs(V[:, :, 0]) > HEADING_MIN_SPEED_MPS
+        heading = None
+        if moving.any():
+            head = np.full(moving.shape, -np.inf)
+            head[moving] = np.degrees(np.arctan2(np.abs(V[:, :, 1][moving]),
+                                                 np.abs(V[:, :, 0][moving])))
+            heading = head.max(axis=1).tolist()
+            any_moving = moving.any(axis=1).tolist()
+        if n > 1:
+            dx = np.abs(X[:, :, None, 0] - X[:, None, :, 0]) - self.length_m
+            dy = np.abs(X[:, :, None, 1] - X[:, None, :, 1]) - self.width_m
+            gap = np.where((dx > 0) & (dy > 0), np.hypot(dx, dy), np.maximum(dx, dy))
+            gap[:, np.arange(n), np.arange(n)] = np.inf
+            gaps = gap.min(axis=(1, 2)).tolist()
+        speeds = V[:, :, 0].mean(axis=1).tolist()
+        cruise = self.cfg.cruise_mps
+        for k, f in enumerate(active):
+            if f.last_acc is None:
+                f.last_acc = np.zeros_like(V[k])
+            f.last_v = V[k]
+            f.peak_lat = max(f.peak_lat, lat[k])
+            if heading is not None and any_moving[k]:
+                f.peak_heading = max(f.peak_heading, heading[k])
+            if n > 1:
+                f.min_gap = min(f.min_gap, gaps[k])
+            speed = speeds[k]
+            ideal = min(cruise, self.speed_limit(f.s))
+            f.distance_m += speed * step
+            f.time_loss_s += max(1.0 - speed / ideal, 0.0) * step
             f.steps_driven += 1
 
     # -- leaving and entering -------------------------------------------------------
@@ -1040,8 +1071,17 @@ def _edge_speeds(road: RoadFrame) -> Callable[[float], float]:
     net = load_net(road.net_file, list(road.route_edges))
     speeds = [max(ln.getSpeed() for ln in net.getEdge(e).getLanes()) for e in road.route_edges]
 
+    # RoadFrame.edge_index_at of one position, without NumPy's scalar machinery (it
+    # runs for every formation and SUMO step): bisect_right is searchsorted's
+    # side="right" on the same doubles (a NaN position too goes past the last edge),
+    # the index clipped to the route as there
+    starts = [float(p) for p in road.edge_start_path_m]
+    origin = float(road.s_origin_m)
+    last = len(starts) - 1
+
     def limit(s: float) -> float:
-        return float(speeds[int(road.edge_index_at(s))])
+        i = bisect.bisect_right(starts, float(s) + origin) - 1
+        return float(speeds[0 if i < 0 else (last if i > last else i)])
 
     return limit
 
