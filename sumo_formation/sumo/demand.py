@@ -374,8 +374,9 @@ class Demand:
 
     def offsets_at(self, f: Formation, t: float) -> np.ndarray:
         """A formation's offsets at time ``t`` [s], (n, 2) [m]."""
-        q, _ = _quintic(np.array([t])[:, None], f.t0[None, :], f.T[None, :])
-        return f.prev + (f.cur - f.prev) * q[0][:, None]
+        t = float(t)
+        q = np.array([_quintic_q(t, a, b) for a, b in zip(f.t0.tolist(), f.T.tolist())])
+        return f.prev + (f.cur - f.prev) * q[:, None]
 
     @staticmethod
     def _settled(f: Formation, t: float) -> bool:
@@ -614,9 +615,8 @@ class Demand:
             for i in np.flatnonzero(running).tolist():
                 side = 1.0 if delta[i] > 0 else -1.0
                 ahead = GUARD_LOOKAHEAD_S * max(float(f.w[i]), 1.0)  # on its clock
-                q, _ = _quintic(np.array([min(float(tau[i]) + ahead, float(f.T[i]))]), 0.0,
-                                float(f.T[i]))
-                move = max(side * (f.prev[i, 1] + delta[i] * float(q[0]) - x[i, 1]), 0.0)
+                q = _quintic_q(min(float(tau[i]) + ahead, float(f.T[i])), 0.0, float(f.T[i]))
+                move = max(side * (f.prev[i, 1] + delta[i] * q - x[i, 1]), 0.0)
                 beyond = side * (traffic.d - x[i, 1])
                 ci = x[i, 0] - self.length_m / 2
                 closing = np.where(cj < ci, traffic.v - v[i, 0], v[i, 0] - traffic.v)
@@ -1064,6 +1064,33 @@ def _quintic(t, t0, T):
     return q, dq
 
 
+def _quintic_q(t: float, t0: float, T: float) -> float:
+    """:func:`_quintic`'s path of one time, start and duration (Python floats): the same
+    operations in the same order on the same doubles, so the same bits, without a
+    dozen NumPy calls on one-element arrays (it runs for every formation and step)."""
+    if not T > 0:  # a step at t0 (NaN too)
+        return float(t >= t0)
+    tau = (t - t0) / T
+    tau = (tau if tau < 1.0 else 1.0) if tau > 0.0 else 0.0
+    return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+
+
+def _edge_index(road: RoadFrame) -> Callable[[float], int]:
+    """``RoadFrame.edge_index_at`` of one position, without NumPy's scalar machinery (it
+    runs for every formation and SUMO step): bisect_right is searchsorted's
+    side="right" on the same doubles (a NaN position too goes past the last edge), the
+    index clipped to the route as there."""
+    starts = [float(p) for p in road.edge_start_path_m]
+    origin = float(road.s_origin_m)
+    last = len(starts) - 1
+
+    def index(s: float) -> int:
+        i = bisect.bisect_right(starts, float(s) + origin) - 1
+        return 0 if i < 0 else (last if i > last else i)
+
+    return index
+
+
 def _edge_speeds(road: RoadFrame) -> Callable[[float], float]:
     """The road's speed limit at a route position [m/s] (the fastest lane of the edge)."""
     from .netread import load_net
@@ -1071,17 +1098,10 @@ def _edge_speeds(road: RoadFrame) -> Callable[[float], float]:
     net = load_net(road.net_file, list(road.route_edges))
     speeds = [max(ln.getSpeed() for ln in net.getEdge(e).getLanes()) for e in road.route_edges]
 
-    # RoadFrame.edge_index_at of one position, without NumPy's scalar machinery (it
-    # runs for every formation and SUMO step): bisect_right is searchsorted's
-    # side="right" on the same doubles (a NaN position too goes past the last edge),
-    # the index clipped to the route as there
-    starts = [float(p) for p in road.edge_start_path_m]
-    origin = float(road.s_origin_m)
-    last = len(starts) - 1
+    index = _edge_index(road)
 
     def limit(s: float) -> float:
-        i = bisect.bisect_right(starts, float(s) + origin) - 1
-        return float(speeds[0 if i < 0 else (last if i > last else i)])
+        return float(speeds[index(s)])
 
     return limit
 

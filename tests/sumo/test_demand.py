@@ -75,6 +75,43 @@ def test_quintic_is_leader_ramp():
     assert not q[:, 1].any() and not dq[:, 1].any()  # not started: the previous offsets
 
 
+def test_quintic_of_one_time_is_the_array_path_bit_for_bit():
+    """offsets_at and the lateral guard use _quintic_q (Python floats): the same bits as
+    _quintic's path over arrays, signed zeros, steps (T <= 0, NaN), starts not reached,
+    not started (inf) and NaN included."""
+    rng = np.random.default_rng(7)
+    m = 20_000
+    t = rng.uniform(-5.0, 30.0, m)
+    t0 = rng.uniform(-5.0, 30.0, m)
+    T = rng.choice([0.0, -1.0, np.nan, 1e-9, 0.1, 3.0, 6.0, 40.0], m) * rng.uniform(0.5, 2.0, m)
+    t0[rng.random(m) < 0.1] = np.inf
+    t0[rng.random(m) < 0.02] = np.nan
+    same = rng.random(m) < 0.05  # t exactly at its start, and exactly at its end
+    t0[same] = t[same]
+    end = (rng.random(m) < 0.05) & (T > 0)
+    t[end] = t0[end] + T[end]
+    q, _ = dm._quintic(t, t0, T)
+    one = np.array([dm._quintic_q(a, b, c) for a, b, c in zip(t.tolist(), t0.tolist(),
+                                                               T.tolist())])
+    assert np.array_equal(q.view(np.int64), one.view(np.int64))
+
+
+def test_speed_limit_edge_by_bisect_is_the_frames():
+    """The speed limit's edge (bisect on the edges' starts) is RoadFrame.edge_index_at's,
+    on the edges' boundaries and next to them, beyond both ends and for NaN."""
+    for edges, origin in ((["main0", "merge", "main1"], 0.0), (["ramp0", "ramp1", "merge",
+                                                                 "main1"], 37.5)):
+        fr = RoadFrame.from_net(NET, edges, 0, origin)
+        index = dm._edge_index(fr)
+        starts = fr.edge_start_path_m - fr.s_origin_m
+        probes = np.concatenate([starts, np.nextafter(starts, -np.inf),
+                                 np.nextafter(starts, np.inf),
+                                 np.linspace(-500.0, fr.length_m + 500.0, 997), [np.nan]])
+        got = [index(s) for s in probes.tolist()]
+        assert got == fr.edge_index_at(probes).tolist()
+        assert set(got) == set(range(len(edges)))
+
+
 def test_ramp_route_frame_builds():
     """The lane check looks at each edge's own stretch: the acceleration lane's end (its
     S-curve into main1's right lane) no longer refuses the ramp route."""
