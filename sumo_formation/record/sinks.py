@@ -222,8 +222,14 @@ def _format_samples(times, cols, decimals, id_bytes, id_end, out):
 
 def event_text(k, i, j, values, dt: float, id_fields) -> str:
     """events.csv's lines of these triggers (global step, vehicle, axis, value), as
-    :func:`~sumo_formation.fileio.to_csv` writes their frame (see :func:`sample_text`)."""
+    :func:`~sumo_formation.fileio.to_csv` writes their frame (see :func:`sample_text`).
+    Once numba is loaded (a run) they are written by :func:`_format_events` (compiled,
+    the same bytes)."""
     k = np.asarray(k, dtype=np.int64)
+    if "numba" in sys.modules and HAVE_NUMBA:
+        text = _compiled_event_text(k, i, j, values, dt, id_fields)
+        if text is not None:
+            return text
     # a step's time is formatted once for all its triggers (1000 vehicles: ~10 a step)
     steps, at = np.unique(k, return_inverse=True)
     times = [repr(tt) + "," for tt in csv_round(np.round(steps * dt, 9), _TIME_DEC).tolist()]
@@ -238,6 +244,328 @@ def event_text(k, i, j, values, dt: float, id_fields) -> str:
                        in zip(t, np.asarray(i).tolist(), np.asarray(j).tolist(),
                               np.asarray(values).tolist()))
     return text
+
+
+def _event_table(id_fields) -> tuple:
+    """The ``vehicle,axis`` fields of events.csv (the i-th vehicle's axis j at 2 i + j),
+    as UTF-8 bytes and the end of each; the last table built is kept (a run formats its
+    triggers with the same fields); None unless the fields are strings."""
+    key = tuple(id_fields)
+    if _EVENT_TABLE[0] != key:
+        if not all(type(v) is str for v in key):
+            return None
+        cells = [f"{v},{ax}".encode("utf-8") for v in id_fields for ax in AXES]
+        tab = np.frombuffer(b"".join(cells) or b"\0", dtype=np.uint8)
+        ends = np.cumsum([len(c) for c in cells], dtype=np.int64)
+        widest = max((len(c) for c in cells), default=0)
+        _EVENT_TABLE[:] = [key, (tab, ends, widest)]
+    return _EVENT_TABLE[1]
+
+
+_EVENT_TABLE: list = [None, None]
+#: Lines of values left to repr (each its own compiled call) past which a call's lines
+#: are all written by the Python formatter.
+_LEFT_TO_REPR = 64
+#: 5**s for the scales :func:`_put_shortest` uses.
+_POW5 = np.array([5 ** s for s in range(28)], dtype=np.uint64)
+#: The most characters :func:`_put_shortest` writes for one value ('-0.000' and 17
+#: digits; '-d.' 16 digits 'e-XX' is shorter).
+_SHORTEST_WIDEST = 24
+
+
+def _compiled_event_text(k, i, j, values, dt, id_fields) -> str | None:
+    """:func:`event_text`'s lines written by :func:`_format_events` (compiled), the
+    lines of values it leaves to ``repr`` by :func:`event_text`'s Python lines; None
+    for input the Python lines take otherwise (indices out of range, lengths that
+    differ)."""
+    if k.ndim != 1:
+        return None
+    m = k.shape[0]
+    n = len(id_fields)
+    i = np.asarray(i)
+    j = np.asarray(j)
+    values = np.asarray(values)
+    if (i.shape != (m,) or j.shape != (m,) or values.shape != (m,)
+            or i.dtype.kind not in "iu" or j.dtype.kind not in "iu" or not m or not n):
+        return None
+    if i.min() < 0 or i.max() >= n or j.min() < 0 or j.max() > 1:
+        return None
+    times = csv_round(np.round(k * dt, 9), _TIME_DEC)  # as event_text's Python lines
+    vals = csv_round(values, _VALUE_DEC)
+    table = _event_table(id_fields)
+    if table is None:
+        return None
+    tab, ends, widest = table
+    g = i.astype(np.int64) * 2 + j.astype(np.int64)
+    out = np.empty(m * (_WIDEST + widest + _SHORTEST_WIDEST + 3), dtype=np.uint8)
+    times = np.ascontiguousarray(times, dtype=float)
+    vals = np.ascontiguousarray(vals, dtype=float)
+    bits = vals.view(np.uint64)
+    dec = -1 if _VALUE_DEC is None else _VALUE_DEC
+    parts = []
+    r = left = 0
+    while True:
+        end, r = _format_events(times, _TIME_DEC, g, vals, bits, dec, tab, ends, out, r)
+        parts.append(out[:end].tobytes().decode("utf-8"))
+        if r >= m:
+            break
+        # a value the compiled formatter leaves to repr (infinities, huge or tiny
+        # values): its line in Python; the Python lines for all if there are many
+        left += 1
+        if left > _LEFT_TO_REPR:
+            return None
+        tt, val = times[r].item(), vals[r].item()
+        parts.append(f"{_num(tt)},{id_fields[g[r] >> 1]},{AXES[g[r] & 1]},{_num(val)}\n")
+        r += 1
+        if r >= m:
+            break
+    return "".join(parts)
+
+
+@njit(cache=True, nogil=True)
+def _mul128(a, b):
+    """The product of the uint64 ``a`` and ``b`` as its high and low 64-bit words."""
+    mask = np.uint64(0xFFFFFFFF)
+    s32 = np.uint64(32)
+    a0, a1 = a & mask, a >> s32
+    b0, b1 = b & mask, b >> s32
+    p00, p01, p10, p11 = a0 * b0, a0 * b1, a1 * b0, a1 * b1
+    mid = (p00 >> s32) + (p01 & mask) + (p10 & mask)
+    lo = (mid << s32) | (p00 & mask)
+    hi = p11 + (p01 >> s32) + (p10 >> s32) + (mid >> s32)
+    return hi, lo
+
+
+@njit(cache=True, nogil=True)
+def _shift128(hi, lo, n):
+    """(hi, lo) >> n (2 <= n <= 127) as a uint64 (-1 flag: it does not fit), and whether
+    the bits shifted out are all zero, and the bits shifted out compared with half of
+    2**n (-1, 0, 1)."""
+    one = np.uint64(1)
+    if n < 64:
+        un = np.uint64(n)
+        if (hi >> un) != 0:
+            return np.uint64(0), False, False, 0
+        q = (lo >> un) | ((hi << np.uint64(64 - n)) if n > 0 else np.uint64(0))
+        rem = lo & ((one << un) - one)
+        half = one << np.uint64(n - 1)
+        cmp = 0 if rem == half else (1 if rem > half else -1)
+        return q, True, rem == 0, cmp
+    un = np.uint64(n - 64)
+    q = hi >> un
+    if n == 64:
+        rem_hi = np.uint64(0)
+        cmp = 0 if lo == (one << np.uint64(63)) else (1 if lo > (one << np.uint64(63)) else -1)
+        return q, True, lo == 0, cmp
+    rem_hi = hi & ((one << un) - one)
+    half = one << np.uint64(n - 65)
+    if rem_hi == half:
+        cmp = 0 if lo == 0 else 1
+    else:
+        cmp = 1 if rem_hi > half else -1
+    return q, True, rem_hi == 0 and lo == 0, cmp
+
+
+@njit(cache=True, nogil=True)
+def _put_shortest(y, bits, out, pos):
+    """Write the float ``y`` (IEEE bits ``bits``) into ``out`` at ``pos`` as ``repr(y)``
+    writes it (the shortest decimal that reads back as ``y``, the nearest of those if
+    several, the even one of two as near; positional from 1e-4 to below 1e16, else
+    d.ddde-XX), NaN an empty field; the position after it, or -1 for a value this
+    leaves to ``repr`` (infinities, subnormals, |y| < 1e-11 or >= 1e15).
+
+    Why this is repr: y = M 2**e exactly (M < 2**53), and the decimals that read back as
+    y are those strictly inside (y - lower, y + upper), lower and upper half the gaps to
+    the neighbouring floats (never hit exactly by a decimal of the scale below: the
+    bounds have a factor 2**-n, n >= 2, against an odd or twice odd integer). At the
+    scale 10**s where y 10**s has 17 digits, C = 4 M 5**s (and the bounds) times 2**-n
+    are exact 128-bit integers shifted; the integers L..U strictly inside are the
+    candidates, the most trailing zeros t any of them allows gives the shortest, and the
+    candidate of those nearest to y 10**s (of two as near, the even one) is repr's
+    digits."""
+    if y != y:
+        return pos
+    expo = np.int64((bits >> np.uint64(52)) & np.uint64(0x7FF))
+    mant = bits & np.uint64(0xFFFFFFFFFFFFF)
+    if expo == 0:
+        if mant != 0:
+            return -1  # subnormal
+        if bits >> np.uint64(63):
+            out[pos] = 45
+            pos += 1
+        out[pos] = 48
+        out[pos + 1] = 46
+        out[pos + 2] = 48
+        return pos + 3
+    a = abs(y)
+    if not (a >= 1e-11 and a < 1e15):
+        return -1
+    e10 = np.int64(math.floor(math.log10(a)))
+    s = 16 - e10
+    big_m = (np.uint64(1) << np.uint64(52)) | mant
+    while True:
+        if s > 27 or s < 0:
+            return -1
+        n = 1077 - expo - s
+        if n < 2 or n > 127:
+            return -1
+        p5 = _POW5[s]
+        c_hi, c_lo = _mul128(big_m << np.uint64(2), p5)
+        # the lower bound: a quarter ulp below a power of two (the float below is
+        # nearer), half an ulp otherwise; the upper half an ulp
+        lo_gap = p5 if (mant == 0 and expo > 1) else p5 << np.uint64(1)
+        up_gap = p5 << np.uint64(1)
+        a_lo = c_lo - lo_gap
+        a_hi = c_hi - (np.uint64(1) if a_lo > c_lo else np.uint64(0))
+        b_lo = c_lo + up_gap
+        b_hi = c_hi + (np.uint64(1) if b_lo < c_lo else np.uint64(0))
+        q_a, fit_a, exact_a, _c = _shift128(a_hi, a_lo, n)
+        q_b, fit_b, exact_b, _c = _shift128(b_hi, b_lo, n)
+        q_c, fit_c, exact_c, cmp_c = _shift128(c_hi, c_lo, n)
+        if not (fit_a and fit_b and fit_c) or exact_a or exact_b:
+            return -1
+        lo_i = q_a + np.uint64(1)  # the bounds are excluded (and never integers)
+        hi_i = q_b
+        if lo_i <= hi_i:
+            break
+        s += 1
+    # the most trailing zeros a candidate may have
+    t = 0
+    p = np.uint64(1)
+    ten = np.uint64(10)
+    while t < 18:
+        p10 = p * ten
+        first = (lo_i + p10 - np.uint64(1)) // p10
+        if first * p10 > hi_i:
+            break
+        p = p10
+        t += 1
+    first = (lo_i + p - np.uint64(1)) // p
+    last = hi_i // p
+    if first == last:
+        d = first
+    else:  # the candidate nearest to y 10**s / 10**t
+        d = q_c // p
+        if t == 0:
+            tie = cmp_c == 0
+            up = cmp_c > 0
+        else:
+            r = q_c % p
+            half = p // np.uint64(2)
+            tie = r == half and exact_c
+            up = r > half or (r == half and not exact_c)
+        if tie:  # exactly halfway: the even one, as repr
+            up = (d & np.uint64(1)) == 1
+        if up:
+            d += np.uint64(1)
+        if d < first:
+            d = first
+        if d > last:
+            d = last
+    # the digits of d, the point at decpt (y = 0.d1d2... 10**decpt)
+    digits = 1
+    v = d
+    while v >= ten:
+        v //= ten
+        digits += 1
+    decpt = digits + t - s
+    if y < 0.0:
+        out[pos] = 45
+        pos += 1
+    if decpt <= -4 or decpt > 16:  # d[.ddd]e-XX, d[.ddd]e+XX
+        end = _put_uint(d, digits, out, pos + 1)
+        out[pos] = out[pos + 1]  # the first digit, then the point (if any more)
+        if digits > 1:
+            out[pos + 1] = 46
+            pos = end
+        else:
+            pos += 1
+        ex = decpt - 1
+        out[pos] = 101
+        out[pos + 1] = 45 if ex < 0 else 43
+        ex = abs(ex)
+        pos += 2
+        if ex >= 100:
+            out[pos] = 48 + ex // 100
+            pos += 1
+        out[pos] = 48 + (ex // 10) % 10
+        out[pos + 1] = 48 + ex % 10
+        return pos + 2
+    if decpt <= 0:  # 0.000ddd
+        out[pos] = 48
+        out[pos + 1] = 46
+        pos += 2
+        for _ in range(-decpt):
+            out[pos] = 48
+            pos += 1
+        return _put_uint(d, digits, out, pos)
+    if decpt >= digits:  # ddd000.0
+        pos = _put_uint(d, digits, out, pos)
+        for _ in range(decpt - digits):
+            out[pos] = 48
+            pos += 1
+        out[pos] = 46
+        out[pos + 1] = 48
+        return pos + 2
+    end = _put_uint(d, digits, out, pos)  # ddd.ddd: the fraction one place on
+    for q in range(end, pos + decpt, -1):
+        out[q] = out[q - 1]
+    out[pos + decpt] = 46
+    return end + 1
+
+
+@njit(cache=True, nogil=True)
+def _put_uint(d, digits, out, pos):
+    """Write the ``digits`` decimal digits of the uint64 ``d``; the position after."""
+    ten = np.uint64(10)
+    for q in range(pos + digits - 1, pos - 1, -1):
+        out[q] = 48 + np.int64(d % ten)
+        d //= ten
+    return pos + digits
+
+
+@njit(cache=True, nogil=True)
+def _format_events(times, time_dec, g, vals, bits, value_dec, tab, ends, out, start):
+    """events.csv's lines from row ``start`` on: ``times`` (rounded to the time
+    column's decimals), the vehicle-and-axis field ``g`` (the table ``tab`` of UTF-8
+    bytes, the g-th ending at ``ends[g]``), ``vals`` (IEEE bits ``bits``; rounded to
+    ``value_dec`` decimals, -1: as they are, the shortest repr) into ``out``: the bytes
+    written and the row it stopped at, a value left to ``repr`` (or the end)."""
+    pos = 0
+    prev_t = np.nan
+    t_first = 0
+    t_len = 0
+    for r in range(start, times.shape[0]):
+        row = pos
+        tt = times[r]
+        if tt == prev_t:  # a step's time once (the same bytes)
+            for b in range(t_len):
+                out[pos + b] = out[t_first + b]
+            pos += t_len
+        else:
+            p = _put_number(tt, time_dec, out, pos)
+            if p < 0:
+                return row, r
+            t_first, t_len, prev_t = pos, p - pos, tt
+            pos = p
+        out[pos] = 44
+        pos += 1
+        gi = g[r]
+        for b in range(ends[gi - 1] if gi > 0 else 0, ends[gi]):
+            out[pos] = tab[b]
+            pos += 1
+        out[pos] = 44
+        pos += 1
+        if value_dec < 0:
+            p = _put_shortest(vals[r], bits[r], out, pos)
+        else:
+            p = _put_number(vals[r], value_dec, out, pos)
+        if p < 0:
+            return row, r
+        pos = p
+        out[pos] = 10
+        pos += 1
+    return pos, times.shape[0]
 
 
 #: Samples formatted at a time when an in-memory record is written.
