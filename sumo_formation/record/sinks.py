@@ -338,32 +338,20 @@ def _mul128(a, b):
 
 @njit(cache=True, nogil=True)
 def _shift128(hi, lo, n):
-    """(hi, lo) >> n (2 <= n <= 127) as a uint64 (-1 flag: it does not fit), and whether
-    the bits shifted out are all zero, and the bits shifted out compared with half of
-    2**n (-1, 0, 1)."""
+    """(hi, lo) >> n (2 <= n <= 64) as a uint64 (and False: it does not fit), whether
+    the bits shifted out are all zero, and those bits compared with half of 2**n (-1,
+    0, 1)."""
     one = np.uint64(1)
-    if n < 64:
-        un = np.uint64(n)
-        if (hi >> un) != 0:
-            return np.uint64(0), False, False, 0
-        q = (lo >> un) | ((hi << np.uint64(64 - n)) if n > 0 else np.uint64(0))
-        rem = lo & ((one << un) - one)
-        half = one << np.uint64(n - 1)
-        cmp = 0 if rem == half else (1 if rem > half else -1)
-        return q, True, rem == 0, cmp
-    un = np.uint64(n - 64)
-    q = hi >> un
     if n == 64:
-        rem_hi = np.uint64(0)
-        cmp = 0 if lo == (one << np.uint64(63)) else (1 if lo > (one << np.uint64(63)) else -1)
-        return q, True, lo == 0, cmp
-    rem_hi = hi & ((one << un) - one)
-    half = one << np.uint64(n - 65)
-    if rem_hi == half:
-        cmp = 0 if lo == 0 else 1
-    else:
-        cmp = 1 if rem_hi > half else -1
-    return q, True, rem_hi == 0 and lo == 0, cmp
+        half = one << np.uint64(63)
+        return hi, True, lo == 0, 0 if lo == half else (1 if lo > half else -1)
+    un = np.uint64(n)
+    if (hi >> un) != 0:
+        return np.uint64(0), False, False, 0
+    q = (lo >> un) | (hi << np.uint64(64 - n))
+    rem = lo & ((one << un) - one)
+    half = one << np.uint64(n - 1)
+    return q, True, rem == 0, 0 if rem == half else (1 if rem > half else -1)
 
 
 @njit(cache=True, nogil=True)
@@ -407,7 +395,7 @@ def _put_shortest(y, bits, out, pos):
         if s > 27 or s < 0:
             return -1
         n = 1077 - expo - s
-        if n < 2 or n > 127:
+        if n < 2 or n > 64:  # (1e-11 <= |y| < 1e15: 3 <= n <= 64)
             return -1
         p5 = _POW5[s]
         c_hi, c_lo = _mul128(big_m << np.uint64(2), p5)
