@@ -106,6 +106,28 @@ def _python_events(*args):
             sys.modules["numba"] = nb
 
 
+@pytest.fixture(autouse=True)
+def _compiled_events_at_once(monkeypatch):
+    """event_text takes the compiled formatter from its first line (a run: after
+    COMPILED_EVENTS lines)."""
+    monkeypatch.setattr(sinks, "COMPILED_EVENTS", 0)
+
+
+def test_event_text_takes_the_compiled_formatter_after_enough_lines(monkeypatch):
+    _jit.numba()
+    calls = []
+    real = sinks._compiled_event_text
+    monkeypatch.setattr(sinks, "_compiled_event_text", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(sinks, "COMPILED_EVENTS", 5)
+    monkeypatch.setattr(sinks, "_EVENT_ROWS", [0])
+    k, i, j, v = np.arange(3), np.zeros(3, dtype=np.int64), np.ones(3, dtype=np.int64), np.ones(3)
+    texts = [sinks.event_text(k, i, j, v, 0.001, ["AV1"]) for _ in range(3)]
+    assert len(set(texts)) == 1 and texts[0].startswith("0.0,AV1,y,1.0\n")
+    assert len(calls) == 1  # 3 and 6 lines in Python, then compiled
+    assert len(sinks.event_text(np.arange(5), i[:1].repeat(5), j[:1].repeat(5), np.ones(5),
+                                0.001, ["AV1"])) and len(calls) == 2
+
+
 EVENT_IDS = ("AV1", 'we,ird "id"', "Straße", "nan", "F1.2", "x\ny")
 
 

@@ -8,7 +8,8 @@ triggers and feeds them likewise. Both kinds write the same bytes:
 :class:`MemorySamples` once :func:`~sumo_formation.fileio.csv_round` has rounded each
 column to its kind's decimals (the shortest repr of the rounded value, no ``-0.0``, NaN as
 an empty field). Once numba is loaded (a run), vehicles.csv's lines are written by a
-compiled twin of that formatter (:func:`_format_samples`, the same bytes).
+compiled twin of that formatter (:func:`_format_samples`, the same bytes), and those of
+events.csv by :func:`_format_events` once a process has written a few thousand.
 """
 
 from __future__ import annotations
@@ -223,13 +224,16 @@ def _format_samples(times, cols, decimals, id_bytes, id_end, out):
 def event_text(k, i, j, values, dt: float, id_fields) -> str:
     """events.csv's lines of these triggers (global step, vehicle, axis, value), as
     :func:`~sumo_formation.fileio.to_csv` writes their frame (see :func:`sample_text`).
-    Once numba is loaded (a run) they are written by :func:`_format_events` (compiled,
-    the same bytes)."""
+    Once numba is loaded (a run) and the process has formatted :data:`COMPILED_EVENTS`
+    lines, they are written by :func:`_format_events` (compiled, the same bytes)."""
     k = np.asarray(k, dtype=np.int64)
     if "numba" in sys.modules and HAVE_NUMBA:
-        text = _compiled_event_text(k, i, j, values, dt, id_fields)
-        if text is not None:
-            return text
+        if _EVENT_ROWS[0] >= COMPILED_EVENTS or k.size >= COMPILED_EVENTS:
+            text = _compiled_event_text(k, i, j, values, dt, id_fields)
+            if text is not None:
+                return text
+        else:
+            _EVENT_ROWS[0] += k.size
     # a step's time is formatted once for all its triggers (1000 vehicles: ~10 a step)
     steps, at = np.unique(k, return_inverse=True)
     times = [repr(tt) + "," for tt in csv_round(np.round(steps * dt, 9), _TIME_DEC).tolist()]
@@ -263,6 +267,11 @@ def _event_table(id_fields) -> tuple:
 
 
 _EVENT_TABLE: list = [None, None]
+#: Lines of events.csv a process formats in Python before the compiled formatter takes
+#: over (loading it from numba's cache costs about 10 ms, the Python lines about 0.8
+#: us each: a run with few triggers, as the paper scenario's 2 200, never loads it).
+COMPILED_EVENTS = 10_000
+_EVENT_ROWS = [0]  # the lines formatted in Python so far (with numba loaded)
 #: Lines of values left to repr (each its own compiled call) past which a call's lines
 #: are all written by the Python formatter.
 _LEFT_TO_REPR = 64
