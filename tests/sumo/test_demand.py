@@ -112,6 +112,128 @@ def test_speed_limit_edge_by_bisect_is_the_frames():
         assert set(got) == set(range(len(edges)))
 
 
+def _speed_and_hold_back_numpy(x, v, v_allow, lead, gap, ts, td, tw, tv, target, f_v, f_s,
+                               lane_end_s, ramp_d, lag, lag_rate, width_m, lane_w,
+                               standstill, headway, slow, release_rate, decel, accel,
+                               spacing, step, decel_limit):
+    """The NumPy formulation dm._speed_and_hold_back replaced (Demand._decide's tail,
+    _cut_in and _hold_back as they were), as the reference it must match bit for bit."""
+    n = len(x)
+    governed, brake = False, 0.0
+    cap = np.full(n, np.inf)
+    if ts.size:
+        cut = np.zeros(n, dtype=bool)
+        for i in np.flatnonzero(lead >= 0).tolist():
+            j = int(lead[i])
+            ahead = (x[:, 0] > ts[j]) & (np.abs(x[:, 1] - td[j]) < (width_m + tw[j]) / 2)
+            cut[i] = bool(ahead.any())
+        for i in np.flatnonzero(cut).tolist():
+            room = max(float(gap[i]) - standstill, 0.0)
+            cap[i] = min(room / max(headway, 1e-3), math.sqrt(
+                float(tv[lead[i]]) ** 2 + 2.0 * slow * room))
+    if not math.isnan(lane_end_s) and f_s < lane_end_s + n * spacing:
+        on = x[:, 1] < ramp_d / 2
+        room = np.maximum(lane_end_s - dm.LANE_END_MARGIN_M - x[:, 0], 0.0)
+        cap = np.where(on, np.minimum(cap, np.sqrt(2.0 * decel * room)), cap)
+    held = np.isfinite(cap)
+    held[0] = False
+    if np.isfinite(cap[0]) and cap[0] < target:
+        target, governed = float(cap[0]), True
+    free = ~held
+    lim = float(v_allow[free].min())
+    if lim < target:
+        target, governed = lim, True
+    has = (lead >= 0) & free
+    if has.any():
+        vi, vl = v[has, 0], tv[lead[has]]
+        room = np.maximum(gap[has] - standstill, 0.5)
+        with np.errstate(invalid="ignore"):
+            need = np.where(vi > vl, (vi * vi - vl * vl) / (2.0 * room), 0.0)
+        brake = float(need.max()) * dm.BRAKE_MARGIN
+    a = (target - f_v) / dm.SPEED_TAU_S
+    f_a = min(max(a, -(slow if governed else decel)), accel)
+    if brake > 0.0 and brake > -f_a:
+        f_a = -min(brake, decel_limit)
+        governed = True
+    if f_v + f_a * step < 0:
+        f_a = -f_v / step
+    cap = np.where(held, cap, np.inf)
+    v_next = f_v + f_a * step
+    release = np.minimum(np.minimum(dm.RELEASE_MPS, lag / step),
+                         np.maximum(v_allow - v_next, 0.0))
+    want = np.where(np.isfinite(cap), np.maximum(v_next - cap, 0.0), -release)
+    order = np.argsort(-x[:, 0]).tolist()
+    near = width_m + lane_w
+    for a_, i in enumerate(order):
+        if want[i] > 0:
+            for k in order[a_ + 1:]:
+                if abs(x[k, 1] - x[i, 1]) < near:
+                    want[k] = max(want[k], want[i])
+    up = max(decel_limit - max(-f_a, 0.0), 0.0) * step
+    down = release_rate * step
+    rate = np.clip(want, lag_rate - down, lag_rate + up)
+    rate = np.clip(rate, -lag / step, max(v_next, 0.0))
+    for a_, i in enumerate(order):
+        for k in order[a_ + 1:]:
+            if abs(x[k, 1] - x[i, 1]) < near:
+                need = rate[i] + max(lag[i] - lag[k], 0.0) / dm.LAG_CATCH_S
+                rate[k] = min(max(rate[k], need), max(v_next, 0.0))
+    return f_a, governed, rate, bool(np.isfinite(cap).any())
+
+
+def _hold_back_cases(count, seed):
+    """Random states of a formation of four in motorway traffic: cut-ins (a vehicle
+    between members in their lane), the acceleration lane's end, stopped traffic,
+    infinite and NaN gaps and speeds, lags and their rates of either sign."""
+    rng = np.random.default_rng(seed)
+    lanes = np.array([-3.75, 0.0, 3.75, 7.5])
+    for _ in range(count):
+        n, m = 4, int(rng.integers(0, 12))
+        x = np.empty((n, 2))
+        x[:, 0] = 500.0 - np.arange(n) * rng.choice([8.0, 12.0, 20.0]) + rng.normal(0, 3, n)
+        x[:, 1] = rng.choice(lanes, n) + rng.choice([0.0, 0.0, 1.0], n) * rng.normal(0, 1, n)
+        v = np.column_stack([rng.choice([0.0, 5.0, 20.0, 30.0], n) + rng.uniform(0, 3, n),
+                             rng.normal(0, 0.3, n)])
+        ts = rng.uniform(440.0, 540.0, m)
+        td = rng.choice(lanes, m) + rng.normal(0, 0.3, m)
+        tw = rng.choice([1.8, 2.5], m)
+        tv = rng.choice([0.0, 10.0, 25.0, 33.0], m) + rng.uniform(0, 2, m)
+        lead = rng.integers(-1, max(m, 1), n).astype(np.int64) if m else np.full(n, -1)
+        gap = rng.uniform(-2.0, 60.0, n)
+        v_allow = rng.uniform(0.0, 35.0, n)
+        for arr, vals in ((gap, [np.inf, np.nan, 0.0]), (v_allow, [np.inf, np.nan, 0.0])):
+            pick = rng.random(n) < 0.15
+            arr[pick] = rng.choice(vals, int(pick.sum()))
+        if not m:
+            gap[:], v_allow[:] = np.inf, np.inf
+        lag = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0, 15, n))
+        lag_rate = np.where(rng.random(n) < 0.3, 0.0, rng.normal(0, 2, n))
+        f_s = float(x[0, 0])
+        lane_end = math.nan if rng.random() < 0.5 else f_s + float(rng.uniform(-60, 60))
+        yield (x, v, v_allow, lead, gap, ts, td, tw, tv, float(rng.uniform(20, 36)),
+               float(rng.choice([0.0, 0.01, 15.0, 30.0])), f_s, lane_end, -3.75, lag,
+               lag_rate, 1.8, 3.75, 2.5, 1.2, 1.5, 1.0, 3.0, 1.5, 10.0, 0.1, 3.5)
+
+
+def test_speed_and_hold_back_is_the_numpy_formulation_bit_for_bit():
+    """The compiled tail of Demand._decide (and, without numba, the same function run by
+    Python) gives the NumPy formulation's acceleration, verdict, hold-back rates and
+    intrusion, the same bits, on 20 000 random states."""
+    fn = dm._speed_and_hold_back
+    py = getattr(fn, "py_func", fn)
+    checked = 0
+    for k, case in enumerate(_hold_back_cases(20_000, 11)):
+        want = _speed_and_hold_back_numpy(*case)
+        args = (*case[:16], np.argsort(-case[0][:, 0]).astype(np.int64), *case[16:],
+                dm._HOLD_CONSTS)
+        for got in ((fn(*args),) if k % 4 else (fn(*args), py(*args))):
+            assert np.float64(got[0]).view(np.int64) == np.float64(want[0]).view(np.int64)
+            assert bool(got[1]) == want[1] and bool(got[3]) == want[3]
+            assert np.array_equal(np.asarray(got[2]).view(np.int64), want[2].view(np.int64))
+            checked += 1
+    assert checked > 20_000
+
+
 def test_ramp_route_frame_builds():
     """The lane check looks at each edge's own stretch: the acceleration lane's end (its
     S-curve into main1's right lane) no longer refuses the ramp route."""
