@@ -373,6 +373,31 @@ class FormationActuator:
             self._call(conn.route.add, self.route_id, list(route_edges))
 
 
+def place_many(actuators: Sequence["FormationActuator"], x, y, angle_deg,
+               speed_mps) -> None:
+    """:meth:`FormationActuator.place` of several actuators at once: the arguments hold
+    their vehicles one actuator after the other (in their ``ids`` order); the commands
+    are checked and the angles wrapped over all of them in one go (several formations,
+    every SUMO step), then each actuator sends its own. Any value the checks refuse, or
+    an actuator with a ``front_offset_m`` or not inserted: each :meth:`place` in turn,
+    which raises as it does."""
+    arrs = np.array((x, y, angle_deg, speed_mps), dtype=float)
+    total = sum(a.n for a in actuators)
+    if (arrs.shape != (4, total) or not np.isfinite(arrs).all() or (arrs[3] < 0).any()
+            or any(a.front_offset_m or not a.inserted for a in actuators)):
+        start = 0
+        for a in actuators:
+            cut = slice(start, start + a.n)
+            a.place(*(np.asarray(c)[cut] for c in (x, y, angle_deg, speed_mps)))
+            start += a.n
+        return
+    np.mod(arrs[2], 360.0, out=arrs[2])
+    start = 0
+    for a in actuators:
+        a._send(arrs[:, start:start + a.n])
+        start += a.n
+
+
 class NativeActuator:
     """Insert and command SUMO's own vehicles (a study's ``native`` variant): SUMO drives
     them with its car-following and lane-change models; this only adds them, places them

@@ -57,7 +57,7 @@ from ..supervisor import Traffic, allowed_speed, refusing_vehicle, required_gap
 from . import SumoError, SumoStepError
 from . import detectors as det
 from . import traffic as trf
-from .actuator import FormationActuator
+from .actuator import FormationActuator, place_many
 from .road import RoadFrame
 
 from .listener import to_road
@@ -579,12 +579,15 @@ class Demand:
         most 1 per WARP_SLEW_S. A member with no lane change running keeps its clock
         at 1."""
         n = self.size
-        tau = t - f.t0
         delta = f.cur[:, 1] - f.prev[:, 1]
+        # the usual step, no lane change running: told by Python floats (the same
+        # comparisons of the same differences as the arrays' below)
+        if not any(t - a > 0 and t - a < b and abs(c) > 0.01
+                   for a, b, c in zip(f.t0.tolist(), f.T.tolist(), delta.tolist())):
+            return np.ones(n)
+        tau = t - f.t0
         with np.errstate(invalid="ignore"):
             running = (tau > 0) & (tau < f.T) & (np.abs(delta) > 0.01)
-        if not running.any():
-            return np.ones(n)
         target = np.ones(n)
         if traffic.s.size:
             cj = traffic.s - traffic.length / 2
@@ -643,10 +646,13 @@ class Demand:
         return roadjit.pose(self.road, x, v, HEADING_MIN_SPEED_MPS)
 
     def _place(self, active: list) -> None:
-        for f in active:
-            x, v = self._members(f)
-            X, Y, ang, spd = self._pose(x, v)
-            f.actuator.place(X, Y, ang, spd)
+        """Every active formation's vehicles to SUMO: their poses in one compiled call,
+        their commands checked at once (actuator.place_many)."""
+        n = self.size
+        slots = [f.slot for f in active]
+        x = self.sim.ps.x.reshape(-1, n, 2)[slots].reshape(-1, 2)
+        v = self.sim.ps.v.reshape(-1, n, 2)[slots].reshape(-1, 2)
+        place_many([f.actuator for f in active], *self._pose(x, v))
 
     # -- records --------------------------------------------------------------------
     def _record(self, t: float, active: list) -> None:

@@ -262,3 +262,47 @@ def test_bad_commands_are_rejected(tmp_path, straight_net, formation_routes):
             act.insert([1.0, 2.0, 3.0, 4.0], [0, 0, 0, 0], [90] * 4, [1, 1, 1, -1])
     with pytest.raises(ValueError):
         FormationActuator(None, ["a", "a"])
+
+
+@pytest.mark.sumo
+def test_place_many_is_place_of_each(tmp_path, straight_net, formation_routes):
+    """Two actuators (two formations of two) driven by place_many: SUMO holds the very
+    states place() gives them one by one (the same doubles in fcd.xml and the
+    subscriptions), the angles wrapped the same; a bad value raises as place() does."""
+    from sumo_formation.sumo.actuator import place_many
+
+    def drive(out, many):
+        opts = SumoOptions(step_length_s=DT, output_precision=6, lateral_resolution_m=0.8)
+        with SumoSession(straight_net.path, [formation_routes], [], opts, tmp_path / out) as sess:
+            acts = [FormationActuator(sess.conn, IDS[:2]), FormationActuator(sess.conn, IDS[2:])]
+            states = []
+            for k in range(40):
+                x, y, ang, v = trajectory(k * DT, straight_net)
+                ang = ang + 360.0 * (k % 3 - 1)  # unwrapped angles: both wrap them
+                if k == 0:
+                    for a, cut in zip(acts, (slice(0, 2), slice(2, 4))):
+                        a.insert(x[cut], y[cut], ang[cut], v[cut], lane=[0, 1][:2])
+                elif many:
+                    place_many(acts, x, y, ang, v)
+                else:
+                    for a, cut in zip(acts, (slice(0, 2), slice(2, 4))):
+                        a.place(x[cut], y[cut], ang[cut], v[cut])
+                sess.step()
+                if k == 0:
+                    sess.subscribe(IDS)
+                s = sess.vehicle_states(IDS)
+                states.append(np.column_stack([s.x_m, s.y_m, s.speed_mps]))
+            x, y, ang, v = trajectory(40 * DT, straight_net)
+            with pytest.raises(ValueError, match="speed_mps must be >= 0"):
+                place_many(acts, x, y, ang, np.where(np.arange(4) == 3, -1.0, v))
+            with pytest.raises(ValueError, match="x must be finite"):
+                place_many(acts, np.where(np.arange(4) == 0, np.nan, x), y, ang, v)
+            calls = [a.calls for a in acts]
+        fcd = (tmp_path / out / "fcd.xml").read_text()
+        return np.array(states), fcd[fcd.index("<timestep"):], calls  # past its dated header
+
+    one, fcd_one, calls_one = drive("one", False)
+    many, fcd_many, calls_many = drive("many", True)
+    assert np.array_equal(one, many)
+    assert fcd_one == fcd_many
+    assert calls_one == calls_many
