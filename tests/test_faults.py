@@ -3,6 +3,7 @@ when, every CSV complete up to its last sample, and a non-zero exit code."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import signal
@@ -83,7 +84,16 @@ def test_interrupted_run_keeps_its_outputs(tmp_path, sig):
                              "--set", "simulation.stream=true"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 240.0
-    while not (out / ".vehicles.csv.part").exists() and proc.poll() is None:
+    part = out / ".vehicles.csv.part"
+
+    def stepping() -> bool:
+        # a sample on disk: the formation's steps run (on a fresh clone the first ones
+        # wait for numba to compile the kernel, as long as the sleep below)
+        with contextlib.suppress(FileNotFoundError), open(part) as f:
+            return len(f.readlines()) > 1
+        return False
+
+    while not stepping() and proc.poll() is None:
         assert time.monotonic() < deadline, "the formation never entered"
         time.sleep(0.1)
     time.sleep(6.0)  # well into the formation's steps (about 40 s of them at 1 ms)

@@ -53,3 +53,21 @@ def test_events_written_as_pandas_writes_them(tmp_path):
     buf = io.StringIO()
     fileio.to_csv(ev.frame(), buf)
     assert (tmp_path / "events.csv").read_text() == buf.getvalue()
+
+
+def test_streamed_record_without_a_sample_reads_back_empty(tmp_path):
+    """A streamed run stopped before its first sample (an interrupt in the first
+    formation steps) has vehicles.csv's header only: reading it back gives no chunk (not
+    pandas' empty object columns), so what reads the record (the switch completion of a
+    co-simulation's summary) sees no sample rather than failing."""
+    from sumo_formation import load
+    from sumo_formation.record.result import RunResult
+
+    sc = load("scenarios/paper-standalone.toml")
+    ids = tuple(v.id for v in sc.vehicles)
+    run = RunResult.open(sc, ids, tmp_path)
+    assert list(run.sample_chunks()) == []
+    run.samples.record(0, 0.0, *(np.zeros((len(ids), 2)) for _ in range(7)))
+    run.samples.flush()
+    (times, x), = list(run.sample_chunks())
+    assert times.dtype == np.float64 and x.dtype == np.float64 and x.shape == (1, len(ids), 2)

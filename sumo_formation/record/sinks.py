@@ -780,8 +780,11 @@ class StreamedSamples(_Rows, _StreamedFile):
         step = max(rows // n, 1) * n
         for chunk in pd.read_csv(self.path, usecols=["time_s", "x_m", "y_m"], chunksize=step):
             k = len(chunk) // n
-            times = chunk.time_s.to_numpy()[::n][:k]
-            yield np.round(times, 9), chunk[["x_m", "y_m"]].to_numpy()[:k * n].reshape(k, n, 2)
+            if not k:  # no sample yet (a run stopped before its first): the header only,
+                continue  # whose empty columns pandas gives as objects
+            times = chunk.time_s.to_numpy(dtype=float)[::n][:k]
+            yield np.round(times, 9), chunk[["x_m", "y_m"]].to_numpy(dtype=float)[
+                :k * n].reshape(k, n, 2)
 
     def close(self) -> None:
         if not self.closed:
