@@ -35,7 +35,6 @@ SUMO then drives them and this module only inserts them and keeps their books.
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import json
 import math
@@ -1164,22 +1163,6 @@ def _quintic_q(t: float, t0: float, T: float) -> float:
     return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
 
 
-def _edge_index(road: RoadFrame) -> Callable[[float], int]:
-    """``RoadFrame.edge_index_at`` of one position, without NumPy's scalar machinery (it
-    runs for every formation and SUMO step): bisect_right is searchsorted's
-    side="right" on the same doubles (a NaN position too goes past the last edge), the
-    index clipped to the route as there."""
-    starts = [float(p) for p in road.edge_start_path_m]
-    origin = float(road.s_origin_m)
-    last = len(starts) - 1
-
-    def index(s: float) -> int:
-        i = bisect.bisect_right(starts, float(s) + origin) - 1
-        return 0 if i < 0 else (last if i > last else i)
-
-    return index
-
-
 def _edge_speeds(road: RoadFrame) -> Callable[[float], float]:
     """The road's speed limit at a route position [m/s] (the fastest lane of the edge)."""
     from .netread import load_net
@@ -1187,7 +1170,7 @@ def _edge_speeds(road: RoadFrame) -> Callable[[float], float]:
     net = load_net(road.net_file, list(road.route_edges))
     speeds = [max(ln.getSpeed() for ln in net.getEdge(e).getLanes()) for e in road.route_edges]
 
-    index = _edge_index(road)
+    index = road.edge_index_of
 
     def limit(s: float) -> float:
         return float(speeds[index(s)])

@@ -62,6 +62,7 @@ part, cached per process); no SUMO runtime (libsumo/traci).
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 from dataclasses import dataclass
@@ -746,9 +747,22 @@ class RoadFrame:
         return np.clip(np.searchsorted(self.edge_start_path_m, p, side="right") - 1,
                        0, len(self.edge_start_path_m) - 1)
 
+    def edge_index_of(self, s: float) -> int:
+        """:meth:`edge_index_at` of one position, as an int, without NumPy's scalar
+        machinery (the formations in the demand ask it every step): ``bisect_right`` is
+        searchsorted's ``side="right"`` on the same doubles (a NaN position too goes
+        past the last edge), the index clipped to the route as there."""
+        starts = self.edge_start_path_m
+        cached = self.__dict__.get("_edge_starts")
+        if cached is None or cached[0] is not starts:  # from_net sets the array later
+            cached = self._edge_starts = (starts, starts.tolist())
+        i = bisect.bisect_right(cached[1], float(s) + self.s_origin_m) - 1
+        last = len(cached[1]) - 1
+        return 0 if i < 0 else (last if i > last else i)
+
     def lanes_at(self, s: float) -> EdgeLanes:
         """The lanes of the route edge at road coordinate ``s`` [m]."""
-        return self.edge_lanes[int(self.edge_index_at(s))]
+        return self.edge_lanes[self.edge_index_of(s)]
 
     def edge_id_at(self, s):
         """Edge id(s) at road coordinate(s) ``s`` (object array of str)."""

@@ -97,12 +97,13 @@ def test_quintic_of_one_time_is_the_array_path_bit_for_bit():
 
 
 def test_speed_limit_edge_by_bisect_is_the_frames():
-    """The speed limit's edge (bisect on the edges' starts) is RoadFrame.edge_index_at's,
-    on the edges' boundaries and next to them, beyond both ends and for NaN."""
+    """The speed limit's edge (RoadFrame.edge_index_of: bisect on the edges' starts) is
+    RoadFrame.edge_index_at's, on the edges' boundaries and next to them, beyond both ends
+    and for NaN."""
     for edges, origin in ((["main0", "merge", "main1"], 0.0), (["ramp0", "ramp1", "merge",
                                                                  "main1"], 37.5)):
         fr = RoadFrame.from_net(NET, edges, 0, origin)
-        index = dm._edge_index(fr)
+        index = fr.edge_index_of
         starts = fr.edge_start_path_m - fr.s_origin_m
         probes = np.concatenate([starts, np.nextafter(starts, -np.inf),
                                  np.nextafter(starts, np.inf),
