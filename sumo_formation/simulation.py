@@ -18,6 +18,7 @@ import numpy as np
 from . import _jit
 from . import controller as ctl
 from . import plant as plt_
+from . import safepoint
 from .errors import RunFailed, ScenarioError
 from .fleet import FleetState, PlantState
 from .leader import Leader, Schedule
@@ -290,6 +291,7 @@ class Simulation:
         every = max(self.n_steps // 200, 1)
         try:
             while self.k < self.n_steps:
+                safepoint.check()  # a signal noted since the last block stops the run here
                 self.advance(every - self.k % every)
                 if progress is not None:
                     progress(self.k / self.n_steps)

@@ -17,7 +17,7 @@ PACKAGE = ROOT / "sumo_formation"
 #: The layer order, bottom first (docs/architecture.md). A module may import its own
 #: layer and those below; the package's face (__init__) and __main__ stand outside.
 LAYERS = (
-    ("base", ("errors", "_jit", "fileio")),
+    ("base", ("errors", "_jit", "fileio", "safepoint")),
     ("trigger rules", ("triggers",)),
     ("scenario", ("scenario",)),
     ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor")),

@@ -1,11 +1,13 @@
 """What keeps a run's record whatever happens to the process: signals at any moment, and
 SUMO dying under it.
 
-:class:`Interrupts` handles SIGINT and SIGTERM of a run. The first stops the run (a
-``KeyboardInterrupt`` where the run is, which it turns into status ``interrupted``);
-every later one, and any that arrives while the outputs are being written
-(:meth:`Interrupts.shield`), is held: the atomic writes finish first, then the command
-exits with 130.
+:class:`Interrupts` handles SIGINT and SIGTERM of a run. The first stops the run: a
+``KeyboardInterrupt``, which the run turns into status ``interrupted``, raised at once
+or, inside the run's steps (:func:`sumo_formation.safepoint.deferred`), at the next safe
+point between two steps, so that it never lands inside numba compiling a kernel or in a
+finalizer. Every later one, one that the run's last step left noted, and any that
+arrives while the outputs are being written (:meth:`Interrupts.shield`), is held: the
+atomic writes finish first, then the command exits with 130.
 
 :func:`run_guarded` runs a co-simulation in a child process (``os.fork``; libsumo runs
 SUMO inside the process that calls it, and a SUMO that segfaults takes that process with
@@ -28,6 +30,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from .. import safepoint
+
 #: Heartbeat slots (float64): the phase (0 starting, 1 warm-up, 2 formation, 3 writing)
 #: and the SUMO steps of that phase done.
 PHASES = ("starting", "warm-up", "formation", "writing")
@@ -35,14 +39,16 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class Interrupts:
-    """SIGINT / SIGTERM of one run: the first raises ``KeyboardInterrupt``, the others
-    (and any during :meth:`shield`) are held (:attr:`held`)."""
+    """SIGINT / SIGTERM of one run: the first raises ``KeyboardInterrupt`` (at the next
+    safe point inside :func:`safepoint.deferred`), the others (and any during
+    :meth:`shield`) are held (:attr:`held`)."""
 
     def __init__(self) -> None:
         self.count = 0
         self.shielded = 0
         self.armed = True
         self.held: int | None = None
+        self.held_at_end = False  # the held one came in the run's last step
         self._previous: dict[int, object] = {}
 
     def handler(self, signum, frame) -> None:
@@ -50,11 +56,17 @@ class Interrupts:
         if self.shielded or not self.armed or self.count > 1:
             self.held = signum
             return
+        if safepoint.ask(signum):  # in the run's steps: taken between two of them
+            return
         raise KeyboardInterrupt
 
     def disarm(self) -> None:
-        """From now on (the run has returned) signals are held, never raised."""
+        """From now on (the run has returned) signals are held, never raised; one the
+        run's last step left noted is held too."""
         self.armed = False
+        noted = safepoint.take()
+        if noted is not None and self.held is None:
+            self.held, self.held_at_end = noted, True
 
     def install(self) -> "Interrupts":
         for s in STOP_SIGNALS:

@@ -4,12 +4,14 @@ its outputs."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import re
 import shutil
 import sys
 import time
 from pathlib import Path
 
+from .. import safepoint
 from ..errors import FormationError
 from . import guard
 from .bundled import DEFAULT_SCENARIO, bundled_scenario
@@ -296,28 +298,33 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
                    phases=_phases(sc))
     ints = guard.Interrupts().install()
     start = time.perf_counter()
+    # the run's signals are taken between its steps (safepoint.py); sumo-gui may hold a
+    # step for as long as it is paused, so with it a signal interrupts where it lands
+    steps_only = contextlib.nullcontext() if args.gui else safepoint.deferred()
     try:
-        try:
-            if sc.formations is not None:  # formations in the demand
-                from ..sumo.demand import run_traffic
+        with steps_only:
+            try:
+                if sc.formations is not None:  # formations in the demand
+                    from ..sumo.demand import run_traffic
 
-                cosim = None
-                result = run_traffic(sc, out, progress=bar,
-                                     heartbeat=None if beat is None else beat.slots)
-            elif sc.cosim:
-                from ..sumo.cosim import run_cosim
+                    cosim = None
+                    result = run_traffic(sc, out, progress=bar,
+                                         heartbeat=None if beat is None else beat.slots)
+                elif sc.cosim:
+                    from ..sumo.cosim import run_cosim
 
-                cosim = run_cosim(sc, out, gui=args.gui, progress=bar,
-                                  heartbeat=None if beat is None else beat.slots)
-                result = cosim.run
-            else:
-                cosim = None
-                result = Simulation(sc, stream_to=out if sc.streams else None).run(progress=bar)
-            if result.status == "finished":
-                bar(1.0)
-        finally:
-            ints.disarm()
-            bar.close()
+                    cosim = run_cosim(sc, out, gui=args.gui, progress=bar,
+                                      heartbeat=None if beat is None else beat.slots)
+                    result = cosim.run
+                else:
+                    cosim = None
+                    result = Simulation(sc, stream_to=out if sc.streams else None).run(
+                        progress=bar)
+                if result.status == "finished":
+                    bar(1.0)
+            finally:  # inside the safe points: a signal noted in the last step is held
+                ints.disarm()
+                bar.close()
     except FormationError:
         ints.restore()
         if created:  # SUMO refused to start: leave nothing behind
@@ -351,8 +358,10 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
     held = ints.held
     ints.restore()
     if held is not None:
-        print(f"sumo-formation: interrupted ({guard.signal_name(held)}) while the outputs "
-              f"were being written; they were written completely into {out}/", file=sys.stderr)
+        when = ("in the run's last step (the run had finished)" if ints.held_at_end else
+                "while the outputs were being written")
+        print(f"sumo-formation: interrupted ({guard.signal_name(held)}) {when}; the outputs were "
+              f"written completely into {out}/", file=sys.stderr)
         return EXIT_INTERRUPTED
     if args.plot:
         from ..errors import FormationError as _Refused

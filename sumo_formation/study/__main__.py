@@ -15,11 +15,7 @@ import argparse
 import signal
 import sys
 
-from .runner import run_case, serve_cases, watch_parent
-
-
-def _sigterm(signum, frame):  # pragma: no cover - exercised in a subprocess test
-    raise KeyboardInterrupt
+from .runner import run_case, serve_cases, stop_case, watch_parent
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,8 +36,9 @@ def main(argv: list[str] | None = None) -> int:
 
         serve_cases(sys.stdin, answer)
         return 0
-    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
-        signal.signal(signal.SIGTERM, _sigterm)
+    for sig in (signal.SIGINT, signal.SIGTERM):  # unless the caller chose otherwise
+        if signal.getsignal(sig) in (signal.SIG_DFL, signal.default_int_handler):
+            signal.signal(sig, stop_case)
     watch_parent()
     rec = run_case(args.case_dir)
     # 0: a marker (finished or failed) is written; the runner reads the marker, the code

@@ -43,6 +43,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
+from .. import safepoint
 from ..errors import FormationError, ScenarioError
 from .layout import CASES_DIR, ERROR_FILE, LOG, MARKER, SPEC, jsonable, read_marker, write_json
 from .report import Tables, case_table, effect_table, plot_study, write_tables
@@ -93,7 +94,9 @@ def run_case(case_dir: str | Path) -> dict:
     try:
         sc = with_study_options(load(spec["scenario"], spec["overrides"]))
         native = NativeConfig(**var["native"]) if var.get("native") else None
-        vr = run_variant(var["kind"], sc, case_dir, native)
+        with safepoint.deferred():  # a signal stops the run between two steps
+            vr = run_variant(var["kind"], sc, case_dir, native)
+        safepoint.take()  # one the last step left noted: the run had finished
         if vr.status == "interrupted":  # stopped, not failed: no marker, redone next time
             raise KeyboardInterrupt
         if vr.status != "finished":
@@ -303,7 +306,8 @@ def serve_cases(lines: Iterable[str], answer: Callable[[int], None]) -> None:
         if pid == 0:  # the case's process
             code = 1
             try:
-                signal.signal(signal.SIGTERM, _raise_interrupt)
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    signal.signal(sig, stop_case)
                 fd = os.open(case_dir / LOG, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
                 os.dup2(fd, 1)
                 os.dup2(fd, 2)
@@ -329,8 +333,12 @@ def serve_cases(lines: Iterable[str], answer: Callable[[int], None]) -> None:
         answer(os.waitstatus_to_exitcode(status))
 
 
-def _raise_interrupt(signum, frame):  # pragma: no cover - exercised in a subprocess test
-    raise KeyboardInterrupt
+def stop_case(signum, frame):  # pragma: no cover - exercised in a subprocess test
+    """A case process's SIGINT / SIGTERM: stop the run as Ctrl-C does, at its next safe
+    point between two steps inside its run (:mod:`sumo_formation.safepoint`), at once
+    elsewhere."""
+    if not safepoint.ask(signum):
+        raise KeyboardInterrupt
 
 
 # --------------------------------------------------------------------------- executors

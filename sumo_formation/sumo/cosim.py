@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from .. import safepoint
 from ..errors import ScenarioError
 from ..fileio import atomic_write
 from ..scenario import Scenario, read_sumocfg, sumocfg_files
@@ -313,6 +314,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
     lanes.check_on_road(lanes.to_network(sc, road), road)
     sumo_dir = Path(out_dir) / "sumo"
     sumo_dir.mkdir(parents=True, exist_ok=True)
+    safepoint.check()  # a signal noted while the network was read (safepoint.py)
     routes, adds, layout = write_inputs(sc, sumo_dir, road)
     session = open_session(sc, sumo_dir, routes, adds, gui=gui)
     options = session.options

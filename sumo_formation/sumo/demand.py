@@ -48,6 +48,7 @@ import pandas as pd
 from traci import constants as tc
 
 from .. import controller as ctl
+from .. import safepoint
 from .._jit import njit
 from ..errors import ScenarioError
 from ..fileio import atomic_write, jsonable, versions, write_csv
@@ -1373,6 +1374,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
                     decel_mps2=DECEL_SHARE_OF_QSTAR * q_star, emergency_decel_mps2=q_star)
     ramp_route = ((("formation_ramp", ramp_formation_route(sc, road), ()),)
                   if sc.traffic.ramp_route else ())
+    safepoint.check()  # a signal noted while the network was read (safepoint.py)
     routes, adds, layout = write_inputs(sc, sumo_dir, road, keep=keep, vtypes_more=natives,
                                         formation_type=ftype, routes_more=ramp_route)
     # the user's own SUMO setup (sumo.config, route and additional files) as run_cosim

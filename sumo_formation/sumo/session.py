@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, Iterator, Sequence
 
 import numpy as np
 
+from .. import safepoint
 from . import SumoStartError, SumoStepError
 from . import options as _policy
 
@@ -889,7 +890,11 @@ class SumoSession:
         ------
         SumoStepError
             If SUMO reports an error (one line).
+        KeyboardInterrupt
+            Before the step, if a signal was noted for the next safe point
+            (:mod:`sumo_formation.safepoint`).
         """
+        safepoint.check()
         self._require_open()
         view = self.view
         if view is not None:
