@@ -106,3 +106,21 @@ def test_a_case_from_a_worker_is_byte_identical_to_a_fresh_process(tmp_path):
     for k in ("pid", "wall_time_s"):
         a.pop(k), b.pop(k)
     assert a == b
+
+
+def test_a_pooled_worker_ends_with_the_process_that_pooled_it(tmp_path):
+    import subprocess
+    import sys
+
+    case, _ = prepared(tmp_path, "atexit")
+    script = ("import sys\n"
+              "from sumo_formation.study import runner\n"
+              "assert runner.run_case_process(sys.argv[1])['status'] == 'finished'\n"
+              "print(runner._POOL[0].proc.pid)\n")
+    proc = subprocess.run([sys.executable, "-c", script, str(case)], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    pid = int(proc.stdout.split()[-1])
+    # ended and reaped at the pooling process's exit, not half a second later when its
+    # parent watch would notice
+    assert not Path(f"/proc/{pid}").exists()

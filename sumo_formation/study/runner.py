@@ -25,6 +25,7 @@ Progress is reported through the ``progress(done, total, marker)`` callback of
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import json
 import os
@@ -226,6 +227,15 @@ class CaseWorker:
 
 _POOL: list[CaseWorker] = []
 _POOL_LOCK = threading.Lock()
+
+
+@atexit.register
+def _close_pool() -> None:
+    """At exit, end the idle case workers kept for the next sweep of this process and
+    close their pipes (otherwise each outlives it until it sees its parent gone)."""
+    with _POOL_LOCK:
+        while _POOL:
+            _POOL.pop().stop()
 
 
 def _pooled_worker(cases_dir: Path) -> CaseWorker:
