@@ -6,10 +6,12 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
+import xml.etree.ElementTree as ET
 
 import pandas as pd
 import pytest
@@ -69,6 +71,46 @@ def test_move_to_xy_failure(tmp_path, monkeypatch):
     res = run_cosim(load(COSIM, SHORT), tmp_path)
     res.write(tmp_path)
     assert_complete(tmp_path, "failed", ["moveToXY", "simulated", "t = 3.0"])
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("scenario", ["paper.toml", "motorway.toml"])
+@pytest.mark.parametrize("fault", ["step-error", "ctrl-c"])
+def test_a_fault_in_the_warmup_keeps_sumos_record(tmp_path, monkeypatch, capfd, scenario,
+                                                  fault):
+    """A SUMO step that fails, or Ctrl-C, in the warm-up: exit 1 or 130 with SUMO's
+    outputs and a summary saying when, with one formation or formations in the demand
+    (the latter exited 2 as if its input were bad and removed the whole folder)."""
+    from sumo_formation.sumo import session as ses
+
+    original = ses.SumoSession.step
+
+    def step(self):
+        if self._steps == 50:
+            if fault == "ctrl-c":
+                os.kill(os.getpid(), signal.SIGINT)
+            else:
+                raise SumoStepError("SUMO step 51 failed: simulated")
+        return original(self)
+
+    monkeypatch.setattr(ses.SumoSession, "step", step)
+    out = tmp_path / "out"
+    code = cli.main(["run", str(ROOT / "scenarios" / scenario), "--out", str(out), "--quiet",
+                     "--set", "sumo.warmup_s=20.0", "--set", "simulation.duration_s=30.0"])
+    err = capfd.readouterr().err
+    assert code == (130 if fault == "ctrl-c" else 1), err
+    assert "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == ("interrupted" if fault == "ctrl-c" else "failed")
+    assert summary["phase"] == "warm-up"
+    # 50 steps done: the signal is taken before step 51 (at its safe point), the error
+    # is step 51's own
+    at = 5.0
+    assert summary["sumo_time_s"] == pytest.approx(at, abs=1e-9), summary
+    assert f"SUMO time {at:.3f} s" in summary["message"], summary["message"]
+    for name in ("fcd.xml", "tripinfo.xml", "e1.xml"):  # SUMO was closed: whole files
+        assert ET.parse(out / "sumo" / name).getroot() is not None, name
+    assert not (out / "vehicles.csv").exists()
 
 
 @pytest.mark.sumo

@@ -1401,13 +1401,19 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
                     progress((n_warm + k) / (n_warm + n_run))
         except KeyboardInterrupt:
             status = "interrupted"
-            if demand is None:
-                raise StoppedInWarmup(status, "interrupted in the warm-up", 0.0,
-                                      time.perf_counter() - start)
+            if demand is None:  # SUMO's outputs so far, and when (as run_cosim)
+                at = options.begin_s + beat[1] * options.step_length_s
+                raise StoppedInWarmup(status, f"interrupted in the warm-up at SUMO time "
+                                      f"{at:.3f} s, before the formations entered", at,
+                                      time.perf_counter() - start) from None
             message = f"interrupted at t = {demand.t:.3f} s"
         except SumoError as exc:
-            if demand is None:
-                raise
+            if demand is None and not isinstance(exc, SumoStepError):
+                raise  # the formations could not enter: bad input
+            if demand is None:  # a SUMO step failed in the warm-up: its record is kept
+                at = options.begin_s + beat[1] * options.step_length_s
+                raise StoppedInWarmup("failed", f"{exc} (in the warm-up at SUMO time "
+                                      f"{at:.3f} s)", at, time.perf_counter() - start) from None
             status, message = "failed", f"{exc} (at t = {demand.t:.3f} s)"
         sumo_t, vclasses = 0.0, None
         try:  # SUMO's clock and its vehicle classes, if SUMO still answers
