@@ -67,8 +67,15 @@ try:  # the compiled pose (numba), as the listener's
 except ImportError:  # pragma: no cover - without numba
     roadjit = None
 
-#: Range of the context subscription on each formation vehicle [m].
+#: What a formation sees: every vehicle within this distance of one of its members [m]
+#: (SUMO's context rule, _traffic).
 CONTEXT_RANGE_M = 250.0
+#: SUMO's INVALID_DOUBLE_VALUE: the position of a vehicle that is not on the road.
+_OFF_ROAD = -2.0 ** 30
+#: The one context subscription of a formation, on its first member, reaches this much
+#: (in multiples of it) beyond the member farthest from the first, so that it holds every
+#: member's circle [m].
+CONTEXT_PAD_STEP_M = 50.0
 #: Time constant of the cruising leader's speed control [s].
 SPEED_TAU_S = 1.0
 #: The kinematic brake asks this much more than matching the leader's speed exactly.
@@ -215,6 +222,8 @@ class Formation:
     w: np.ndarray | None = None  # each member's lane-change clock rate now [-] (1: full)
     w_next: np.ndarray | None = None  # ... at the end of the coming step
     paused_steps: int = 0  # SUMO steps with a member's lane change paused
+    ctx_pad_m: float = 0.0  # its first member's context circle: CONTEXT_RANGE_M + this [m]
+    ctx_own: set = field(default_factory=set)  # members with a context subscription of their own
 
     @property
     def warped(self) -> bool:
@@ -453,22 +462,83 @@ class Demand:
         return d
 
     def _traffic(self, f: Formation, ctx: dict) -> Traffic:
-        """The vehicles around a formation (its members' context subscriptions: a member
-        held back behind a vehicle that cut in may be hundreds of metres behind the
-        first), other formations' included, its own not."""
-        around = dict(ctx.get(f.ids[0], {}))
-        for vid in f.ids[1:]:
-            around.update(ctx.get(vid, {}))
-        own = set(f.ids)
-        ids = [v for v in around if v not in own]
+        """The vehicles around a formation: every vehicle within CONTEXT_RANGE_M of one of
+        its members (a member held back behind a vehicle that cut in may be hundreds of
+        metres behind the first), other formations' included, its own not; in the order
+        of the members' circles, each one's new vehicles by id.
+
+        That is what one context subscription per member gives (SUMO: the vehicles on the
+        lanes near the ego whose position is within the range of the ego's position, by
+        id). It is taken from one larger circle around the first member
+        (:meth:`_context`), one result for libsumo to convert instead of one per member;
+        a member that circle does not list (not on a lane: on a junction in a moveToXY
+        step, not yet inserted) has its own subscription while it does not."""
+        big = self._context(f, ctx.get(f.ids[0]))
+        pos, spd, veh = tc.VAR_POSITION, tc.VAR_SPEED, self.conn.vehicle
+        names = list(big)  # by id (SUMO's std::map)
+        xy = np.array([big[v][pos] for v in names], dtype=float).reshape(-1, 2)
+        around: dict = {}
+        for m in f.ids:
+            if m == f.ids[0] or m in big:
+                if m in f.ctx_own:  # back in the circle: its own subscription ends
+                    veh.unsubscribeContext(m, tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M)
+                    f.ctx_own.discard(m)
+                r = big.get(m)
+                ex, ey = r[pos] if r is not None else veh.getPosition(m)
+                if ex <= _OFF_ROAD / 2 or not names:
+                    continue
+                dx, dy = ex - xy[:, 0], ey - xy[:, 1]
+                # SUMO's test: PositionVector::distance2D of the ego's position <= range
+                for k in np.flatnonzero(np.sqrt(dx * dx + dy * dy) <= CONTEXT_RANGE_M
+                                        ).tolist():
+                    around.setdefault(names[k], big[names[k]])
+                continue
+            if m not in f.ctx_own:  # its own circle, evaluated by SUMO at once
+                veh.subscribeContext(m, tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M,
+                                     (tc.VAR_POSITION, tc.VAR_SPEED))
+                f.ctx_own.add(m)
+                own = veh.getContextSubscriptionResults(m)
+            else:
+                own = ctx.get(m)
+            for v, r in (own or {}).items():
+                around.setdefault(v, r)
+        own_ids = set(f.ids)
+        ids = [v for v in around if v not in own_ids]
         if not ids:
             return Traffic.empty()
-        pos, spd = tc.VAR_POSITION, tc.VAR_SPEED
         dims, size = self.dims, self._dims
         a = np.array([(*r[pos], r[spd], *(dims.get(v) or size(v)))
                       for v, r in zip(ids, map(around.__getitem__, ids))], dtype=float).T
         s, d = to_road(self.road, a[0], a[1])
         return Traffic(ids, s, d, a[2], a[3], a[4])
+
+    def _context(self, f: Formation, big: dict | None) -> dict:
+        """The first member's context result, its circle widened (subscribed again: SUMO
+        evaluates it at once) where it does not hold the circle of every member on the
+        road (farther than the pad from the first), narrowed once the formation has
+        closed up again (two pad steps too wide)."""
+        pos, veh = tc.VAR_POSITION, self.conn.vehicle
+        big = big or {}
+        spread = 0.0
+        x0 = y0 = None
+        for m in f.ids:
+            r = big.get(m)
+            x, y = r[pos] if r is not None else veh.getPosition(m)
+            if x <= _OFF_ROAD / 2:  # SUMO's INVALID_DOUBLE_VALUE: not on the road
+                if m == f.ids[0]:
+                    return big  # no circle around it to widen
+                continue
+            if x0 is None:
+                x0, y0 = x, y
+            else:
+                spread = max(spread, math.sqrt((x - x0) ** 2 + (y - y0) ** 2))
+        pad = _context_pad(spread)
+        if pad <= f.ctx_pad_m < pad + 2 * CONTEXT_PAD_STEP_M:
+            return big
+        f.ctx_pad_m = pad
+        veh.subscribeContext(f.ids[0], tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M + pad,
+                             (tc.VAR_POSITION, tc.VAR_SPEED))
+        return veh.getContextSubscriptionResults(f.ids[0])
 
     def _check_present(self, active: list) -> None:
         """SUMO took no formation vehicle out (a collision's removal, a teleport)."""
@@ -892,9 +962,11 @@ class Demand:
         veh = conn.vehicle
         for vid in f.ids:
             self.dims[vid] = (self.length_m, self.width_m)
-        for vid in f.ids:  # every member's: members held back may be far behind
-            veh.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M,
-                                 (tc.VAR_POSITION, tc.VAR_SPEED))
+        # one circle around the first member holding every member's (members held back
+        # may be far behind: _context widens it); _traffic keeps each member's own
+        f.ctx_pad_m = _context_pad(float(np.hypot(*(offs - offs[0]).T).max()))
+        veh.subscribeContext(f.ids[0], tc.CMD_GET_VEHICLE_VARIABLE,
+                             CONTEXT_RANGE_M + f.ctx_pad_m, (tc.VAR_POSITION, tc.VAR_SPEED))
 
     # -- native (SUMO-driven) formations ---------------------------------------------
     def _insert_native(self, f: Formation, route: str, X, Y, ang, speed: float,
@@ -1151,6 +1223,13 @@ def _speed_and_hold_back(x, v, v_allow, lead, gap, t_s, t_d, t_w, t_v, target, f
                 need = rate[i] + _py_max(lag[i] - lag[k], 0.0) / catch_s
                 rate[k] = _py_min(_py_max(rate[k], need), top)
     return f_a, governed, rate, held
+
+
+def _context_pad(spread_m: float) -> float:
+    """The pad of a formation's context circle [m] for members at most ``spread_m`` from
+    the first: 1 m more (SUMO's and this package's roundings of the same distances),
+    rounded up to CONTEXT_PAD_STEP_M."""
+    return math.ceil((spread_m + 1.0) / CONTEXT_PAD_STEP_M) * CONTEXT_PAD_STEP_M
 
 
 def _quintic_q(t: float, t0: float, T: float) -> float:

@@ -637,3 +637,75 @@ capacity = 1
     assert {"car", "formation"} <= classes and len(res.trips) > 100
     assert (tmp_path / "out" / "sumo" / "run.sumocfg").is_file()
     assert res.formations.entered_s.iloc[0] >= 1.0
+
+
+@pytest.mark.sumo
+def test_one_context_circle_gives_each_members_circle(tmp_path, monkeypatch):
+    """What a formation sees (Demand._traffic, from one context subscription around its
+    first member) is, vehicle for vehicle and in the same order, the union of SUMO's own
+    context subscriptions of 250 m on the other members (kept beside it for the check),
+    with the first member's circle by SUMO's rule; also while the circle is widened
+    again (its pad forgotten every 11th call) and while a member is missing from it (one
+    dropped every 7th call: its own subscription stands in)."""
+    import libsumo
+    from traci import constants as tc
+
+    calls = {"traffic": 0, "context": 0, "own": 0, "wide": 0, "vehicles": 0}
+    original_insert = dm.Demand._insert
+
+    def insert(self, f, *a, **kw):
+        original_insert(self, f, *a, **kw)
+        for vid in f.ids[1:]:
+            self.conn.vehicle.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE,
+                                               dm.CONTEXT_RANGE_M, (tc.VAR_POSITION, tc.VAR_SPEED))
+
+    original_sub = libsumo.vehicle.subscribeContext
+
+    def subscribe(vid, domain, dist, *a):
+        if dist > dm.CONTEXT_RANGE_M:
+            calls["wide"] += 1
+        elif calls.get("in_traffic"):
+            calls["own"] += 1
+        return original_sub(vid, domain, dist, *a)
+
+    original_context = dm.Demand._context
+
+    def context(self, f, big):
+        calls["context"] += 1
+        if calls["context"] % 11 == 0:
+            f.ctx_pad_m = 0.0
+        big = original_context(self, f, big)
+        if calls["context"] % 7 == 0:
+            big = {v: r for v, r in big.items() if v != f.ids[2]}
+        return big
+
+    original_traffic = dm.Demand._traffic
+
+    def traffic(self, f, ctx):
+        calls["in_traffic"] = True
+        tr = original_traffic(self, f, ctx)
+        calls["in_traffic"] = False
+        big = self.conn.vehicle.getContextSubscriptionResults(f.ids[0])
+        pos = tc.VAR_POSITION
+        ex, ey = big[f.ids[0]][pos]
+        around = {v: r for v, r in big.items()
+                  if math.sqrt((ex - r[pos][0]) ** 2 + (ey - r[pos][1]) ** 2) <= dm.CONTEXT_RANGE_M}
+        for vid in f.ids[1:]:
+            around.update(ctx[vid])  # SUMO's own circle of that member
+        want = [v for v in around if v not in f.ids]
+        assert list(tr.ids) == want
+        calls["traffic"] += 1
+        calls["vehicles"] += len(want)
+        return tr
+
+    monkeypatch.setattr(dm.Demand, "_insert", insert)
+    monkeypatch.setattr(dm.Demand, "_context", context)
+    monkeypatch.setattr(dm.Demand, "_traffic", traffic)
+    monkeypatch.setattr(libsumo.vehicle, "subscribeContext", subscribe)
+    # the check's own subscriptions stay (a member back in the circle drops only its own)
+    monkeypatch.setattr(libsumo.vehicle, "unsubscribeContext", lambda *a: None)
+    sc = load(PENETRATION, ["simulation.duration_s=150.0"])
+    res = dm.run_traffic(sc, tmp_path)
+    assert res.status == "finished", res.message
+    assert calls["traffic"] > 500 and calls["vehicles"] > 10 * calls["traffic"]
+    assert calls["wide"] > 10 and calls["own"] > 10, calls
