@@ -67,8 +67,3 @@ def take() -> int | None:
     global _asked
     signum, _asked = _asked, None
     return signum
-
-
-def pending() -> bool:
-    """Whether a signal is noted and not yet taken."""
-    return _asked is not None

@@ -26,7 +26,7 @@ COSIM = ROOT / "scenarios" / "paper.toml"
 
 def test_a_signal_outside_the_steps_acts_at_once():
     assert safepoint.ask(signal.SIGINT) is False
-    assert not safepoint.pending()
+    assert safepoint.take() is None  # nothing noted
     safepoint.check()  # nothing noted: no raise
 
 
@@ -34,19 +34,18 @@ def test_a_signal_inside_is_taken_at_the_next_check_once():
     with safepoint.deferred():
         assert safepoint.ask(signal.SIGTERM) is True
         assert safepoint.ask(signal.SIGINT) is True  # the first one is kept
-        assert safepoint.pending()
         with pytest.raises(KeyboardInterrupt):
             safepoint.check()
         safepoint.check()  # taken: no second raise
         assert safepoint.ask(signal.SIGINT) and safepoint.take() == signal.SIGINT
-    assert not safepoint.pending()
+        assert safepoint.take() is None  # taken once
 
 
 def test_a_block_left_by_an_error_forgets_the_signal():
     with pytest.raises(ValueError), safepoint.deferred():
         safepoint.ask(signal.SIGINT)
         raise ValueError("the run stopped anyway")
-    assert not safepoint.pending()
+    assert safepoint.take() is None
     assert safepoint.ask(signal.SIGINT) is False  # outside again
 
 
@@ -54,8 +53,10 @@ def test_a_signal_in_the_last_step_is_left_to_the_caller():
     with safepoint.deferred():
         with safepoint.deferred():
             safepoint.ask(signal.SIGINT)
-        assert safepoint.pending()  # the inner block ended normally: still noted
-    assert safepoint.take() == signal.SIGINT
+        with pytest.raises(KeyboardInterrupt):  # the inner block ended normally: still noted
+            safepoint.check()
+        safepoint.ask(signal.SIGTERM)
+    assert safepoint.take() == signal.SIGTERM  # the outer one too
 
 
 def _converting(monkeypatch, cls, name, at: int):

@@ -262,6 +262,11 @@ def open_session(sc: Scenario, sumo_dir: Path, routes: Path, adds: Path, *,
     return session
 
 
+def warmup_time_s(options: SumoOptions, beat: np.ndarray) -> float:
+    """SUMO's clock after the warm-up steps the heartbeat counts (``beat[1]``) [s]."""
+    return options.begin_s + beat[1] * options.step_length_s
+
+
 def warm_up(sess: SumoSession, n_warm: int, beat: np.ndarray,
             progress: Callable[[float], None] | None, total: int) -> None:
     """SUMO's warm-up steps (background only): the heartbeat's phase 1 and its count,
@@ -352,7 +357,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
             sess.keep_open = False  # sumo-gui closes (and writes its outputs) at once
             if listener is None:  # in the warm-up: SUMO's outputs so far, and when
                 stopped = (status, "interrupted in the warm-up at SUMO time "
-                           f"{options.begin_s + beat[1] * options.step_length_s:.3f} s, "
+                           f"{warmup_time_s(options, beat):.3f} s, "
                            "before the formation entered")
             else:
                 message = f"interrupted at t = {listener.sim.k * sc.dt_s:.3f} s"
@@ -362,7 +367,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
             status = "failed"
             if listener is None:
                 stopped = (status, f"{exc} (in the warm-up at SUMO time "
-                           f"{options.begin_s + beat[1] * options.step_length_s:.3f} s)")
+                           f"{warmup_time_s(options, beat):.3f} s)")
             else:
                 message = f"{exc} (at t = {listener.sim.k * sc.dt_s:.3f} s)"
         finally:
@@ -379,8 +384,8 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
         if stopped is None and status == "finished" and listener.sim.status != "finished":  # pragma: no cover
             status, message = "failed", "the formation did not finish in the scheduled steps"
     if stopped is not None:  # SUMO is closed: its outputs are complete
-        raise StoppedInWarmup(*stopped, sumo_time_s=options.begin_s + beat[1] *
-                              options.step_length_s, wall_time_s=time.perf_counter() - start)
+        raise StoppedInWarmup(*stopped, sumo_time_s=warmup_time_s(options, beat),
+                              wall_time_s=time.perf_counter() - start)
     if status != "finished":
         listener.sim.status = status
         listener.sim.result.message = message

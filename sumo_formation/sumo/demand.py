@@ -473,20 +473,19 @@ class Demand:
         (:meth:`_context`), one result for libsumo to convert instead of one per member;
         a member that circle does not list (not on a lane: on a junction in a moveToXY
         step, not yet inserted) has its own subscription while it does not."""
-        big = self._context(f, ctx.get(f.ids[0]))
+        big, centres = self._context(f, ctx.get(f.ids[0]))
         pos, spd, veh = tc.VAR_POSITION, tc.VAR_SPEED, self.conn.vehicle
         names = list(big)  # by id (SUMO's std::map)
         xy = np.array([big[v][pos] for v in names], dtype=float).reshape(-1, 2)
         around: dict = {}
-        for m in f.ids:
+        for m, centre in zip(f.ids, centres):
             if m == f.ids[0] or m in big:
                 if m in f.ctx_own:  # back in the circle: its own subscription ends
                     veh.unsubscribeContext(m, tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M)
                     f.ctx_own.discard(m)
-                r = big.get(m)
-                ex, ey = r[pos] if r is not None else veh.getPosition(m)
-                if ex <= _OFF_ROAD / 2 or not names:
+                if centre is None or not names:  # not on the road: no circle
                     continue
+                ex, ey = centre
                 dx, dy = ex - xy[:, 0], ey - xy[:, 1]
                 # SUMO's test: PositionVector::distance2D of the ego's position <= range
                 for k in np.flatnonzero(np.sqrt(dx * dx + dy * dy) <= CONTEXT_RANGE_M
@@ -512,33 +511,31 @@ class Demand:
         s, d = to_road(self.road, a[0], a[1])
         return Traffic(ids, s, d, a[2], a[3], a[4])
 
-    def _context(self, f: Formation, big: dict | None) -> dict:
+    def _context(self, f: Formation, big: dict | None) -> tuple[dict, list]:
         """The first member's context result, its circle widened (subscribed again: SUMO
         evaluates it at once) where it does not hold the circle of every member on the
         road (farther than the pad from the first), narrowed once the formation has
-        closed up again (two pad steps too wide)."""
+        closed up again (two pad steps too wide); and each member's position (None: not
+        on the road), from that result or, for one it does not list, from SUMO."""
         pos, veh = tc.VAR_POSITION, self.conn.vehicle
         big = big or {}
-        spread = 0.0
-        x0 = y0 = None
+        centres = []
         for m in f.ids:
             r = big.get(m)
             x, y = r[pos] if r is not None else veh.getPosition(m)
-            if x <= _OFF_ROAD / 2:  # SUMO's INVALID_DOUBLE_VALUE: not on the road
-                if m == f.ids[0]:
-                    return big  # no circle around it to widen
-                continue
-            if x0 is None:
-                x0, y0 = x, y
-            else:
-                spread = max(spread, math.sqrt((x - x0) ** 2 + (y - y0) ** 2))
-        pad = _context_pad(spread)
+            # SUMO's INVALID_DOUBLE_VALUE: not on the road
+            centres.append((x, y) if x > _OFF_ROAD / 2 else None)
+        if centres[0] is None:
+            return big, centres  # no circle around the first member to widen
+        x0, y0 = centres[0]
+        pad = _context_pad(max((math.sqrt((x - x0) ** 2 + (y - y0) ** 2)
+                                for x, y in filter(None, centres[1:])), default=0.0))
         if pad <= f.ctx_pad_m < pad + 2 * CONTEXT_PAD_STEP_M:
-            return big
+            return big, centres
         f.ctx_pad_m = pad
         veh.subscribeContext(f.ids[0], tc.CMD_GET_VEHICLE_VARIABLE, CONTEXT_RANGE_M + pad,
                              (tc.VAR_POSITION, tc.VAR_SPEED))
-        return veh.getContextSubscriptionResults(f.ids[0])
+        return veh.getContextSubscriptionResults(f.ids[0]), centres
 
     def _check_present(self, active: list) -> None:
         """SUMO took no formation vehicle out (a collision's removal, a teleport)."""
@@ -1417,7 +1414,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
     """Run a scenario with ``[formations]``: SUMO with its background (and ramp) demand,
     the warm-up, then ``simulation.duration_s`` with formations entering and leaving."""
     from .cosim import (StoppedInWarmup, flow_table, open_session, shifted, steps,
-                        traffic_table, warm_up, write_inputs)
+                        traffic_table, warm_up, warmup_time_s, write_inputs)
     from .session import stderr_to_file
 
     start = time.perf_counter()
@@ -1481,7 +1478,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
         except KeyboardInterrupt:
             status = "interrupted"
             if demand is None:  # SUMO's outputs so far, and when (as run_cosim)
-                at = options.begin_s + beat[1] * options.step_length_s
+                at = warmup_time_s(options, beat)
                 raise StoppedInWarmup(status, f"interrupted in the warm-up at SUMO time "
                                       f"{at:.3f} s, before the formations entered", at,
                                       time.perf_counter() - start) from None
@@ -1490,7 +1487,7 @@ def run_traffic(sc: Scenario, out_dir: str | Path, *,
             if demand is None and not isinstance(exc, SumoStepError):
                 raise  # the formations could not enter: bad input
             if demand is None:  # a SUMO step failed in the warm-up: its record is kept
-                at = options.begin_s + beat[1] * options.step_length_s
+                at = warmup_time_s(options, beat)
                 raise StoppedInWarmup("failed", f"{exc} (in the warm-up at SUMO time "
                                       f"{at:.3f} s)", at, time.perf_counter() - start) from None
             status, message = "failed", f"{exc} (at t = {demand.t:.3f} s)"

@@ -674,10 +674,10 @@ def test_one_context_circle_gives_each_members_circle(tmp_path, monkeypatch):
         calls["context"] += 1
         if calls["context"] % 11 == 0:
             f.ctx_pad_m = 0.0
-        big = original_context(self, f, big)
+        big, centres = original_context(self, f, big)
         if calls["context"] % 7 == 0:
             big = {v: r for v, r in big.items() if v != f.ids[2]}
-        return big
+        return big, centres
 
     original_traffic = dm.Demand._traffic
 
