@@ -377,9 +377,10 @@ def part_command(pairs: int = 5) -> dict:
         shutil.copytree(out / "sumo", replay / "sumo")  # the same depth: its relative paths hold
         sumo_cmd = ["sumo", "-c", str(replay / "sumo" / "run.sumocfg")]
         _timed(sumo_cmd)
-        runs, plain = [], []
+        runs, plain, timing = [], [], []
         for _ in range(pairs):
             runs.append(_timed(run_cmd, env))
+            timing.append(json.loads((out / "summary.json").read_text())["timing"])
             plain.append(_timed(sumo_cmd))
         ratios = [a / b for a, b in zip(runs, plain)]
         imp = subprocess.run([sys.executable, "-X", "importtime", "-c",
@@ -408,7 +409,8 @@ def part_command(pairs: int = 5) -> dict:
         f"cumulative): " + ", ".join(f"{k} {v:.2f} s" for k, v in big) + ".")
     say()
     return {"run_s": runs, "plain_s": plain, "ratios": ratios,
-            "median_ratio": statistics.median(ratios), "imports_s": dict(big)}
+            "median_ratio": statistics.median(ratios), "imports_s": dict(big),
+            "timing": timing}
 
 
 # -- 5 ------------------------------------------------------------------------------------
@@ -504,6 +506,80 @@ def part_motorway(pairs: int = 1, overrides: list[str] = ()) -> dict | None:
             "simulated_s": sim}
 
 
+def part_reach(out: dict) -> dict:
+    """What this machine allows: each unmet target beside the figure the same run gives
+    with the coupling's own work (the listener, the formations' Python) taken out, i.e.
+    the ratio the command would reach if that work cost nothing. Computed from the parts
+    above, no new runs."""
+    rows, reach = [], {}
+    med = statistics.median
+    c = out.get("cosim")
+    if c:  # the co-simulation with a listener that costs nothing
+        sumo_only = [p["wall_s"] - p["listener_s"] for p in c["cosim_parts"]]
+        r = med(sumo_only) / med(c["plain_s"])
+        reach["cosim"] = {"measured_median": c["median_ratio"], "without_listener_median": r,
+                          "without_listener_best": min(sumo_only) / min(c["plain_s"])}
+        rows.append(["paper.toml co-simulation / plain SUMO (supervisor on)", "<= 1.15x",
+                     f"{c['median_ratio']:.2f}x (best of 7: {c['ratio']:.2f}x)",
+                     f"{r:.2f}x (best: {reach['cosim']['without_listener_best']:.2f}x)",
+                     "the listener (its wall time, summary timing.listener_s)"])
+    k, sc = out.get("kernel_cost"), out.get("scaling")
+    if k and sc:  # 1000 vehicles: SUMO's share and the kernel, perfectly parallel
+        ns = k["best_ns"]["direct_exp"]
+        cores = os.cpu_count() or 1
+        for label, co, tw in (("fcd.xml every step", sc["runs"][-1], sc["plain_twin"]),
+                              ("fcd.xml once a second", sc["fcd_once_a_second"]["cosim"],
+                               sc["fcd_once_a_second"]["twin"])):
+            n, dt = co["vehicles"], 1e-3
+            kern = ns * 1e-9 * n / dt  # the kernel's CPU per simulated second [s]
+            sumo = min(tw["wall_per_sim_s"],
+                       (co["run_wall_s"] - co["listener_wall_s"]) / co["duration_s"])
+            wall = max(sumo, kern, (sumo + kern) / cores)
+            reach[f"vehicles_1000_{'fcd_step' if 'every' in label else 'fcd_1s'}"] = {
+                "measured": co["real_time_factor"], "bound": 1.0 / wall,
+                "sumo_s_per_sim_s": sumo, "kernel_s_per_sim_s": kern, "cores": cores}
+            rows.append([f"1000 vehicles at 1 ms, faster than real time (60 s, {label})", ">= 10x",
+                         f"{co['real_time_factor']:.1f}x", f"{1.0 / wall:.1f}x",
+                         f"everything but SUMO's share ({sumo * 1e3:.0f} ms per simulated s, "
+                         f"the twin's or the co-simulation's own, the smaller) and the kernel "
+                         f"({kern * 1e3:.0f} ms: {ns:.0f} ns x {n} vehicles x 1000 steps), "
+                         f"the two spread over {cores} cores without loss"])
+    cmd = out.get("command")
+    if cmd and cmd.get("timing"):  # the whole command with a listener that costs nothing
+        run_free = [w - t["listener_s"] for w, t in zip(cmd["run_s"], cmd["timing"])]
+        sumo_part = [t["warmup_s"] + t["formation_steps_s"] - t["listener_s"]
+                     for t in cmd["timing"]]
+        r = med(run_free) / med(cmd["plain_s"])
+        reach["command"] = {"measured": cmd["median_ratio"], "without_listener": r,
+                            "sumo_part": med(sumo_part) / med(cmd["plain_s"])}
+        rows.append(["whole `sumo-formation run` / `sumo -c` replay", "<= 1.5x",
+                     f"{cmd['median_ratio']:.2f}x",
+                     f"{r:.2f}x (the run's SUMO part alone: "
+                     f"{reach['command']['sumo_part']:.2f}x)",
+                     "the listener; the SUMO part: start, warm-up and steps "
+                     "(timing.warmup_s + formation_steps_s - listener_s)"])
+    m = out.get("motorway")
+    if m:  # the hour with the formations' Python costing nothing
+        r = (m["a_s"][-1] - m["a_timing"]["formations_s"]) / m["b_s"][-1]
+        reach["motorway"] = {"measured": m["ratio"], "without_formations_python": r}
+        rows.append(["motorway hour / formations.control=\"none\"", "<= 1.5x",
+                     f"{m['ratio']:.2f}x", f"{r:.2f}x",
+                     "the formations' Python (timing.formations_s)"])
+    if not rows:
+        return reach
+    say("## What this machine allows")
+    say()
+    say("Each target against the ratio the same run gives with the coupling's own work taken "
+        "out (as if it cost nothing): where that is already past the target, no work on the "
+        "coupling meets it on this machine, only SUMO's share or a faster machine does. "
+        "From the figures above; no new runs.")
+    say()
+    table(["target", "required", "measured", "with the part on the right at zero",
+           "taken out"], rows)
+    say()
+    return reach
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--part", type=int, nargs="*", default=[1, 2, 3, 4, 5, 6])
@@ -547,6 +623,7 @@ def main(argv=None) -> int:
                                   else ["simulation.duration_s=10"])
     if 6 in args.part:
         out["motorway"] = part_motorway(overrides=args.motorway_set)
+    out["reach"] = part_reach(out)
     say(f"(bench wall time {time.perf_counter() - t0:.0f} s; load average at the end "
         f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs)")
     if args.markdown:
