@@ -680,7 +680,12 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
     raw = _read_toml(path, ())
     keys = set()
     for item in overrides:
-        keys.add(apply_override(raw, item, file))
+        key = apply_override(raw, item, file)
+        if key == "sumo.config" and "road.network" not in keys:
+            _forget_network(raw)  # unless a later --set names it (the file's is dropped)
+        elif key == "road" and isinstance(raw.get("road"), dict) and "network" in raw["road"]:
+            keys.add("road.network")
+        keys.add(key)
     try:
         sc = from_dict(raw, file)
         for check in checks:
@@ -790,8 +795,25 @@ def _read_toml(path: Path, chain: tuple[Path, ...], key: str = "(file)",
     if base_path in chain or base_path == path.resolve():
         raise ScenarioError(file, "extends", f"{base} extends itself")
     merged = _read_toml(base_path, chain + (path.resolve(),), "extends", file)
+    if _names(raw, "sumo", "config") and not _names(raw, "road", "network"):
+        _forget_network(merged)  # this file's config brings its network (README)
     _deep_merge(merged, raw)
     return merged
+
+
+def _names(raw: dict, section: str, key: str) -> bool:
+    """Whether the raw data sets ``section.key`` itself."""
+    table = raw.get(section)
+    return isinstance(table, dict) and key in table
+
+
+def _forget_network(raw: dict) -> None:
+    """Drop an inherited ``road.network``: a ``sumo.config`` named after it (in a file
+    that extends, or by ``--set``) without a network beside it runs on its own network,
+    not on the one of the scenario it extends (paper.toml's straight road)."""
+    road = raw.get("road")
+    if isinstance(road, dict):
+        road.pop("network", None)
 
 
 #: Keys holding file names; a relative one is relative to the file that sets it.

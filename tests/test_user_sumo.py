@@ -109,6 +109,33 @@ def test_config_network_from_the_config_and_deferred_options(tmp_path):
     assert "--time-to-teleport" not in args and "--lateral-resolution" in args
 
 
+def test_a_config_brings_its_network_over_the_one_extended(tmp_path):
+    """README's own pattern: a scenario that extends paper.toml (its road.network is the
+    straight road) and names a config on another network, no network of its own, runs on
+    the config's network; so does --set sumo.config; a network named beside it must still
+    be the config's."""
+    curved = (ROOT / "networks" / "curved.net.xml").resolve()
+    cfg = user_setup(tmp_path)
+    cfg.write_text(cfg.read_text().replace(str(NET), str(curved)))
+    path = tmp_path / "mine.toml"
+    path.write_text(f'extends = "{PAPER.resolve()}"\n[sumo]\nconfig = "{cfg.name}"\n'
+                    'warmup_s = 20.0\n[traffic]\nenabled = false\n')
+    assert load(path).road.network == str(curved)
+    sc = load(PAPER, [f'sumo.config="{cfg}"', "traffic.enabled=false"])
+    assert sc.road.network == str(curved)
+    for order in ((f'sumo.config="{cfg}"', f'road.network="{NET}"'),
+                  (f'road.network="{NET}"', f'sumo.config="{cfg}"')):
+        with pytest.raises(ScenarioError, match="is not road.network"):
+            load(PAPER, [*order, "traffic.enabled=false"])
+    child = tmp_path / "child.toml"  # extends it, keeps its config: keeps its network
+    child.write_text(f'extends = "{path.name}"\n[sumo]\nwarmup_s = 30.0\n')
+    assert load(child).road.network == str(curved)
+    named = tmp_path / "named.toml"  # names the straight road beside the curved config
+    named.write_text(path.read_text() + f'[road]\nnetwork = "{NET}"\n')
+    with pytest.raises(ScenarioError, match="is not road.network"):
+        load(named)
+
+
 def test_defaults_leave_summary_keys_alone():
     sc = load(PAPER)
     assert not {"config", "route_files", "additional_files", "deferred",
