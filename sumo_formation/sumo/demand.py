@@ -334,7 +334,9 @@ class Demand:
         step), (K, n, 2) each: the cruising leader (constant acceleration over the step)
         plus each formation's offsets (blended along leader.ramp while a transition
         runs); an idle slot's reference is the origin at rest. Vectorised over the
-        formations (element by element the same operations as one formation at a time)."""
+        formations in one compiled call (:func:`_reference_block`: element by element the
+        operations of the NumPy formulation it replaced, kept in tests/sumo/test_demand.py
+        and matched bit for bit)."""
         sim = self.sim
         K, n, N = len(ts), sim.n, self.size
         ref_x = np.zeros((K, n, 2))
@@ -343,43 +345,19 @@ class Demand:
         if not slots.size:
             return ref_x, ref_v
         fs = [self.formations[int(self.slot_of[j])] for j in slots.tolist()]
-        t_now = self.t_lead
-        h = ts - t_now  # (K,)
-        S, V, A = (np.array([getattr(f, a) for f in fs], dtype=float)[:, None]
-                   for a in ("s", "v", "a"))
-        s = S + V * h + 0.5 * A * h * h  # (m, K)
-        v = V + A * h
-        T0 = np.array([f.t0 for f in fs], dtype=float)  # (m, N)
-        TT = np.array([f.T for f in fs], dtype=float)
-        warped = np.array([f.warped for f in fs])
-        q = np.empty((len(fs), K, N))
-        dq = np.empty((len(fs), K, N))
-        nw = ~warped
-        if nw.any():
-            q[nw], dq[nw] = _quintic(ts[None, :, None], T0[nw][:, None, :], TT[nw][:, None, :])
-        if warped.any():  # a lane change pausing or going on: its clock runs at w (linear in h)
-            W = np.array([f.w for f in fs], dtype=float)[warped][:, None, :]
-            WN = np.array([f.w_next for f in fs], dtype=float)[warped][:, None, :]
-            dw = (WN - W) / self.step
-            hh = h[None, :, None]
-            tau = (t_now - T0[warped])[:, None, :] + W * hh + 0.5 * dw * hh * hh
-            qw, dqw = _quintic(tau, 0.0, TT[warped][:, None, :])
-            q[warped], dq[warped] = qw, dqw * (W + dw * hh)
-        P = np.array([f.prev for f in fs], dtype=float)  # (m, N, 2)
-        delta = np.array([f.cur for f in fs], dtype=float) - P
-        off = P[:, None] + delta[:, None] * q[..., None]  # (m, K, N, 2)
-        LAG = np.array([f.lag for f in fs], dtype=float)[:, None, :]
-        LR = np.array([f.lag_rate for f in fs], dtype=float)[:, None, :]
-        back = LAG + LR * h[None, :, None]  # held back [m], (m, K, N)
-        rx = np.empty((len(fs), K, N, 2))
-        rx[..., 0] = s[:, :, None] + off[..., 0] - back
-        rx[..., 1] = off[..., 1]
-        rv = delta[:, None] * dq[..., None]
-        rv[..., 0] += v[:, :, None] - LR
-        by_slot_x = ref_x.reshape(K, -1, N, 2)  # views: (K, slots, members, 2)
-        by_slot_v = ref_v.reshape(K, -1, N, 2)
-        by_slot_x[:, slots] = rx.transpose(1, 0, 2, 3)
-        by_slot_v[:, slots] = rv.transpose(1, 0, 2, 3)
+        ts = np.ascontiguousarray(ts, dtype=float)
+        _reference_block(ts, float(self.t_lead), float(self.step),
+                         np.array([(f.s, f.v, f.a) for f in fs], dtype=float),
+                         np.array([f.t0 for f in fs], dtype=float),
+                         np.array([f.T for f in fs], dtype=float),
+                         np.array([f.warped for f in fs], dtype=np.bool_),
+                         np.array([f.w for f in fs], dtype=float),
+                         np.array([f.w_next for f in fs], dtype=float),
+                         np.array([f.prev for f in fs], dtype=float),
+                         np.array([f.cur for f in fs], dtype=float),
+                         np.array([f.lag for f in fs], dtype=float),
+                         np.array([f.lag_rate for f in fs], dtype=float),
+                         slots.astype(np.int64), ref_x, ref_v)
         return ref_x, ref_v
 
     def offsets_at(self, f: Formation, t: float) -> np.ndarray:
@@ -475,6 +453,8 @@ class Demand:
         step, not yet inserted) has its own subscription while it does not."""
         big, centres = self._context(f, ctx.get(f.ids[0]))
         pos, spd, veh = tc.VAR_POSITION, tc.VAR_SPEED, self.conn.vehicle
+        if all(m == f.ids[0] or m in big for m in f.ids):  # the usual case: at once
+            return self._traffic_in(f, big, centres)
         names = list(big)  # by id (SUMO's std::map)
         xy = np.array([big[v][pos] for v in names], dtype=float).reshape(-1, 2)
         around: dict = {}
@@ -510,6 +490,37 @@ class Demand:
                       for v, r in zip(ids, map(around.__getitem__, ids))], dtype=float).T
         s, d = to_road(self.road, a[0], a[1])
         return Traffic(ids, s, d, a[2], a[3], a[4])
+
+    def _traffic_in(self, f: Formation, big: dict, centres: list) -> Traffic:
+        """:meth:`_traffic` where the first member's circle lists every member (no member
+        has a circle of its own): the same vehicles in the same order, from arrays. A
+        vehicle belongs to the first member whose circle holds it (SUMO's test, as there);
+        a stable sort by that member keeps each member's vehicles by id."""
+        for m in [m for m in f.ids if m in f.ctx_own]:  # back in the circle
+            self.conn.vehicle.unsubscribeContext(m, tc.CMD_GET_VEHICLE_VARIABLE,
+                                                 CONTEXT_RANGE_M)
+            f.ctx_own.discard(m)
+        ego = [c for c in centres if c is not None]
+        if not big or not ego:
+            return Traffic.empty()
+        pos, spd = tc.VAR_POSITION, tc.VAR_SPEED
+        names = list(big)  # by id (SUMO's std::map)
+        xyv = np.array([(*r[pos], r[spd]) for r in big.values()], dtype=float)
+        e = np.array(ego, dtype=float)
+        dx, dy = e[:, 0:1] - xyv[:, 0], e[:, 1:2] - xyv[:, 1]
+        inside = np.sqrt(dx * dx + dy * dy) <= CONTEXT_RANGE_M  # (members, vehicles)
+        first = np.where(inside.any(axis=0), inside.argmax(axis=0), len(ego))
+        own = set(f.ids)
+        order = [k for k in np.argsort(first, kind="stable").tolist()
+                 if first[k] < len(ego) and names[k] not in own]
+        if not order:
+            return Traffic.empty()
+        ids = [names[k] for k in order]
+        dims, size = self.dims, self._dims
+        lw = np.array([dims.get(v) or size(v) for v in ids], dtype=float).reshape(-1, 2)
+        a = xyv[order]
+        s, d = to_road(self.road, a[:, 0], a[:, 1])
+        return Traffic(ids, s, d, a[:, 2], lw[:, 0], lw[:, 1])
 
     def _context(self, f: Formation, big: dict | None) -> tuple[dict, list]:
         """The first member's context result, its circle widened (subscribed again: SUMO
@@ -1065,6 +1076,52 @@ def _quintic(t, t0, T):
         q = np.where(step, (t >= t0).astype(float),
                      tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)))
     return q, dq
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _quintic1(t, t0, T):
+    """:func:`_quintic` of one time, start and duration, in compiled code: the same
+    operations in the same order (so the same bits): ``(q, dq)``."""
+    step = not T > 0
+    den = 1.0 if step else T
+    tau = (t - t0) / den
+    tau = (tau if tau <= 1.0 else 1.0) if tau > 0.0 else 0.0
+    dq = tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / den \
+        if (tau > 0 and tau < 1 and not step) else 0.0
+    q = (1.0 if t >= t0 else 0.0) if step else \
+        tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+    return q, dq
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _reference_block(ts, t_now, step, SVA, T0, TT, warped, W, WN, P, CUR, LAG, LR, slots,
+                     ref_x, ref_v):
+    """:meth:`Demand.reference_at` for the formations in ``slots``: each one's cruising
+    leader (``SVA``: s, v, a at ``t_now``) plus its offsets at every time of ``ts``,
+    written into the slots' rows of ``ref_x`` / ``ref_v`` (K, slots x members, 2)."""
+    N = T0.shape[1]
+    for i in range(slots.shape[0]):
+        r0 = slots[i] * N
+        S, V, A = SVA[i, 0], SVA[i, 1], SVA[i, 2]
+        for k in range(ts.shape[0]):
+            h = ts[k] - t_now
+            s = S + V * h + 0.5 * A * h * h
+            v = V + A * h
+            for m in range(N):
+                if warped[i]:  # the clock runs at w (linear in h) over the step
+                    dw = (WN[i, m] - W[i, m]) / step
+                    tau = (t_now - T0[i, m]) + W[i, m] * h + 0.5 * dw * h * h
+                    q, dq = _quintic1(tau, 0.0, TT[i, m])
+                    dq = dq * (W[i, m] + dw * h)
+                else:
+                    q, dq = _quintic1(ts[k], T0[i, m], TT[i, m])
+                d0 = CUR[i, m, 0] - P[i, m, 0]
+                d1 = CUR[i, m, 1] - P[i, m, 1]
+                back = LAG[i, m] + LR[i, m] * h
+                ref_x[k, r0 + m, 0] = s + (P[i, m, 0] + d0 * q) - back
+                ref_x[k, r0 + m, 1] = P[i, m, 1] + d1 * q
+                ref_v[k, r0 + m, 0] = d0 * dq + (v - LR[i, m])
+                ref_v[k, r0 + m, 1] = d1 * dq
 
 
 #: The constants _speed_and_hold_back takes (arguments, so that numba's cache never

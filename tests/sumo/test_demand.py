@@ -182,6 +182,60 @@ def _speed_and_hold_back_numpy(x, v, v_allow, lead, gap, ts, td, tw, tv, target,
     return f_a, governed, rate, bool(np.isfinite(cap).any())
 
 
+def _reference_at_numpy(self, ts):
+    """The NumPy formulation Demand.reference_at replaced (dm._reference_block compiles
+    it element by element), vectorised over the formations; ``self`` a Demand or a
+    stand-in with its fields."""
+    from sumo_formation.sumo.demand import _quintic
+
+    sim = self.sim
+    K, n, N = len(ts), sim.n, self.size
+    ref_x = np.zeros((K, n, 2))
+    ref_v = np.zeros((K, n, 2))
+    slots = np.flatnonzero(self.slot_of >= 0)
+    if not slots.size:
+        return ref_x, ref_v
+    fs = [self.formations[int(self.slot_of[j])] for j in slots.tolist()]
+    t_now = self.t_lead
+    h = ts - t_now  # (K,)
+    S, V, A = (np.array([getattr(f, a) for f in fs], dtype=float)[:, None]
+               for a in ("s", "v", "a"))
+    s = S + V * h + 0.5 * A * h * h  # (m, K)
+    v = V + A * h
+    T0 = np.array([f.t0 for f in fs], dtype=float)  # (m, N)
+    TT = np.array([f.T for f in fs], dtype=float)
+    warped = np.array([f.warped for f in fs])
+    q = np.empty((len(fs), K, N))
+    dq = np.empty((len(fs), K, N))
+    nw = ~warped
+    if nw.any():
+        q[nw], dq[nw] = _quintic(ts[None, :, None], T0[nw][:, None, :], TT[nw][:, None, :])
+    if warped.any():  # a lane change pausing or going on: its clock runs at w (linear in h)
+        W = np.array([f.w for f in fs], dtype=float)[warped][:, None, :]
+        WN = np.array([f.w_next for f in fs], dtype=float)[warped][:, None, :]
+        dw = (WN - W) / self.step
+        hh = h[None, :, None]
+        tau = (t_now - T0[warped])[:, None, :] + W * hh + 0.5 * dw * hh * hh
+        qw, dqw = _quintic(tau, 0.0, TT[warped][:, None, :])
+        q[warped], dq[warped] = qw, dqw * (W + dw * hh)
+    P = np.array([f.prev for f in fs], dtype=float)  # (m, N, 2)
+    delta = np.array([f.cur for f in fs], dtype=float) - P
+    off = P[:, None] + delta[:, None] * q[..., None]  # (m, K, N, 2)
+    LAG = np.array([f.lag for f in fs], dtype=float)[:, None, :]
+    LR = np.array([f.lag_rate for f in fs], dtype=float)[:, None, :]
+    back = LAG + LR * h[None, :, None]  # held back [m], (m, K, N)
+    rx = np.empty((len(fs), K, N, 2))
+    rx[..., 0] = s[:, :, None] + off[..., 0] - back
+    rx[..., 1] = off[..., 1]
+    rv = delta[:, None] * dq[..., None]
+    rv[..., 0] += v[:, :, None] - LR
+    by_slot_x = ref_x.reshape(K, -1, N, 2)  # views: (K, slots, members, 2)
+    by_slot_v = ref_v.reshape(K, -1, N, 2)
+    by_slot_x[:, slots] = rx.transpose(1, 0, 2, 3)
+    by_slot_v[:, slots] = rv.transpose(1, 0, 2, 3)
+    return ref_x, ref_v
+
+
 def _hold_back_cases(count, seed):
     """Random states of a formation of four in motorway traffic: cut-ins (a vehicle
     between members in their lane), the acceleration lane's end, stopped traffic,
@@ -233,6 +287,59 @@ def test_speed_and_hold_back_is_the_numpy_formulation_bit_for_bit():
             assert np.array_equal(np.asarray(got[2]).view(np.int64), want[2].view(np.int64))
             checked += 1
     assert checked > 20_000
+
+
+def _reference_cases(count, seed):
+    """Stand-ins for a Demand with random formations in random slots: transitions not
+    started (t0 = inf), steps (T = 0), running, done, warped clocks, lags."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(seed)
+    N, cap = 4, 6
+    for _ in range(count):
+        fs, slot_of = [], -np.ones(cap, dtype=np.int64)
+        for j in rng.choice(cap, size=rng.integers(0, cap + 1), replace=False).tolist():
+            t0 = rng.uniform(-5.0, 15.0, N)
+            t0[rng.random(N) < 0.2] = np.inf
+            T = rng.choice([0.0, 0.5, 3.0, 6.0], N)
+            warped = rng.random() < 0.4
+            w = rng.choice([1.0, 0.0, 0.3], N) if warped else np.ones(N)
+            w_next = rng.choice([1.0, 0.0, 0.7], N) if warped else np.ones(N)
+            fs.append(SimpleNamespace(
+                s=rng.uniform(0, 3000), v=rng.uniform(0, 35), a=rng.uniform(-3, 2),
+                t0=t0, T=T, w=w, w_next=w_next, warped=bool(warped),
+                prev=rng.normal(0, 5, (N, 2)), cur=rng.normal(0, 5, (N, 2)),
+                lag=rng.uniform(0, 30, N) * (rng.random(N) < 0.3),
+                lag_rate=rng.uniform(-2, 2, N) * (rng.random(N) < 0.3)))
+            slot_of[j] = len(fs) - 1
+        t = float(rng.uniform(0, 12))
+        K = int(rng.choice([1, 100]))
+        ts = t + np.arange(K) * 1e-3 + 1e-3
+        yield SimpleNamespace(sim=SimpleNamespace(n=cap * N), size=N, slot_of=slot_of,
+                              formations=fs, t_lead=t, step=0.1), ts
+
+
+def test_reference_block_is_the_numpy_formulation_bit_for_bit():
+    """Demand.reference_at (one compiled call, and without numba the same function run by
+    Python) gives the NumPy formulation's references, the same bits, on 3000 random sets
+    of formations."""
+    fn = dm._reference_block
+    checked = 0
+    for k, (fake, ts) in enumerate(_reference_cases(3000, 5)):
+        want = _reference_at_numpy(fake, ts)
+        got = dm.Demand.reference_at(fake, ts)
+        assert all(np.array_equal(g.view(np.int64), w.view(np.int64))
+                   for g, w in zip(got, want)), k
+        if k % 50 == 0 and hasattr(fn, "py_func"):  # the Python fallback, the same
+            dm._reference_block = fn.py_func
+            try:
+                got = dm.Demand.reference_at(fake, ts)
+            finally:
+                dm._reference_block = fn
+            assert all(np.array_equal(g.view(np.int64), w.view(np.int64))
+                       for g, w in zip(got, want)), k
+        checked += int(fake.slot_of.max() >= 0)
+    assert checked > 2000
 
 
 def test_ramp_route_frame_builds():
