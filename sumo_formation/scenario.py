@@ -681,7 +681,7 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
     keys = set()
     for item in overrides:
         key = apply_override(raw, item, file)
-        if key == "sumo.config" and "road.network" not in keys:
+        if key == "sumo.config" and _names(raw, "sumo", "config") and "road.network" not in keys:
             _forget_network(raw)  # unless a later --set names it (the file's is dropped)
         elif key == "road" and isinstance(raw.get("road"), dict) and "network" in raw["road"]:
             keys.add("road.network")
@@ -802,9 +802,9 @@ def _read_toml(path: Path, chain: tuple[Path, ...], key: str = "(file)",
 
 
 def _names(raw: dict, section: str, key: str) -> bool:
-    """Whether the raw data sets ``section.key`` itself."""
+    """Whether the raw data sets ``section.key`` itself (``""``, no config, is not set)."""
     table = raw.get(section)
-    return isinstance(table, dict) and key in table
+    return isinstance(table, dict) and table.get(key, "") != ""
 
 
 def _forget_network(raw: dict) -> None:

@@ -123,6 +123,7 @@ def test_a_config_brings_its_network_over_the_one_extended(tmp_path):
     assert load(path).road.network == str(curved)
     sc = load(PAPER, [f'sumo.config="{cfg}"', "traffic.enabled=false"])
     assert sc.road.network == str(curved)
+    assert load(PAPER, ['sumo.config=""']).road.network == str(NET.resolve())  # no config
     for order in ((f'sumo.config="{cfg}"', f'road.network="{NET}"'),
                   (f'road.network="{NET}"', f'sumo.config="{cfg}"')):
         with pytest.raises(ScenarioError, match="is not road.network"):

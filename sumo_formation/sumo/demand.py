@@ -1060,28 +1060,13 @@ class Demand:
         return df[list(VEHICLE_COLUMNS)]
 
 
-def _quintic(t, t0, T):
-    """``leader.ramp``'s path ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` and its rate,
-    element-wise over arrays of times ``t``, starts ``t0`` (inf: not started) and
-    durations ``T`` [s] (0: a step at ``t0``)."""
-    T = np.asarray(T, dtype=float)
-    step = ~(T > 0)
-    den = np.where(step, 1.0, T)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        tau = (t - t0) / den
-        # clipped to [0, 1], NaN (and anything not above 0) to 0
-        tau = np.where(tau > 0.0, np.minimum(tau, 1.0), 0.0)
-        dq = np.where((tau > 0) & (tau < 1) & ~step,
-                      tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / den, 0.0)
-        q = np.where(step, (t >= t0).astype(float),
-                     tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)))
-    return q, dq
-
-
 @njit(cache=True, nogil=True, error_model="numpy")
 def _quintic1(t, t0, T):
-    """:func:`_quintic` of one time, start and duration, in compiled code: the same
-    operations in the same order (so the same bits): ``(q, dq)``."""
+    """``leader.ramp``'s path ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` and its rate at
+    time ``t`` of a transition starting at ``t0`` (inf: not started) over ``T`` [s] (0: a
+    step at ``t0``), in compiled code: ``(q, dq)``, the same operations in the same order
+    as the NumPy formulation over arrays it replaced (tests/sumo/test_demand.py
+    ``_quintic``), so the same bits."""
     step = not T > 0
     den = 1.0 if step else T
     tau = (t - t0) / den
@@ -1287,7 +1272,7 @@ def _context_pad(spread_m: float) -> float:
 
 
 def _quintic_q(t: float, t0: float, T: float) -> float:
-    """:func:`_quintic`'s path of one time, start and duration (Python floats): the same
+    """:func:`_quintic1`'s path of one time, start and duration (Python floats): the same
     operations in the same order on the same doubles, so the same bits, without a
     dozen NumPy calls on one-element arrays (it runs for every formation and step)."""
     if not T > 0:  # a step at t0 (NaN too)

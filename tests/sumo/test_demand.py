@@ -65,9 +65,28 @@ def test_entry_times_uniform_and_none():
     assert dm.entry_times(load(PENETRATION, ["formations.control=\"none\""])) == []
 
 
+def _quintic(t, t0, T):
+    """The NumPy formulation of ``leader.ramp``'s path ``10 tau^3 - 15 tau^4 + 6 tau^5``
+    and its rate, element-wise over arrays of times ``t``, starts ``t0`` (inf: not
+    started) and durations ``T`` [s] (0: a step at ``t0``): what demand.py computed before
+    its compiled ``_quintic1`` (and ``_quintic_q``) took over, kept as their reference."""
+    T = np.asarray(T, dtype=float)
+    step = ~(T > 0)
+    den = np.where(step, 1.0, T)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = (t - t0) / den
+        # clipped to [0, 1], NaN (and anything not above 0) to 0
+        tau = np.where(tau > 0.0, np.minimum(tau, 1.0), 0.0)
+        dq = np.where((tau > 0) & (tau < 1) & ~step,
+                      tau * tau * (30.0 + tau * (-60.0 + 30.0 * tau)) / den, 0.0)
+        q = np.where(step, (t >= t0).astype(float),
+                     tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)))
+    return q, dq
+
+
 def test_quintic_is_leader_ramp():
     ts = np.linspace(-1.0, 9.0, 101)
-    q, dq = dm._quintic(ts[:, None], np.array([[0.5, np.inf]]), 6.0)
+    q, dq = _quintic(ts[:, None], np.array([[0.5, np.inf]]), 6.0)
     for k, t in enumerate(ts):
         moving, s, sd, _ = ramp(float(t), 0.5, 6.0)
         assert q[k, 0] == pytest.approx(s if moving or t >= 0.5 + 6.0 else 0.0, abs=1e-12)
@@ -90,7 +109,7 @@ def test_quintic_of_one_time_is_the_array_path_bit_for_bit():
     t0[same] = t[same]
     end = (rng.random(m) < 0.05) & (T > 0)
     t[end] = t0[end] + T[end]
-    q, _ = dm._quintic(t, t0, T)
+    q, _ = _quintic(t, t0, T)
     one = np.array([dm._quintic_q(a, b, c) for a, b, c in zip(t.tolist(), t0.tolist(),
                                                                T.tolist())])
     assert np.array_equal(q.view(np.int64), one.view(np.int64))
@@ -186,8 +205,6 @@ def _reference_at_numpy(self, ts):
     """The NumPy formulation Demand.reference_at replaced (dm._reference_block compiles
     it element by element), vectorised over the formations; ``self`` a Demand or a
     stand-in with its fields."""
-    from sumo_formation.sumo.demand import _quintic
-
     sim = self.sim
     K, n, N = len(ts), sim.n, self.size
     ref_x = np.zeros((K, n, 2))
@@ -413,7 +430,7 @@ def _changing(d, T=5.0, tau=2.0):
     f.w, f.w_next = np.ones(n), np.ones(n)
     x = f.prev.copy()
     x[:, 0] += 1000.0
-    q, _ = dm._quintic(np.array([tau]), 0.0, T)
+    q, _ = _quintic(np.array([tau]), 0.0, T)
     x[0, 1] = 3.75 * float(q[0])
     v = np.zeros((n, 2))
     v[:, 0] = 25.0
