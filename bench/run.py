@@ -527,15 +527,17 @@ def part_reach(out: dict) -> dict:
     if k and sc:  # 1000 vehicles: SUMO's share and the kernel, perfectly parallel
         ns = k["best_ns"]["direct_exp"]
         cores = os.cpu_count() or 1
-        for label, co, tw in (("fcd.xml every step", sc["runs"][-1], sc["plain_twin"]),
-                              ("fcd.xml once a second", sc["fcd_once_a_second"]["cosim"],
-                               sc["fcd_once_a_second"]["twin"])):
+        for key, label, co, tw in (
+                ("vehicles_1000_fcd_step", "fcd.xml every step", sc["runs"][-1],
+                 sc["plain_twin"]),
+                ("vehicles_1000_fcd_1s", "fcd.xml once a second",
+                 sc["fcd_once_a_second"]["cosim"], sc["fcd_once_a_second"]["twin"])):
             n, dt = co["vehicles"], 1e-3
             kern = ns * 1e-9 * n / dt  # the kernel's CPU per simulated second [s]
             sumo = min(tw["wall_per_sim_s"],
                        (co["run_wall_s"] - co["listener_wall_s"]) / co["duration_s"])
             wall = max(sumo, kern, (sumo + kern) / cores)
-            reach[f"vehicles_1000_{'fcd_step' if 'every' in label else 'fcd_1s'}"] = {
+            reach[key] = {
                 "measured": co["real_time_factor"], "bound": 1.0 / wall,
                 "sumo_s_per_sim_s": sumo, "kernel_s_per_sim_s": kern, "cores": cores}
             rows.append([f"1000 vehicles at 1 ms, faster than real time (60 s, {label})", ">= 10x",

@@ -680,12 +680,10 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
     raw = _read_toml(path, ())
     keys = set()
     for item in overrides:
-        key = apply_override(raw, item, file)
-        if key == "sumo.config" and _names(raw, "sumo", "config") and "road.network" not in keys:
-            _forget_network(raw)  # unless a later --set names it (the file's is dropped)
-        elif key == "road" and isinstance(raw.get("road"), dict) and "network" in raw["road"]:
-            keys.add("road.network")
-        keys.add(key)
+        keys.add(apply_override(raw, item, file))
+    if "sumo.config" in keys and _names(raw, "sumo", "config") and not keys & {
+            "road.network", "road"}:
+        _forget_network(raw)  # the file's: a config set by --set brings its network
     try:
         sc = from_dict(raw, file)
         for check in checks:

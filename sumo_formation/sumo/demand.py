@@ -510,9 +510,10 @@ class Demand:
         dx, dy = e[:, 0:1] - xyv[:, 0], e[:, 1:2] - xyv[:, 1]
         inside = np.sqrt(dx * dx + dy * dy) <= CONTEXT_RANGE_M  # (members, vehicles)
         first = np.where(inside.any(axis=0), inside.argmax(axis=0), len(ego))
+        seen = np.flatnonzero(first < len(ego))  # in some member's circle
         own = set(f.ids)
-        order = [k for k in np.argsort(first, kind="stable").tolist()
-                 if first[k] < len(ego) and names[k] not in own]
+        order = [k for k in seen[np.argsort(first[seen], kind="stable")].tolist()
+                 if names[k] not in own]
         if not order:
             return Traffic.empty()
         ids = [names[k] for k in order]
