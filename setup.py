@@ -24,6 +24,8 @@ setup(
     packages=find_packages(include=["sumo_formation", "sumo_formation.*"]) + list(DATA),
     package_dir=DATA,
     package_data={
+        # the JSON Schema of summary.json (sumo_formation/record/summary.py)
+        "sumo_formation.record": ["*.json"],
         "sumo_formation._data.scenarios": ["*.toml"],
         # the networks, their plain-XML sources and notes, and the TAVF Hamburg scenario
         # with its licence (EPL-2.0) and notice

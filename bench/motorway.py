@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             sim = float(sa["simulated_time_s"]) + float(sa["scenario"]["sumo"]["warmup_s"])
             rows.append({"pair": k, "a_wall_s": wa, "b_wall_s": wb, "ratio": wa / wb,
                          "a_rt": sim / wa, "b_rt": sim / wb, "sim_s": sim,
-                         "formations": sa["formations"], "collisions": sa["collisions"]})
+                         "formations": sa["formations"], "collisions": sa["sumo"]["collisions"]})
     med = statistics.median(r["ratio"] for r in rows)
     f = rows[-1]["formations"]
     lines = [

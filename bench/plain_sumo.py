@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from sumo_formation.sumo import cosim
+from sumo_formation.sumo import cosim, tables
 from sumo_formation.scenario import Scenario
 from sumo_formation.sumo import detectors as det
-from sumo_formation.sumo.listener import FormationListener
+from sumo_formation.sumo.formations.placed import PlacedFormation
 from sumo_formation.sumo.session import SumoSession, stderr_to_file
 
 
-def add_plain_vehicles(twin: FormationListener) -> None:
+def add_plain_vehicles(twin: PlacedFormation) -> None:
     """Add the listener's vehicles as ordinary SUMO vehicles of the formation vType, now,
     where the listener would put them: on the route edge holding each one's position,
     at that position on it, on its lane, at its speed."""
@@ -61,7 +61,7 @@ def run_plain_sumo(sc: Scenario, out_dir: str | Path) -> dict[str, float]:
             sess.step()
         conn = sess.conn
         # where and what the listener would insert (its geometry only: never attached)
-        twin = FormationListener(sc, conn, measure=False)
+        twin = PlacedFormation(sc, conn, measure=False)
         t0 = float(conn.simulation.getTime())
         if twin.insertion.policy == "clear":
             twin.actuator.clear(twin.to_clear())
@@ -73,10 +73,10 @@ def run_plain_sumo(sc: Scenario, out_dir: str | Path) -> dict[str, float]:
         present = set(conn.vehicle.getIDList())
     t_closed = time.perf_counter()
     # the post-processing run_cosim does
-    cosim.flow_table(sumo_dir, layout, t0)
+    tables.flow_table(sumo_dir, layout, t0)
     det.read_ssm(sess.outputs["ssm"], missing_ok=True)
     det.read_collisions(sess.outputs["collisions"])
-    cosim.traffic_table(sumo_dir, t0)
+    tables.traffic_table(sumo_dir, t0)
     det.read_tripinfo(sess.outputs["tripinfo"])
     end = time.perf_counter()
     return {"wall_s": end - start, "steps_s": t_run, "parse_s": end - t_closed,

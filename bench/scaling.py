@@ -39,7 +39,8 @@ from longroad import build_long_road  # noqa: E402
 
 from sumo_formation import load  # noqa: E402
 from sumo_formation.sumo.cosim import sumo_options, write_inputs  # noqa: E402
-from sumo_formation.sumo.listener import FormationListener  # noqa: E402
+from sumo_formation.sumo.formations.placed import PlacedFormation  # noqa: E402
+from sumo_formation.sumo.formations.runtime import FormationListener  # noqa: E402
 from sumo_formation.sumo.session import SumoSession, stderr_to_file  # noqa: E402
 
 SHIFT_M = 50.0
@@ -102,7 +103,7 @@ def run_formations(copies: int, duration_s: float, work: str | Path, *, extra=()
         listener = FormationListener(sc, sess.conn, measure=False,
                                      stream_to=work / "controller")
         if plain:  # the twin: the same vehicles as ordinary SUMO vehicles, no controller
-            _insert_plain(listener, sc)
+            _insert_plain(listener.source, sc)
             background = len(sess.conn.vehicle.getIDList())  # the twin enters next step
         else:
             listener.attach()
@@ -153,7 +154,7 @@ def _warm(work: Path) -> None:
     Simulation(sc, backend="numba", stream_to=work).run().write()
 
 
-def _insert_plain(twin: FormationListener, sc) -> None:
+def _insert_plain(twin: PlacedFormation, sc) -> None:
     """Clear as the listener would and add its vehicles as ordinary SUMO vehicles."""
     from plain_sumo import add_plain_vehicles
 

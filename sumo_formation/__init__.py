@@ -43,7 +43,7 @@ def __getattr__(name: str):
 
         return RunResult
     if name == "attach":
-        from .sumo.listener import attach
+        from .sumo.formations.runtime import attach
 
         return attach
     raise AttributeError(f"module 'sumo_formation' has no attribute {name!r}")

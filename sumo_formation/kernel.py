@@ -808,7 +808,7 @@ def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
     evaluated for the whole block (``Leader.block``: the same operations as
     ``Leader.at`` / ``Schedule.at``, so the same bits), then its ``adjust`` per step."""
     given = getattr(sup, "block_reference", None)
-    if given is not None:  # a supervisor that computes the whole reference (sumo/demand.py)
+    if given is not None:  # a supervisor that computes the whole reference (sumo/formations/demand.py)
         return given(sim, k0, n_steps)
     lead = sim.leader
     n = sim.n

@@ -267,7 +267,7 @@ FORMATION_LAYOUTS = ("column", "pairs")
 
 @dataclass(frozen=True)
 class FormationsConfig:
-    """Formations in the demand (``[formations]``, sumo/demand.py): each one a copy of
+    """Formations in the demand (``[formations]``, sumo/formations/demand.py): each one a copy of
     ``[[vehicles]]`` (masses; their order is the slot order) with its own cruising
     virtual leader, controller state, triggers and lane-change decisions."""
 
@@ -401,7 +401,7 @@ class Scenario:
     on_nonfinite: str = "stop"  # a non-finite plant state: 'stop' (failed) or 'continue'
     on_barrier: str = "record"  # |z2| >= sigma2: 'record' and go on, or 'stop' (failed)
     stream: bool | str = "auto"  # the record to disk as it comes: True, False, 'auto'
-    formations: FormationsConfig | None = None  # formations in the demand (sumo/demand.py)
+    formations: FormationsConfig | None = None  # formations in the demand (sumo/formations/demand.py)
 
     @property
     def streams(self) -> bool:

@@ -113,8 +113,8 @@ class Simulation:
         simulated time); ``result.write()`` finishes the files there.
     coupled : bool
         Whether the caller couples this simulation to SUMO and steps it itself (the
-        co-simulation's :class:`~sumo_formation.sumo.listener.FormationListener` and the
-        formations of ``[formations]``, sumo/demand.py). A scenario with a ``[road]``
+        co-simulation's :class:`~sumo_formation.sumo.formations.runtime.FormationListener` and the
+        formations of ``[formations]``, sumo/formations/demand.py). A scenario with a ``[road]``
         runs in SUMO: without ``coupled`` it is refused (ScenarioError pointing to
         ``run_cosim`` and ``attach``), never silently run standalone.
 

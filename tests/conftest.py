@@ -39,3 +39,23 @@ def run_paper(*overrides: str):
 def paper_run():
     """The paper's scenario, consistent preset, dynamic trigger: 50 s at 1 ms."""
     return run_paper()
+
+
+def assert_valid_summary(path: Path) -> dict:
+    """summary.json at ``path`` (or in the folder ``path``) against the shipped JSON
+    Schema (sumo_formation/record/summary.schema.json); its content."""
+    import json
+
+    import jsonschema
+
+    from sumo_formation.record.summary import schema
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "summary.json"
+    doc = json.loads(path.read_text())
+    errors = sorted(jsonschema.Draft202012Validator(schema()).iter_errors(doc),
+                    key=lambda e: list(e.absolute_path))
+    assert not errors, "; ".join(f"{'/'.join(map(str, e.absolute_path))}: {e.message}"
+                                 for e in errors[:5])
+    return doc

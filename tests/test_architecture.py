@@ -29,6 +29,18 @@ LAYERS = (
     ("cli", ("cli",)),
 )
 FACE = ("__init__", "__main__")
+#: The layers inside sumo/, bottom first (docs/architecture.md): SUMO's session, options
+#: and network reading with the road frame; what reads and writes SUMO's vehicles and
+#: outputs; the formation runtime; the entry that runs a scenario. sumo/__init__ (its
+#: error types) stands below them all.
+SUMO_LAYERS = (
+    ("session and road frame", ("options", "session", "gui", "netread", "sumocfg", "road",
+                                "roadjit", "lanes", "checks")),
+    ("vehicles and outputs", ("actuator", "traffic", "detectors", "spacing", "tables",
+                              "result")),
+    ("formation runtime", ("formations",)),
+    ("entry", ("cosim",)),
+)
 
 
 def module_name(path: Path, root: Path, package: str) -> str:
@@ -132,8 +144,56 @@ def check(root: Path, package: str) -> list[str]:
     return problems
 
 
+def check_inside(root: Path, package: str, room: str, layers: tuple) -> list[str]:
+    """The imports between the modules of one room (a sub-package) against its own
+    layer order."""
+    files = {module_name(p, root, package): p for p in (root / room).rglob("*.py")}
+    modules = {module_name(p, root, package) for p in root.rglob("*.py")}
+    prefix = f"{package}.{room}."
+
+    def inner(name: str) -> int | None:
+        if not name.startswith(prefix):
+            return None  # the room's face (its __init__) or another room
+        part = name[len(prefix):].split(".")[0]
+        for i, (_, rooms) in enumerate(layers):
+            if part in rooms:
+                return i
+        raise AssertionError(f"{name} is in no layer of the {room} layers "
+                             "(tests/test_architecture.py)")
+
+    problems = []
+    for name, path in sorted(files.items()):
+        mine = inner(name)
+        if mine is None:
+            continue
+        for target, line in imports_of(path, name, modules):
+            theirs = inner(target) if target in modules else None
+            if theirs is not None and theirs > mine:
+                problems.append(f"{path.relative_to(root.parent)}:{line}: {name} "
+                                f"({layers[mine][0]}) imports {target} ({layers[theirs][0]})")
+    return problems
+
+
 def test_the_package_follows_its_layers():
     assert check(PACKAGE, "sumo_formation") == []
+
+
+def test_sumo_follows_its_layers():
+    assert check_inside(PACKAGE, "sumo_formation", "sumo", SUMO_LAYERS) == []
+
+
+def test_the_inner_checker_catches_an_upward_import(tmp_path):
+    pkg = tmp_path / "sumo_formation"
+    (pkg / "sumo" / "formations").mkdir(parents=True)
+    for f in ("__init__.py", "sumo/__init__.py", "sumo/formations/__init__.py"):
+        (pkg / f).write_text("")
+    (pkg / "sumo" / "actuator.py").write_text("def f():\n    from .formations import placed\n")
+    (pkg / "sumo" / "formations" / "placed.py").write_text("from .. import actuator\n")
+    (pkg / "sumo" / "cosim.py").write_text("from .formations import placed\n")
+    problems = check_inside(pkg, "sumo_formation", "sumo", SUMO_LAYERS)
+    assert problems == ["sumo_formation/sumo/actuator.py:2: sumo_formation.sumo.actuator "
+                        "(vehicles and outputs) imports sumo_formation.sumo.formations.placed "
+                        "(formation runtime)"]
 
 
 def test_the_checker_catches_an_upward_import_and_a_cycle(tmp_path):

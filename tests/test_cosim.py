@@ -21,7 +21,8 @@ from sumo_formation.record import FLUSH_ROWS
 from sumo_formation.sumo.road import RoadFrame
 from sumo_formation.simulation import Simulation
 from sumo_formation.sumo import detectors as det
-from sumo_formation.sumo.listener import FormationListener, attach
+from sumo_formation.sumo.formations.placed import PlacedFormation
+from sumo_formation.sumo.formations.runtime import attach
 from sumo_formation.sumo.session import SumoSession, sumo_binary
 
 pytestmark = pytest.mark.sumo
@@ -172,8 +173,8 @@ def test_speed_sumo_holds_is_the_plants(tmp_path):
     routes, adds, _ = write_inputs(sc, tmp_path)
     with SumoSession(sc.road.network, [routes], [adds], sumo_options(sc), tmp_path) as sess:
         sess.run_until(30.0)
-        lis = FormationListener(sc, sess.conn)
-        lis.attach()
+        lis = PlacedFormation(sc, sess.conn)
+        lis.enter()
         calls0 = lis.actuator.calls
         v_cmd = np.hypot(*lis.sim.ps.v.T)  # the state commanded for the coming step
         worst, steps = 0.0, 0

@@ -22,7 +22,7 @@ from sumo_formation.record import sinks
 from sumo_formation.sumo.cosim import run_cosim
 from sumo_formation.sumo import SumoStepError
 from sumo_formation.sumo import actuator as act
-from sumo_formation.sumo import listener as lis
+from sumo_formation.sumo.formations import placed
 
 COSIM = ROOT / "scenarios" / "paper.toml"
 SHORT = ["sumo.warmup_s=10.0", "simulation.duration_s=20.0"]
@@ -42,14 +42,14 @@ def assert_complete(out, status, words, finite=True):
 
 @pytest.mark.sumo
 def test_sumo_removes_a_formation_vehicle(tmp_path, monkeypatch):
-    original = lis.FormationListener.step
+    original = placed.PlacedFormation.step
 
-    def step(self, t=0):
+    def step(self):
         if self.sumo_steps == 50:
             self.conn.vehicle.remove("AV3")  # as SUMO would after a teleport or a collision
-        return original(self, t)
+        return original(self)
 
-    monkeypatch.setattr(lis.FormationListener, "step", step)
+    monkeypatch.setattr(placed.PlacedFormation, "step", step)
     res = run_cosim(load(COSIM, SHORT), tmp_path)
     res.write(tmp_path)
     summary, veh = assert_complete(tmp_path, "failed", ["AV3", "removed", "t = 5.0"])

@@ -99,7 +99,7 @@ def test_ctrl_c_inside_a_converting_block_interrupts_a_standalone_run(tmp_path, 
 @pytest.mark.sumo
 def test_ctrl_c_inside_a_converting_block_interrupts_a_cosimulation(tmp_path, monkeypatch,
                                                                      capfd):
-    from sumo_formation.sumo.listener import FormationListener
+    from sumo_formation.sumo.formations.runtime import FormationListener
 
     # inside SUMO's step: the listener is called by simulationStep (the guarded child
     # forked from this process inherits the patch)

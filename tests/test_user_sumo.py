@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, assert_valid_summary
 from sumo_formation.errors import ScenarioError
 from sumo_formation.sumo.checks import load
 from sumo_formation.sumo.session import sumo_binary, sumo_env
@@ -312,7 +312,7 @@ def test_id_clash_is_refused(tmp_path):
 def test_attach_warns_and_writes_what_run_writes(tmp_path):
     import libsumo
 
-    from sumo_formation.sumo.listener import attach
+    from sumo_formation.sumo.formations.runtime import attach
 
     cfg = user_setup(tmp_path)
     libsumo.start([str(sumo_binary("sumo")), "-c", str(cfg), "--no-step-log", "--no-warnings",
@@ -334,7 +334,9 @@ def test_attach_warns_and_writes_what_run_writes(tmp_path):
     assert {"vehicles.csv", "triggers.csv", "events.csv", "spacing.csv", "summary.json",
             "supervisor.csv", "leader.csv"} <= names
     assert not {"flow.csv", "collisions.csv"} & names  # SUMO's outputs: the user's
-    sumo = json.loads((out / "summary.json").read_text())["sumo"]
+    summary = assert_valid_summary(out)
+    assert summary["kind"] == "attached"
+    sumo = summary["sumo"]
     assert sumo["sumo_start_s"] == 30.0 and sumo["supervisor"]["interventions"] >= 0
     assert sumo["collisions"] is None and sumo["background"] is None
     assert set(sumo) == {"sumo_start_s", "insertion", "supervisor", "collisions",
@@ -346,7 +348,7 @@ def test_attach_warns_and_writes_what_run_writes(tmp_path):
 def test_attach_with_sublane_model_does_not_warn(tmp_path):
     import libsumo
 
-    from sumo_formation.sumo.listener import attach
+    from sumo_formation.sumo.formations.runtime import attach
 
     cfg = user_setup(tmp_path, extra='<lateral-resolution value="0.8"/>')
     libsumo.start([str(sumo_binary("sumo")), "-c", str(cfg), "--no-step-log", "--no-warnings"])

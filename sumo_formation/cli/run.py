@@ -22,7 +22,7 @@ from .console import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Progre
 OUTPUT_NAMES = ("vehicles.csv", "triggers.csv", "events.csv", "summary.json", "flow.csv",
                 "spacing.csv", "conflicts.csv", "collisions.csv", "traffic.csv",
                 "supervisor.csv", "leader.csv", "sumo", "figures",
-                # formations in the demand (sumo/demand.py)
+                # formations in the demand (sumo/formations/)
                 "formations.csv", "trips.csv",
                 # run --screenshot-every (sumo/gui.py)
                 "screenshots",
@@ -280,11 +280,12 @@ def _phases(sc) -> tuple:
     SUMO steps; a standalone run is one part."""
     from .console import run_phases
 
-    if sc.formations is None and not sc.cosim:
+    if not sc.cosim:
         return ()
     from ..sumo.cosim import steps
+    from ..sumo.formations.runtime import source_type
 
-    return run_phases(*steps(sc), "traffic" if sc.formations is not None else "formation")
+    return run_phases(*steps(sc), source_type(sc).PHASE)
 
 
 def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -> int:
@@ -304,20 +305,12 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
     try:
         with steps_only:
             try:
-                if sc.formations is not None:  # formations in the demand
-                    from ..sumo.demand import run_traffic
-
-                    cosim = None
-                    result = run_traffic(sc, out, progress=bar,
-                                         heartbeat=None if beat is None else beat.slots)
-                elif sc.cosim:
+                if sc.cosim:  # every run in SUMO: the formation runtime's
                     from ..sumo.cosim import run_cosim
 
-                    cosim = run_cosim(sc, out, gui=args.gui, progress=bar,
-                                      heartbeat=None if beat is None else beat.slots)
-                    result = cosim.run
+                    result = run_cosim(sc, out, gui=args.gui, progress=bar,
+                                       heartbeat=None if beat is None else beat.slots)
                 else:
-                    cosim = None
                     result = Simulation(sc, stream_to=out if sc.streams else None).run(
                         progress=bar)
                 if result.status == "finished":
@@ -341,7 +334,8 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
             else:
                 status, message = exc.status, exc.message
                 fields = {"phase": "warm-up", "sumo_time_s": round(exc.sumo_time_s, 9)}
-            write_stopped_summary(out, sc, status, message, time.perf_counter() - start, **fields)
+            write_stopped_summary(out, sc, status, message, time.perf_counter() - start,
+                                  kind=_kind(sc), **fields)
         ints.restore()
         if not args.quiet:
             print(f"{sc.name}: {status}; {message}; wrote {out}/ (summary.json, sumo/)")
@@ -350,7 +344,7 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
         if beat is not None:
             beat.slots[0] = guard.PHASES.index("writing")
         with ints.shield():  # a signal now waits until every file is written
-            (cosim or result).write(out)
+            result.write(out)
     except OSError as exc:
         ints.restore()
         error(f"--out {out}: cannot write: {exc.strerror or exc}")
@@ -372,15 +366,20 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
                                                   file=sys.stderr))
         except _Refused as exc:  # the run's own status decides the exit code
             print(f"sumo-formation: warning: --plot: {exc}", file=sys.stderr)
-    if not args.quiet and sc.formations is not None:
-        _print_traffic_headline(result, out)
-    elif not args.quiet:
-        _print_headline(result, out)
-        if cosim is not None:
-            _print_sumo_headline(cosim.sumo_summary())
+    if not args.quiet:
+        _print_run_headline(result, out)
     if result.status == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if result.status == "finished" else EXIT_FAILED
+
+
+def _kind(sc) -> str:
+    """summary.json's kind of a run of ``sc`` (record/summary.py)."""
+    if not sc.cosim:
+        return "standalone"
+    from ..sumo.formations.runtime import source_type
+
+    return source_type(sc).KIND
 
 
 def _stopped_type():
@@ -433,22 +432,34 @@ def _crashed(sc, out: Path, signum: int, beat: guard.Heartbeat) -> int:
             previous = json.loads((out / "summary.json").read_text())
         except ValueError:
             previous = None
-    if isinstance(previous, dict):
-        from ..fileio import atomic_write
+    if isinstance(previous, dict) and previous.get("kind"):
+        from ..record.summary import write_summary
 
         previous.update(status="failed", message=message, fault=fault)
-        atomic_write(out / "summary.json",
-                     lambda f: f.write(json.dumps(previous, indent=2) + "\n"))
+        write_summary(out, previous)
     elif out.is_dir():
         fields = {"phase": phase, "fault": fault}
         if "vehicles.csv" in kept and "events.csv" in kept:
             fields.update(_kept_triggers(sc, out))
-        write_stopped_summary(out, sc, "failed", message, 0.0, **fields)
+        write_stopped_summary(out, sc, "failed", message, 0.0, kind=_kind(sc), **fields)
     kept += ["triggers.csv"] if (out / "triggers.csv").is_file() and "vehicles.csv" in kept else []
     files = ", ".join(kept + [n for n in ("sumo/",) if (out / "sumo").is_dir()]
                       + ["summary.json"])
     error(f"{message}; the run failed; kept in {out}/: {files}")
     return EXIT_FAILED
+
+
+def _print_run_headline(result, out: Path) -> None:
+    """The headline of a run's record, by its kind."""
+    from ..sumo.result import CoSimResult, TrafficRun
+
+    if isinstance(result, TrafficRun):
+        _print_traffic_headline(result, out)
+    elif isinstance(result, CoSimResult):
+        _print_headline(result.run, out)
+        _print_sumo_headline(result.sumo_summary())
+    else:
+        _print_headline(result, out)
 
 
 def _print_headline(result, out: Path) -> None:
@@ -466,7 +477,7 @@ def _print_headline(result, out: Path) -> None:
 
 def _print_traffic_headline(run, out: Path) -> None:
     s = run.summary()
-    fm, col = s["formations"], s["collisions"]
+    fm, col = s["formations"], s["sumo"]["collisions"]
     files = sorted(p.name for p in out.iterdir() if p.is_file())
     print(f"{run.sc.name}: {run.status}; wrote {out}/ ({', '.join(files)})")
     print(f"  formations: {fm['due']} due, {fm['entered']} entered, {fm['completed']} "

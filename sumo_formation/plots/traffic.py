@@ -1,4 +1,4 @@
-"""Figures of a run with formations in the demand (``[formations]``, sumo/demand.py):
+"""Figures of a run with formations in the demand (``[formations]``, sumo/formations/demand.py):
 
 =====================  ==================================================================
 ``spacetime.png``      every vehicle's trajectory along the main route, shaded by its

@@ -12,7 +12,6 @@ Output files (paper frame, SI units in the column names):
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,6 +19,7 @@ import numpy as np
 
 from ..fileio import atomic_write, csv_decimals, csv_round, jsonable, versions
 from .metrics import AXES, TRIGGER_COLUMNS, RunningMetrics, per_vehicle_axis
+from .summary import head, write_summary
 from .sinks import MemoryEvents, MemorySamples, StreamedEvents, StreamedSamples, _field
 
 if TYPE_CHECKING:  # pragma: no cover - pandas is imported where a table is asked for
@@ -233,8 +233,11 @@ class RunResult:
 
     # -- writing ------------------------------------------------------------------------
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self, kind: str = "standalone") -> dict[str, Any]:
+        """summary.json's fields of the controller's record (record/summary.py), of a
+        run of ``kind``."""
         out = {
+            **head(kind),
             "status": self.status,
             "message": self.message,
             "steps": self.steps,
@@ -254,10 +257,9 @@ class RunResult:
         self.samples.close()
         self.event_sink.close()
 
-    def write(self, out_dir: str | Path | None = None) -> Path:
-        """Write vehicles.csv, events.csv, triggers.csv and, last, summary.json (the run's
-        completion marker) into ``out_dir`` (default: the folder streamed into), each
-        atomically."""
+    def write_tables(self, out_dir: str | Path | None = None) -> Path:
+        """Write vehicles.csv, events.csv and triggers.csv into ``out_dir`` (default: the
+        folder streamed into), each atomically; the folder."""
         out = Path(out_dir) if out_dir is not None else self.out_dir
         out.mkdir(parents=True, exist_ok=True)
         self.close()
@@ -265,9 +267,12 @@ class RunResult:
         self.event_sink.write(out)
         rows = self.trigger_rows()
         atomic_write(out / "triggers.csv", lambda f: f.write(trigger_csv_text(rows)))
-        summary = self.summary()
-        atomic_write(out / "summary.json",
-                     lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False) + "\n"))
+        return out
+
+    def write(self, out_dir: str | Path | None = None) -> Path:
+        """:meth:`write_tables` and, last, summary.json (the run's completion marker)."""
+        out = self.write_tables(out_dir)
+        write_summary(out, self.summary())
         return out
 
 
@@ -289,19 +294,16 @@ def trigger_csv_text(rows: list[dict[str, Any]]) -> str:
 
 
 def write_stopped_summary(out_dir: str | Path, scenario: "Scenario", status: str,
-                          message: str, wall_time_s: float, **fields: Any) -> Path:
-    """summary.json of a run that stopped before (or without) a formation record: SUMO's
-    warm-up interrupted, the simulation process dead. The keys of every summary
-    (status, message, steps, simulated_time_s, wall_time_s, metrics, versions,
-    scenario), ``metrics`` empty, and ``fields`` (e.g. ``phase``, ``sumo_time_s``,
-    ``fault``) beside them; written atomically."""
-    out = Path(out_dir)
-    summary = {"status": status, "message": message, "steps": 0, "simulated_time_s": 0.0,
-               "wall_time_s": round(wall_time_s, 3), "metrics": {}, **jsonable(fields),
-               "versions": versions(), "scenario": jsonable(scenario.to_dict())}
-    atomic_write(out / "summary.json",
-                 lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False) + "\n"))
-    return out / "summary.json"
+                          message: str, wall_time_s: float, *, kind: str,
+                          **fields: Any) -> Path:
+    """summary.json of a run of ``kind`` that stopped before (or without) a formation
+    record: SUMO's warm-up interrupted, the simulation process dead. The keys of every
+    summary (record/summary.py), ``metrics`` empty, and ``fields`` (e.g. ``phase``,
+    ``sumo_time_s``, ``fault``) beside them."""
+    summary = {**head(kind), "status": status, "message": message, "steps": 0,
+               "simulated_time_s": 0.0, "wall_time_s": round(wall_time_s, 3), "metrics": {},
+               **fields, "versions": versions(), "scenario": scenario.to_dict()}
+    return write_summary(out_dir, summary)
 
 
 def trigger_table_of(scenario: "Scenario", events: pd.DataFrame, steps: int) -> pd.DataFrame:

@@ -226,10 +226,10 @@ def traffic_measures(vr: VariantRun, t0: float, t_end: float, station: int) -> d
     ``travel_time_per_veh_s`` and ``time_loss_per_veh_s`` (tripinfo duration and timeLoss
     plus departDelay, vehicles departing in the window), ``formation_time_loss_per_veh_s``
     (the formation class's, NaN without one), ``speed_drops`` and ``speed_std_mps`` at the
-    throughput station (sumo.demand.stop_and_go over its 60 s intervals), the emissions
+    throughput station (sumo.tables.stop_and_go over its 60 s intervals), the emissions
     of SUMO's emission device per km driven (``co2_g_per_km``, ``nox_g_per_km``,
     ``fuel_g_per_km``; NaN without ``sumo.emissions``)."""
-    from ..sumo.demand import stop_and_go
+    from ..sumo.tables import stop_and_go
 
     out: dict[str, Any] = {}
     trips = pd.read_csv(vr.out_dir / "trips.csv")

@@ -22,7 +22,7 @@ formation's start (SUMO time ``T0 = sumo.warmup_s``):
     supervisor settings);
 ``traffic``
     a scenario with formations in the demand (``[formations]``), run as it is
-    (:func:`sumo_formation.sumo.demand.run_traffic`); its variants differ by their
+    (:func:`sumo_formation.sumo.cosim.run_cosim`); its variants differ by their
     ``set`` (e.g. ``formations.control = "cacc"``: the same vehicles under SUMO's CACC,
     ``"none"``: as ordinary background vehicles of the same demand).
 
@@ -196,11 +196,11 @@ def _run_formation(sc: Scenario, out: Path) -> VariantRun:
 
 
 def _run_traffic(sc: Scenario, out: Path) -> VariantRun:
-    from ..sumo.demand import run_traffic
+    from ..sumo.cosim import run_cosim
 
     if sc.formations is None:
         raise ValueError("a 'traffic' variant needs a scenario with [formations]")
-    res = run_traffic(sc, out)
+    res = run_cosim(sc, out)
     res.write(out)
     own = tuple(v for f in res.formations.formation for v in
                 (f"{f}.{m}" for m in range(len(sc.vehicles))))
@@ -212,7 +212,7 @@ def _run_traffic(sc: Scenario, out: Path) -> VariantRun:
 def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantRun:
     """background / native: the formation's SUMO run with SUMO's own vehicles (or none)."""
     from ..sumo import cosim
-    from ..sumo.listener import FormationListener
+    from ..sumo.formations.placed import PlacedFormation
     from ..sumo.session import SumoSession, stderr_to_file
 
     start = time.perf_counter()
@@ -235,7 +235,7 @@ def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantR
         t0 = float(conn.simulation.getTime())
         # the formation's entry geometry only (never attached): which background vehicles
         # the insertion policy removes, where the formation's vehicles start
-        twin = FormationListener(sc, conn, measure=False)
+        twin = PlacedFormation(sc, conn, measure=False)
         cleared = twin.to_clear() if twin.insertion.policy == "clear" else []
         twin.actuator.clear(cleared)
         platoon = _NativePlatoon(sc, conn, twin, native) if native is not None else None
@@ -377,19 +377,19 @@ class _NativePlatoon:
 
 def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: float) -> None:
     """flow.csv, conflicts.csv, collisions.csv and traffic.csv, as run_cosim writes them."""
-    from ..sumo import cosim
     from ..fileio import write_csv
+    from ..sumo import tables
     from ..sumo import detectors as det
     from ..sumo.session import OUTPUT_FILES
 
     frames = {
-        "flow": cosim.flow_table(sumo_dir, layout, t0),
-        "conflicts": cosim.shifted(det.read_ssm(sumo_dir / OUTPUT_FILES["ssm"], missing_ok=True),
+        "flow": tables.flow_table(sumo_dir, layout, t0),
+        "conflicts": tables.shifted(det.read_ssm(sumo_dir / OUTPUT_FILES["ssm"], missing_ok=True),
                                   t0, ("begin_s", "end_s", "min_ttc_time_s", "max_drac_time_s",
                                        "pet_time_s")),
-        "collisions": cosim.shifted(det.read_collisions(sumo_dir / OUTPUT_FILES["collisions"]),
+        "collisions": tables.shifted(det.read_collisions(sumo_dir / OUTPUT_FILES["collisions"]),
                                    t0, ("time_s",)),
-        "traffic": cosim.traffic_table(sumo_dir, t0),
+        "traffic": tables.traffic_table(sumo_dir, t0),
     }
     for name, frame in frames.items():
         write_csv(out / f"{name}.csv", frame)

@@ -11,7 +11,7 @@ road
 roadjit
     The road frame's per-step maps compiled with numba (needs numba).
 listener
-    :class:`~sumo_formation.sumo.listener.FormationListener`, the StepListener plugin.
+    :class:`~sumo_formation.sumo.formations.runtime.FormationListener`, the StepListener plugin.
 spacing
     ``spacing.csv`` rows, compiled.
 session

@@ -63,6 +63,9 @@ from . import SumoStepError
 #: SUMO then keeps a formation vehicle on its route's lane rather than the one it
 #: overlaps: the motorway hour had a ramp vehicle run into a member (docs/cosimulation.md).
 KEEP_ROUTE_EXACT = 2
+#: ``keepRoute`` 1: mapped onto the vehicle's own route (its lanes), the position matched
+#: to the nearest lane; a SUMO-driven vehicle placed once (the demand's native formations).
+KEEP_ROUTE_ON_ROUTE = 1
 #: Speed mode "all checks off" (bit5 set: also disregard right of way in intersections).
 SPEED_MODE_ALL_CHECKS_OFF = 32
 #: Lane-change mode: no autonomous lane changes at all, no safety checks for TraCI ones.
@@ -419,19 +422,23 @@ class NativeActuator:
         if route_id not in self.conn.route.getIDList():
             self.conn.route.add(route_id, list(edges))
 
-    def add(self, vid: str, route_id: str, type_id: str, lane: int, pos_m: float,
+    def add(self, vid: str, route_id: str, type_id: str, lane: int, pos_m: "float | str",
             speed_mps: float) -> None:
         """Add a vehicle departing now on lane ``lane`` at ``pos_m`` along its first edge
-        with ``speed_mps`` (SUMO's insertion checks apply)."""
+        (a number [m], or SUMO's word: ``"base"``) with ``speed_mps`` (SUMO's insertion
+        checks apply)."""
+        pos = pos_m if isinstance(pos_m, str) else repr(float(pos_m))
         self.conn.vehicle.add(vid, route_id, typeID=type_id, depart="now",
-                              departLane=str(int(lane)), departPos=repr(float(pos_m)),
+                              departLane=str(int(lane)), departPos=pos,
                               departSpeed=repr(float(speed_mps)))
 
-    def place(self, vid: str, x: float, y: float, angle_deg: float) -> None:
-        """One ``moveToXY`` to this exact position (front bumper, incl. the lateral
-        offset) and SUMO angle [deg]; from the next step on SUMO drives the vehicle."""
+    def place(self, vid: str, x: float, y: float, angle_deg: float,
+              keep_route: int = KEEP_ROUTE_EXACT) -> None:
+        """One ``moveToXY`` to this position (front bumper, incl. the lateral offset with
+        :data:`KEEP_ROUTE_EXACT`) and SUMO angle [deg]; from the next step on SUMO drives
+        the vehicle."""
         self.conn.vehicle.moveToXY(vid, "", -1, float(x), float(y), float(angle_deg),
-                                   keepRoute=KEEP_ROUTE_EXACT)
+                                   keepRoute=keep_route)
 
     def set_max_speed(self, vid: str, speed_mps: float) -> None:
         """The vehicle's maxSpeed [m/s] (obeyed at once, within its models)."""

@@ -1,7 +1,7 @@
 """Checks of a scenario against its SUMO network, before SUMO starts.
 
 :func:`load` is :func:`sumo_formation.scenario.load` with these checks: what the CLI,
-:func:`~sumo_formation.sumo.listener.attach` and the studies load a scenario with.
+:func:`~sumo_formation.sumo.formations.runtime.attach` and the studies load a scenario with.
 """
 
 from __future__ import annotations

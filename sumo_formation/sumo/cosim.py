@@ -29,7 +29,7 @@ from . import detectors as det
 from . import traffic as trf
 from . import SumoError, SumoStepError
 from . import options as sumo_args
-from .result import CoSimResult  # noqa: F401 - the record of run_cosim, re-exported
+from .result import CoSimResult, TrafficRun  # noqa: F401 - the records of run_cosim
 from .session import SumoOptions, SumoSession, _fmt, stderr_to_file
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
@@ -40,12 +40,6 @@ REPLAY_FILE, REPLAY_PREFIX = "run.sumocfg", "replay."
 REPLAY_OPTIONS = ("begin", "end", "step-length", "seed", "lateral-resolution",
                   "collision.action", "collision.check-junctions", "collision.mingap-factor",
                   "time-to-teleport", "precision")
-FLOW_COLUMNS = ("time_s", "sumo_time_s", "station", "station_m", "lane", "begin_s", "end_s",
-                "flow_vph", "speed_mps", "occupancy_pct")
-TRAFFIC_COLUMNS = ("time_s", "sumo_time_s", "edge", "begin_s", "end_s", "speed_mps",
-                   "density_vehpkm", "occupancy_pct", "time_loss_s", "entered", "left",
-                   "sampled_s")
-
 
 def sumo_options(sc: Scenario) -> SumoOptions:
     """SUMO settings of a scenario. With a user's ``sumo.config``: its begin, an end
@@ -137,7 +131,7 @@ def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
     are written (their ids could be the user's). ``frame``: the route's RoadFrame (the
     detectors' lane positions follow it, see ``detectors.write_detectors``); ``keep``:
     the share of the background demand written (the rest travels in formations,
-    sumo/demand.py); ``vtypes_more``: further vTypes (native formation vehicles);
+    sumo/formations/demand.py); ``vtypes_more``: further vTypes (native formation vehicles);
     ``formation_type``: the formation vType (default ``traffic.formation_vtype()``);
     ``routes_more``: further routes ``(id, edges, flows)`` (the ramp formations')."""
     tr, road = sc.traffic, sc.road
@@ -281,8 +275,11 @@ def warm_up(sess: SumoSession, n_warm: int, beat: np.ndarray,
 
 def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = False,
               progress: Callable[[float], None] | None = None,
-              heartbeat: np.ndarray | None = None) -> CoSimResult:
-    """Run a co-simulation scenario headless (or in sumo-gui) and collect its outputs.
+              heartbeat: np.ndarray | None = None) -> "CoSimResult | TrafficRun":
+    """Run a scenario in SUMO headless (or in sumo-gui) and collect its outputs: the one
+    driver of every run in SUMO, whatever its formations' source (the runtime's
+    :func:`~.formations.runtime.source_for`: one placed formation, or formations in the
+    demand).
 
     Parameters
     ----------
@@ -304,23 +301,21 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
     Raises
     ------
     StoppedInWarmup
-        Interrupted (Ctrl-C, SIGTERM) or a SUMO step failed before the formation
+        Interrupted (Ctrl-C, SIGTERM) or a SUMO step failed before the formations
         entered.
     """
-    from . import lanes
-    from .listener import FormationListener
+    from .formations.runtime import FormationListener, source_type
     from .road import RoadFrame
 
     start = time.perf_counter()
     road = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,
                               sc.road.start_m)
-    # on the road or refused, before SUMO starts (the listener maps the scenario again:
-    # a no-op on a mapped one)
-    lanes.check_on_road(lanes.to_network(sc, road), road)
+    kind = source_type(sc)
+    inputs = kind.prepare(sc, road)  # before SUMO starts: refused here or nowhere
     sumo_dir = Path(out_dir) / "sumo"
     sumo_dir.mkdir(parents=True, exist_ok=True)
     safepoint.check()  # a signal noted while the network was read (safepoint.py)
-    routes, adds, layout = write_inputs(sc, sumo_dir, road)
+    routes, adds, layout = write_inputs(sc, sumo_dir, road, **inputs)
     session = open_session(sc, sumo_dir, routes, adds, gui=gui)
     options = session.options
     n_warm, n_run = steps(sc)
@@ -329,7 +324,7 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
     # sumo/console.log) rather than over the terminal
     quiet = contextlib.nullcontext() if gui else stderr_to_file(sumo_dir / "console.log")
     listener = None
-    t_run = None  # when the formation's SUMO steps began
+    t_run = None  # when the formations' SUMO steps began
     status, message = "finished", ""
     beat = heartbeat if heartbeat is not None else np.zeros(2)
     stopped = None  # (status, message) of a stop in the warm-up
@@ -343,11 +338,13 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
             listener = FormationListener(sc, sess.conn, road,
                                          stream_to=Path(out_dir) if sc.streams else None)
             listener.attach()
-            sess.follow(listener.ids)  # sumo-gui's view (nothing headless)
+            sess.follow(listener.source.ids)  # sumo-gui's view (nothing headless)
             sess.conn.addStepListener(listener)
             t_run = time.perf_counter()
             beat[0], beat[1] = 2, 0
             for k in range(n_run):
+                if not listener.active:  # the source is done
+                    break
                 sess.step()
                 beat[1] = k + 1
                 if progress is not None and k % 20 == 0:
@@ -358,18 +355,18 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
             if listener is None:  # in the warm-up: SUMO's outputs so far, and when
                 stopped = (status, "interrupted in the warm-up at SUMO time "
                            f"{warmup_time_s(options, beat):.3f} s, "
-                           "before the formation entered")
+                           f"before the {kind.NOUN} entered")
             else:
-                message = f"interrupted at t = {listener.sim.k * sc.dt_s:.3f} s"
+                message = f"interrupted at t = {listener.t:.3f} s"
         except SumoError as exc:
             if listener is None and not isinstance(exc, SumoStepError):
-                raise  # SUMO did not start or the formation could not enter: bad input
+                raise  # SUMO did not start or the formations could not enter: bad input
             status = "failed"
             if listener is None:
                 stopped = (status, f"{exc} (in the warm-up at SUMO time "
                            f"{warmup_time_s(options, beat):.3f} s)")
             else:
-                message = f"{exc} (at t = {listener.sim.k * sc.dt_s:.3f} s)"
+                message = f"{exc} (at t = {listener.t:.3f} s)"
         finally:
             t_end = time.perf_counter()
             if listener is not None:
@@ -381,67 +378,10 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
                 listener.active = False  # libsumo's step listeners are process-global
                 with contextlib.suppress(Exception):
                     sess.conn.removeStepListener(listener.getID())
-        if stopped is None and status == "finished" and listener.sim.status != "finished":  # pragma: no cover
-            status, message = "failed", "the formation did not finish in the scheduled steps"
+        if listener is not None:
+            listener.source.closing(sess)  # what SUMO still answers before it closes
     if stopped is not None:  # SUMO is closed: its outputs are complete
         raise StoppedInWarmup(*stopped, sumo_time_s=warmup_time_s(options, beat),
                               wall_time_s=time.perf_counter() - start)
-    if status != "finished":
-        listener.sim.status = status
-        listener.sim.result.message = message
-        listener.sim.result.finalize(status, listener.sim.k, time.perf_counter() - start)
-    t0 = listener.sumo_start_s
-    return CoSimResult(
-        run=listener.sim.result, sumo_start_s=t0,
-        spacing=listener._spacing if sc.streams else listener.spacing(),
-        flow=flow_table(sumo_dir, layout, t0), conflicts=shifted(det.read_ssm(
-            sess.outputs["ssm"], missing_ok=True), t0, ("begin_s", "end_s", "min_ttc_time_s",
-                                                        "max_drac_time_s", "pet_time_s")),
-        collisions=shifted(det.read_collisions(sess.outputs["collisions"]), t0, ("time_s",)),
-        traffic=traffic_table(sumo_dir, t0), tripinfo=det.read_tripinfo(sess.outputs["tripinfo"]),
-        insertion=listener.insertion.to_dict(), sumo_dir=sumo_dir,
-        wall_time_s=time.perf_counter() - start, timing=timing,
-        lane_mapping=listener.lane_map.to_dict(),
-        supervisor=None if listener.supervisor is None else
-        listener.supervisor.interventions(sc.duration_s, t0),
-        leader=None if listener.supervisor is None else listener.supervisor.leader_frame(t0))
-
-
-def shifted(frame: pd.DataFrame, t0: float, cols: tuple[str, ...]) -> pd.DataFrame:
-    """Add ``time_s`` (from the formation start) and ``sumo_time_s`` as first columns; the
-    other time columns are moved to the formation's clock too."""
-    frame = frame.copy()
-    first = cols[0]
-    sumo_t = frame[first].astype(float) if len(frame) else pd.Series(dtype=float)
-    for c in cols:
-        if c in frame:
-            frame[c] = (frame[c].astype(float) - t0).round(9)
-    frame.insert(0, "sumo_time_s", sumo_t.to_numpy())
-    if "time_s" in frame.columns:
-        frame = frame.drop(columns=["time_s"])
-    frame.insert(0, "time_s", (sumo_t - t0).round(9).to_numpy())
-    return frame
-
-
-def flow_table(sumo_dir: Path, layout: pd.DataFrame, t0: float) -> pd.DataFrame:
-    e1 = det.read_e1(sumo_dir / det.E1_FILE)
-    pos = dict(zip(layout.station, layout.station_m)) if "station_m" in layout else {}
-    out = pd.DataFrame({
-        "time_s": (e1.begin_s - t0).round(9), "sumo_time_s": e1.begin_s,
-        "station": e1.station, "station_m": e1.station.map(pos) if pos else np.nan,
-        "lane": e1.lane, "begin_s": (e1.begin_s - t0).round(9),
-        "end_s": (e1.end_s - t0).round(9), "flow_vph": e1.flow_vph,
-        "speed_mps": e1.speed_mps, "occupancy_pct": e1.occupancy_pct})
-    return out[list(FLOW_COLUMNS)]
-
-
-def traffic_table(sumo_dir: Path, t0: float) -> pd.DataFrame:
-    ed = det.read_edgedata(sumo_dir / det.EDGEDATA_FILE)
-    get = lambda c: ed[c] if c in ed else np.nan  # noqa: E731
-    out = pd.DataFrame({
-        "time_s": (ed.begin_s - t0).round(9), "sumo_time_s": ed.begin_s, "edge": get("edge"),
-        "begin_s": (ed.begin_s - t0).round(9), "end_s": (ed.end_s - t0).round(9),
-        "speed_mps": get("speed_mps"), "density_vehpkm": get("density_vpkm"),
-        "occupancy_pct": get("occupancy_pct"), "time_loss_s": get("time_loss_s"),
-        "entered": get("entered"), "left": get("left"), "sampled_s": get("sampled_seconds")})
-    return out[list(TRAFFIC_COLUMNS)]
+    return listener.source.record(sess, layout, status=status, message=message,
+                                  start=start, timing=timing)

@@ -2,14 +2,13 @@
 written as the run folder's CSV files and the ``sumo`` section of summary.json.
 
 :func:`~sumo_formation.sumo.cosim.run_cosim` fills every table; a formation attached to
-someone else's simulation (:func:`~sumo_formation.sumo.listener.attach`) has only what
+someone else's simulation (:func:`~sumo_formation.sumo.formations.runtime.attach`) has only what
 the listener measured itself: SUMO's own outputs (flow, conflicts, collisions, traffic,
 tripinfo) are ``None`` there, not written, and ``null`` in the summary.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,9 +16,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..fileio import atomic_write, to_csv
+from ..fileio import atomic_write, to_csv, versions, write_csv
+from ..record.summary import head, write_summary
 from ..record import RunResult
+from ..scenario import Scenario
 from .spacing import SpacingRecorder
+from .tables import _r, stop_and_go
 
 
 @dataclass
@@ -44,6 +46,13 @@ class CoSimResult:
     timing: dict | None = None
     #: The lane map of the scenario's lateral coordinates (sumo/lanes.py); None: identity.
     lane_mapping: dict | None = None
+    #: summary.json's kind: "formation" (the package's run) or "attached" (a user's).
+    kind: str = "formation"
+
+    @property
+    def status(self) -> str:
+        """How the run ended (the controller record's status)."""
+        return self.run.status
 
     def sumo_summary(self) -> dict:
         ids = set(self.run.ids)
@@ -68,13 +77,7 @@ class CoSimResult:
                 "final_lag_m": float(self.leader.lag_m.iloc[-1]) if len(self.leader) else 0.0,
                 "switch": self.switch_completion(),
             },
-            "collisions": None if col is None else {
-                "total": int(len(col)),
-                "involving_formation": int((col.collider.isin(ids) | col.victim.isin(ids)).sum())
-                if len(col) else 0,
-                "list": [{k: (None if isinstance(v, float) and math.isnan(v) else v)
-                          for k, v in r.items()} for r in col.to_dict("records")[:200]],
-            },
+            "collisions": None if col is None else collision_summary(col, ids),
             "conflicts": {"total": None if ttc is None else int(len(self.conflicts)),
                           "min_ttc_s": float(ttc.min()) if ttc is not None and
                           ttc.notna().any() else None,
@@ -144,7 +147,7 @@ class CoSimResult:
         return out
 
     def write(self, out_dir: str | Path) -> Path:
-        out = self.run.write(out_dir)
+        out = self.run.write_tables(out_dir)
         frames = [("flow", self.flow), ("conflicts", self.conflicts),
                   ("collisions", self.collisions), ("traffic", self.traffic)]
         if isinstance(self.spacing, SpacingRecorder):  # streamed: moved into place
@@ -157,26 +160,108 @@ class CoSimResult:
             if frame is None:  # not measured here
                 continue
             atomic_write(out / f"{name}.csv", lambda f, fr=frame: to_csv(fr, f))
-        summary = json.loads((out / "summary.json").read_text())
-        summary["sumo"] = self.sumo_summary()
+        summary = self.run.summary(self.kind)
         summary["wall_time_s"] = round(self.wall_time_s, 3)
+        summary["sumo"] = self.sumo_summary()
         summary["timing"] = self.timing
-        atomic_write(out / "summary.json",
-                     lambda f: f.write(json.dumps(summary, indent=2, allow_nan=False,
-                                                  default=_json_default) + "\n"))
+        write_summary(out, summary)
         return out
+
+
+@dataclass
+class TrafficRun:
+    """What :func:`~.cosim.run_cosim` returns for formations in the demand: the tables and the summary, written by
+    :meth:`write`."""
+
+    sc: Scenario
+    status: str
+    message: str
+    formations: pd.DataFrame
+    vehicles: pd.DataFrame
+    triggers: pd.DataFrame
+    trips: pd.DataFrame
+    flow: pd.DataFrame
+    traffic: pd.DataFrame
+    collisions: pd.DataFrame
+    sumo_dir: Path
+    wall_time_s: float
+    timing: dict
+    sumo_time_s: float
+    sumo_start_s: float = 0.0  # SUMO's time at the formations' t = 0 [s]
+    steps: int = 0  # control steps the formations' clock ran
+
+    def summary(self) -> dict:
+        fm, trips = self.formations, self.trips
+        entered = fm[fm.status != "not entered"]
+        done = fm[fm.status == "left"]
+        per_class = {}
+        for cls, g in trips.groupby("class"):
+            per_class[cls] = {
+                "vehicles": int(len(g)),
+                "mean_travel_time_s": _r(g.travel_time_s.mean()),
+                "mean_time_loss_s": _r(g.time_loss_s.mean()),
+                "co2_g_per_km": _r(1000.0 * g.co2_g.sum() / g.route_length_m.sum())
+                if g.route_length_m.sum() > 0 else None,
+                "nox_g_per_km": _r(1000.0 * g.nox_g.sum() / g.route_length_m.sum())
+                if g.route_length_m.sum() > 0 else None,
+                "fuel_g_per_km": _r(1000.0 * g.fuel_g.sum() / g.route_length_m.sum())
+                if g.route_length_m.sum() > 0 else None}
+        form_ids = {f"F{k}.{m}" for k in range(len(fm)) for m in range(int(fm.vehicles.max())
+                                                                          if len(fm) else 0)}
+        comfort = {}
+        for key in ("rms_jerk_mps3", "peak_jerk_mps3", "peak_lateral_speed_mps",
+                    "peak_heading_deg", "switches_per_s"):
+            vals = entered[key].dropna()
+            comfort[key] = {"mean": _r(vals.mean()), "max": _r(vals.max())} if len(vals) else None
+        return {
+            **head("formations"), "status": self.status, "message": self.message,
+            "steps": self.steps, "simulated_time_s": round(self.steps * self.sc.dt_s, 9),
+            "wall_time_s": round(self.wall_time_s, 3), "timing": self.timing, "metrics": {},
+            "sumo": {"sumo_start_s": self.sumo_start_s, "end_time_s": self.sumo_time_s,
+                     "collisions": collision_summary(self.collisions, form_ids),
+                     "sumo_dir": "sumo"},
+            "formations": {"control": self.sc.formations.control,
+                           "due": int(len(fm)), "entered": int(len(entered)),
+                           "completed": int(len(done)),
+                           "mean_insert_wait_s": _r(entered.insert_wait_s.mean()),
+                           "mean_travel_time_s": _r(done.travel_time_s.mean()),
+                           "mean_speed_mps": _r(done.mean_speed_mps.mean()),
+                           "lane_changes": int(entered.lane_changes.sum()),
+                           "lane_change_waits": int(entered.lane_change_waits.sum()),
+                           "governed_s": _r(entered.governed_s.sum()),
+                           "min_gap_m": _r(entered.min_gap_m.min())},
+            "comfort": comfort, "classes": per_class,
+            "stop_and_go": stop_and_go(self.flow),
+            "versions": versions(), "scenario": self.sc.to_dict()}
+
+    def write(self, out: str | Path) -> Path:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, frame in (("formations.csv", self.formations),
+                            ("vehicles.csv", self.vehicles), ("triggers.csv", self.triggers),
+                            ("trips.csv", self.trips), ("flow.csv", self.flow),
+                            ("traffic.csv", self.traffic), ("collisions.csv", self.collisions)):
+            write_csv(out / name, frame)
+        write_summary(out, self.summary())
+        return out
+
+
+#: The collisions summary.json lists (its count is kept in full).
+MAX_COLLISIONS_LISTED = 200
+
+
+def collision_summary(col: pd.DataFrame, formation_ids: set) -> dict:
+    """summary.json's ``sumo.collisions``, in every kind of run: SUMO's collisions in
+    total, those with a formation vehicle as collider or victim, and the first
+    :data:`MAX_COLLISIONS_LISTED` of them."""
+    involving = (int((col.collider.isin(formation_ids) | col.victim.isin(formation_ids)).sum())
+                 if len(col) else 0)
+    return {"total": int(len(col)), "involving_formation": involving,
+            "list": [{k: (None if isinstance(v, float) and math.isnan(v) else v)
+                      for k, v in r.items()}
+                     for r in col.to_dict("records")[:MAX_COLLISIONS_LISTED]]}
 
 
 def _min_or_none(series: pd.Series) -> float | None:
     series = series.dropna()
     return float(series.min()) if len(series) else None
-
-
-def _json_default(obj):
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return None if math.isnan(obj) else float(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    raise TypeError(f"not JSON serializable: {type(obj).__name__}")

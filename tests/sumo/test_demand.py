@@ -1,4 +1,4 @@
-"""Formations in the demand (sumo/demand.py): the scenario section, the entry times, the
+"""Formations in the demand (sumo/formations/demand.py): the scenario section, the entry times, the
 insertion rule, the quintic, and real runs on the motorway (one formation merging from
 the on-ramp; SUMO's CACC on the same vehicles; no formation at all)."""
 
@@ -16,7 +16,9 @@ import pytest
 
 from sumo_formation import load
 from sumo_formation.leader import ramp
-from sumo_formation.sumo import demand as dm
+from sumo_formation.sumo import cosim, tables
+from sumo_formation.sumo.formations import demand as dm, governor, plan, references
+from sumo_formation.supervisor import Traffic
 from sumo_formation.sumo.road import RoadFrame
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -45,14 +47,14 @@ def test_paper_scenario_records_no_new_keys():
 
 def test_entry_times_poisson_seeded_and_share():
     sc = load(PENETRATION)
-    a, b = dm.entry_times(sc), dm.entry_times(sc)
+    a, b = plan.entry_times(sc), plan.entry_times(sc)
     assert a == b  # seeded
-    c = dm.entry_times(replace(sc, seed=sc.seed + 1))
+    c = plan.entry_times(replace(sc, seed=sc.seed + 1))
     assert a != c
     # 10 % of 5000 veh/h in formations of 4: 125 an hour, Poisson
-    n = np.array([len(dm.entry_times(replace(sc, seed=s))) for s in range(40)])
+    n = np.array([len(plan.entry_times(replace(sc, seed=s))) for s in range(40)])
     assert abs(n.mean() - 125) < 3 * math.sqrt(125 / 40)
-    ramp = np.mean([o == "ramp" for s in range(10) for _, o in dm.entry_times(replace(sc, seed=s))])
+    ramp = np.mean([o == "ramp" for s in range(10) for _, o in plan.entry_times(replace(sc, seed=s))])
     assert abs(ramp - 0.12) < 0.04
     times = [t for t, _ in a]
     assert times == sorted(times) and 0 <= times[0] and times[-1] < sc.duration_s
@@ -60,9 +62,9 @@ def test_entry_times_poisson_seeded_and_share():
 
 def test_entry_times_uniform_and_none():
     sc = load(PENETRATION, ["formations.arrivals=\"uniform\""])
-    t = np.array([x for x, _ in dm.entry_times(sc)])
+    t = np.array([x for x, _ in plan.entry_times(sc)])
     assert len(t) == 125 and np.allclose(np.diff(t), 3600 / 125)
-    assert dm.entry_times(load(PENETRATION, ["formations.control=\"none\""])) == []
+    assert plan.entry_times(load(PENETRATION, ["formations.control=\"none\""])) == []
 
 
 def _quintic(t, t0, T):
@@ -110,7 +112,7 @@ def test_quintic_of_one_time_is_the_array_path_bit_for_bit():
     end = (rng.random(m) < 0.05) & (T > 0)
     t[end] = t0[end] + T[end]
     q, _ = _quintic(t, t0, T)
-    one = np.array([dm._quintic_q(a, b, c) for a, b, c in zip(t.tolist(), t0.tolist(),
+    one = np.array([references._quintic_q(a, b, c) for a, b, c in zip(t.tolist(), t0.tolist(),
                                                                T.tolist())])
     assert np.array_equal(q.view(np.int64), one.view(np.int64))
 
@@ -136,7 +138,7 @@ def _speed_and_hold_back_numpy(x, v, v_allow, lead, gap, ts, td, tw, tv, target,
                                lane_end_s, ramp_d, lag, lag_rate, width_m, lane_w,
                                standstill, headway, slow, release_rate, decel, accel,
                                spacing, step, decel_limit):
-    """The NumPy formulation dm._speed_and_hold_back replaced (Demand._decide's tail,
+    """The NumPy formulation governor._speed_and_hold_back replaced (Demand._decide's tail,
     _cut_in and _hold_back as they were), as the reference it must match bit for bit."""
     n = len(x)
     governed, brake = False, 0.0
@@ -153,7 +155,7 @@ def _speed_and_hold_back_numpy(x, v, v_allow, lead, gap, ts, td, tw, tv, target,
                 float(tv[lead[i]]) ** 2 + 2.0 * slow * room))
     if not math.isnan(lane_end_s) and f_s < lane_end_s + n * spacing:
         on = x[:, 1] < ramp_d / 2
-        room = np.maximum(lane_end_s - dm.LANE_END_MARGIN_M - x[:, 0], 0.0)
+        room = np.maximum(lane_end_s - plan.LANE_END_MARGIN_M - x[:, 0], 0.0)
         cap = np.where(on, np.minimum(cap, np.sqrt(2.0 * decel * room)), cap)
     held = np.isfinite(cap)
     held[0] = False
@@ -169,8 +171,8 @@ def _speed_and_hold_back_numpy(x, v, v_allow, lead, gap, ts, td, tw, tv, target,
         room = np.maximum(gap[has] - standstill, 0.5)
         with np.errstate(invalid="ignore"):
             need = np.where(vi > vl, (vi * vi - vl * vl) / (2.0 * room), 0.0)
-        brake = float(need.max()) * dm.BRAKE_MARGIN
-    a = (target - f_v) / dm.SPEED_TAU_S
+        brake = float(need.max()) * plan.BRAKE_MARGIN
+    a = (target - f_v) / plan.SPEED_TAU_S
     f_a = min(max(a, -(slow if governed else decel)), accel)
     if brake > 0.0 and brake > -f_a:
         f_a = -min(brake, decel_limit)
@@ -179,7 +181,7 @@ def _speed_and_hold_back_numpy(x, v, v_allow, lead, gap, ts, td, tw, tv, target,
         f_a = -f_v / step
     cap = np.where(held, cap, np.inf)
     v_next = f_v + f_a * step
-    release = np.minimum(np.minimum(dm.RELEASE_MPS, lag / step),
+    release = np.minimum(np.minimum(plan.RELEASE_MPS, lag / step),
                          np.maximum(v_allow - v_next, 0.0))
     want = np.where(np.isfinite(cap), np.maximum(v_next - cap, 0.0), -release)
     order = np.argsort(-x[:, 0]).tolist()
@@ -196,13 +198,13 @@ def _speed_and_hold_back_numpy(x, v, v_allow, lead, gap, ts, td, tw, tv, target,
     for a_, i in enumerate(order):
         for k in order[a_ + 1:]:
             if abs(x[k, 1] - x[i, 1]) < near:
-                need = rate[i] + max(lag[i] - lag[k], 0.0) / dm.LAG_CATCH_S
+                need = rate[i] + max(lag[i] - lag[k], 0.0) / plan.LAG_CATCH_S
                 rate[k] = min(max(rate[k], need), max(v_next, 0.0))
     return f_a, governed, rate, bool(np.isfinite(cap).any())
 
 
 def _reference_at_numpy(self, ts):
-    """The NumPy formulation Demand.reference_at replaced (dm._reference_block compiles
+    """The NumPy formulation Demand.reference_at replaced (references._reference_block compiles
     it element by element), vectorised over the formations; ``self`` a Demand or a
     stand-in with its fields."""
     sim = self.sim
@@ -230,7 +232,7 @@ def _reference_at_numpy(self, ts):
     if warped.any():  # a lane change pausing or going on: its clock runs at w (linear in h)
         W = np.array([f.w for f in fs], dtype=float)[warped][:, None, :]
         WN = np.array([f.w_next for f in fs], dtype=float)[warped][:, None, :]
-        dw = (WN - W) / self.step
+        dw = (WN - W) / self.step_s
         hh = h[None, :, None]
         tau = (t_now - T0[warped])[:, None, :] + W * hh + 0.5 * dw * hh * hh
         qw, dqw = _quintic(tau, 0.0, TT[warped][:, None, :])
@@ -291,13 +293,13 @@ def test_speed_and_hold_back_is_the_numpy_formulation_bit_for_bit():
     """The compiled tail of Demand._decide (and, without numba, the same function run by
     Python) gives the NumPy formulation's acceleration, verdict, hold-back rates and
     intrusion, the same bits, on 20 000 random states."""
-    fn = dm._speed_and_hold_back
+    fn = governor._speed_and_hold_back
     py = getattr(fn, "py_func", fn)
     checked = 0
     for k, case in enumerate(_hold_back_cases(20_000, 11)):
         want = _speed_and_hold_back_numpy(*case)
         args = (*case[:16], np.argsort(-case[0][:, 0]).astype(np.int64), *case[16:],
-                dm._HOLD_CONSTS)
+                governor._HOLD_CONSTS)
         for got in ((fn(*args),) if k % 4 else (fn(*args), py(*args))):
             assert np.float64(got[0]).view(np.int64) == np.float64(want[0]).view(np.int64)
             assert bool(got[1]) == want[1] and bool(got[3]) == want[3]
@@ -333,14 +335,14 @@ def _reference_cases(count, seed):
         K = int(rng.choice([1, 100]))
         ts = t + np.arange(K) * 1e-3 + 1e-3
         yield SimpleNamespace(sim=SimpleNamespace(n=cap * N), size=N, slot_of=slot_of,
-                              formations=fs, t_lead=t, step=0.1), ts
+                              formations=fs, t_lead=t, step_s=0.1), ts
 
 
 def test_reference_block_is_the_numpy_formulation_bit_for_bit():
     """Demand.reference_at (one compiled call, and without numba the same function run by
     Python) gives the NumPy formulation's references, the same bits, on 3000 random sets
     of formations."""
-    fn = dm._reference_block
+    fn = references._reference_block
     checked = 0
     for k, (fake, ts) in enumerate(_reference_cases(3000, 5)):
         want = _reference_at_numpy(fake, ts)
@@ -348,11 +350,11 @@ def test_reference_block_is_the_numpy_formulation_bit_for_bit():
         assert all(np.array_equal(g.view(np.int64), w.view(np.int64))
                    for g, w in zip(got, want)), k
         if k % 50 == 0 and hasattr(fn, "py_func"):  # the Python fallback, the same
-            dm._reference_block = fn.py_func
+            references._reference_block = fn.py_func
             try:
                 got = dm.Demand.reference_at(fake, ts)
             finally:
-                dm._reference_block = fn
+                references._reference_block = fn
             assert all(np.array_equal(g.view(np.int64), w.view(np.int64))
                        for g, w in zip(got, want)), k
         checked += int(fake.slot_of.max() >= 0)
@@ -393,7 +395,7 @@ def _demand_for(sc):
     d.sc, d.cfg, d.sup_cfg = sc, sc.formations, sc.supervisor
     d.size = len(sc.vehicles)
     d.length_m, d.width_m = sc.metrics.footprint_m
-    d.final = dm.layout_offsets(sc, 3.75)
+    d.final = plan.layout_offsets(sc, 3.75)
     d.lane_d = 0.0
     d.ramp = {"d": -3.75}
     return d
@@ -402,7 +404,7 @@ def _demand_for(sc):
 def test_insertion_refuses_a_vehicle_between_slots():
     sc = load(MOTORWAY, ["formations.layout=\"column\"", "formations.ramp_share=0.0"])
     d = _demand_for(sc)
-    f = dm.Formation(0, "F0", "main", 0.0, ("F0.0", "F0.1", "F0.2", "F0.3"))
+    f = plan.Formation(0, "F0", "main", 0.0, ("F0.0", "F0.1", "F0.2", "F0.3"))
     lane = np.zeros(4)
     one = lambda s, v=30.0, dd=0.0: (["x"], np.array([s]), np.array([dd]), np.array([v]),
                                      np.array([4.5]), np.array([1.8]))  # noqa: E731
@@ -420,7 +422,7 @@ def _changing(d, T=5.0, tau=2.0):
     """A formation whose member 0 changes from lane 0 (d = 0) to lane 1 (d = 3.75) over
     ``T``, ``tau`` into it; the other members keep their lane."""
     n = d.size
-    f = dm.Formation(0, "F0", "main", 0.0, tuple(f"F0.{m}" for m in range(n)))
+    f = plan.Formation(0, "F0", "main", 0.0, tuple(f"F0.{m}" for m in range(n)))
     f.prev = np.zeros((n, 2))
     f.prev[:, 0] = -15.0 * np.arange(n)
     f.cur = f.prev.copy()
@@ -438,7 +440,7 @@ def _changing(d, T=5.0, tau=2.0):
 
 
 def _one(s, d, v, length=4.5, width=1.8):
-    return dm.Traffic(["bg"], np.array([s]), np.array([d]), np.array([v]),
+    return Traffic(["bg"], np.array([s]), np.array([d]), np.array([v]),
                       np.array([length]), np.array([width]))
 
 
@@ -448,9 +450,9 @@ def test_lane_change_pauses_for_a_vehicle_alongside():
     behind at the same speed, one on the other side, one two lanes over leave it going."""
     sc = load(MOTORWAY)
     d = _demand_for(sc)
-    d.step = 0.1
+    d.step_s = 0.1
     f, x, v = _changing(d)
-    slew = d.step / dm.WARP_SLEW_S
+    slew = d.step_s / plan.WARP_SLEW_S
     front = x[0, 0]
     alongside = _one(front + 1.0, 3.75, 25.0)  # in the target lane, overlapping
     assert d._lateral_guard(f, 10.0, x, v, alongside)[0] == pytest.approx(1.0 - slew)
@@ -462,7 +464,7 @@ def test_lane_change_pauses_for_a_vehicle_alongside():
     for clear in (_one(front - 60.0, 3.75, 25.0),   # well behind at the same speed
                   _one(front + 1.0, -3.75, 25.0),   # alongside on the other side
                   _one(front + 1.0, 7.5, 25.0),     # alongside two lanes over
-                  dm.Traffic.empty()):
+                  Traffic.empty()):
         w = d._lateral_guard(f, 10.0, x, v, clear)
         assert (w == 1.0).all()
     # members whose lane change is not running keep their clocks at 1
@@ -478,19 +480,19 @@ def test_lane_change_timed_at_a_crawl_speeds_up():
     member's speed now, never past MAX_WARP; one timed at its speed keeps 1."""
     sc = load(MOTORWAY)
     d = _demand_for(sc)
-    d.step = 0.1
-    slew = d.step / dm.WARP_SLEW_S
+    d.step_s = 0.1
+    slew = d.step_s / plan.WARP_SLEW_S
     f, x, v = _changing(d, T=80.0, tau=10.0)
-    w = d._lateral_guard(f, 10.0, x, v, dm.Traffic.empty())
+    w = d._lateral_guard(f, 10.0, x, v, Traffic.empty())
     assert w[0] == pytest.approx(1.0 + slew) and (w[1:] == 1.0).all()
     f.w[0] = 16.1
-    w = d._lateral_guard(f, 10.0, x, v, dm.Traffic.empty())
-    assert w[0] == pytest.approx(min(80.0 / 5.0, dm.MAX_WARP))  # 16: 5 s at 25 m/s
+    w = d._lateral_guard(f, 10.0, x, v, Traffic.empty())
+    assert w[0] == pytest.approx(min(80.0 / 5.0, plan.MAX_WARP))  # 16: 5 s at 25 m/s
     # a vehicle alongside still pauses it
     w = d._lateral_guard(f, 10.0, x, v, _one(x[0, 0] + 1.0, 2.7, 25.0))
     assert w[0] == pytest.approx(16.1 - slew)
     f2, x2, v2 = _changing(d, T=5.0, tau=2.0)
-    assert (d._lateral_guard(f2, 10.0, x2, v2, dm.Traffic.empty()) == 1.0).all()
+    assert (d._lateral_guard(f2, 10.0, x2, v2, Traffic.empty()) == 1.0).all()
 
 
 def test_lane_change_slows_with_a_member_that_brakes():
@@ -498,7 +500,7 @@ def test_lane_change_slows_with_a_member_that_brakes():
     clock towards the rate the heading limit allows at 2 m/s (about 0.25)."""
     sc = load(MOTORWAY)
     d = _demand_for(sc)
-    d.step = 0.1
+    d.step_s = 0.1
     f, x, v = _changing(d, T=5.0, tau=2.0)
     v[0, 0] = 2.0
     need = d._lane_change_s(3.75, 2.0)
@@ -506,7 +508,7 @@ def test_lane_change_slows_with_a_member_that_brakes():
     w = 1.0
     for _ in range(10):
         f.w[0] = w
-        w = float(d._lateral_guard(f, 10.0, x, v, dm.Traffic.empty())[0])
+        w = float(d._lateral_guard(f, 10.0, x, v, Traffic.empty())[0])
     assert w == pytest.approx(5.0 / need)
 
 
@@ -516,7 +518,7 @@ def test_paused_reference_is_continuous_and_stops():
     laterally; the effective start moves on by the time lost."""
     sc = load(MOTORWAY)
     d = _demand_for(sc)
-    d.step = 0.1
+    d.step_s = 0.1
     f, x, v = _changing(d)
     f.s, f.v, f.a, f.lag, f.lag_rate = 0.0, 0.0, 0.0, np.zeros(d.size), np.zeros(d.size)
     d.t_lead = 10.0
@@ -532,14 +534,14 @@ def test_paused_reference_is_continuous_and_stops():
     t00 = float(f.t0[0])
     for k in range(12):  # slow down to a stop over WARP_SLEW_S = 5 steps, then hold
         f.w_next = np.ones(d.size)
-        f.w_next[0] = max(float(f.w[0]) - d.step / dm.WARP_SLEW_S, 0.0)
+        f.w_next[0] = max(float(f.w[0]) - d.step_s / plan.WARP_SLEW_S, 0.0)
         ts = t + np.array([0.0, 0.05, 0.1 - 1e-12])
         rx, rv = d.reference_at(ts)
         ys.append(rx[:, 0, 1])
         vys.append(rv[:, 0, 1])
-        h = d.step
+        h = d.step_s
         dw = f.w_next - f.w
-        f.t0 = f.t0 + h * (1.0 - f.w) - 0.5 * dw * h * h / d.step
+        f.t0 = f.t0 + h * (1.0 - f.w) - 0.5 * dw * h * h / d.step_s
         f.w = f.w_next
         t += h
         d.t_lead = t
@@ -562,17 +564,17 @@ def test_stop_and_go_counts_drops():
         for lane in range(2):
             rows.append({"station": 0, "station_m": 1000.0, "lane": lane, "begin_s": 60.0 * k,
                          "flow_vph": 1000.0, "speed_mps": float(v)})
-    out = dm.stop_and_go(pd.DataFrame(rows))["0"]
+    out = tables.stop_and_go(pd.DataFrame(rows))["0"]
     assert out["drops_below_60kmh"] == 2
     assert out["speed_std_mps"] == pytest.approx(float(np.std(speeds, ddof=1)))
 
 
 @pytest.fixture(scope="module")
 def motorway_run(tmp_path_factory):
-    from sumo_formation.sumo.demand import run_traffic
+    from sumo_formation.sumo.cosim import run_cosim
 
     out = tmp_path_factory.mktemp("motorway")
-    res = run_traffic(load(MOTORWAY), out)
+    res = run_cosim(load(MOTORWAY), out)
     res.write(out)
     return out, res
 
@@ -581,7 +583,7 @@ def test_motorway_formation_merges_and_forms(motorway_run):
     out, res = motorway_run
     assert res.status == "finished"
     fm = pd.read_csv(out / "formations.csv")
-    assert list(fm.columns) == list(dm.FORMATION_COLUMNS)
+    assert list(fm.columns) == list(plan.FORMATION_COLUMNS)
     f = fm.iloc[0]
     assert f.status == "left" and f.lane_changes == 2  # merge, then into the middle lane
     assert 5.0 <= f.formed_s < f.left_s
@@ -593,7 +595,7 @@ def test_motorway_formation_merges_and_forms(motorway_run):
     assert len(formed) and (formed.lane == 1).all()  # the column in the middle lane
     assert np.abs(formed.y_m - 3.75).max() < 0.2
     s = json.loads((out / "summary.json").read_text())
-    assert s["collisions"]["total"] == 0
+    assert s["sumo"]["collisions"] == {**s["sumo"]["collisions"], "total": 0, "involving_formation": 0}
     assert s["formations"] == {**s["formations"], "due": 1, "entered": 1, "completed": 1}
     assert s["classes"]["formation"]["vehicles"] == 4
     assert s["classes"]["car"]["co2_g_per_km"] > 50  # the emission device ran
@@ -620,10 +622,10 @@ def test_motorway_fcd_matches_vehicles(motorway_run):
 
 @pytest.mark.parametrize("control", ["cacc", "none"])
 def test_native_and_none(tmp_path, control):
-    from sumo_formation.sumo.demand import run_traffic
+    from sumo_formation.sumo.cosim import run_cosim
 
     sc = load(MOTORWAY, [f"formations.control=\"{control}\"", "simulation.duration_s=60.0"])
-    res = run_traffic(sc, tmp_path)
+    res = run_cosim(sc, tmp_path)
     res.write(tmp_path)
     fm = pd.read_csv(tmp_path / "formations.csv")
     trips = pd.read_csv(tmp_path / "trips.csv")
@@ -699,7 +701,7 @@ def test_traffic_measures_on_the_run(motorway_run):
 def test_triggers_per_vehicle(motorway_run):
     out, _ = motorway_run
     tr = pd.read_csv(out / "triggers.csv")
-    assert list(tr.columns) == list(dm.TRIGGER_COLUMNS)
+    assert list(tr.columns) == list(plan.TRIGGER_COLUMNS)
     assert sorted(tr.vehicle.unique()) == ["F0.0", "F0.1", "F0.2", "F0.3"]
     both = tr[tr.axis == "both"].set_index("vehicle").triggers
     xy = tr[tr.axis != "both"].groupby("vehicle").triggers.sum()
@@ -710,15 +712,15 @@ def test_triggers_per_vehicle(motorway_run):
 
 
 def test_trip_classes_from_sumo_vclass():
-    assert dm.trip_class("passenger") == "car" and dm.trip_class("truck") == "truck"
-    assert dm.trip_class("bus") == "bus" and dm.trip_class("bicycle") == "bicycle"
+    assert tables.trip_class("passenger") == "car" and tables.trip_class("truck") == "truck"
+    assert tables.trip_class("bus") == "bus" and tables.trip_class("bicycle") == "bicycle"
 
 
 def test_formations_on_a_users_sumocfg(tmp_path):
     """Formations in the demand on a real network with the user's own .sumocfg (the
     bundled Hamburg one): its background traffic is loaded, not silently dropped, and its
     vehicle classes are SUMO's."""
-    from sumo_formation.sumo.demand import run_traffic
+    from sumo_formation.sumo.cosim import run_cosim
 
     nets = ROOT / "networks" / "tavf-hamburg"
     scen = tmp_path / "hh.toml"
@@ -755,7 +757,7 @@ spacing_m = 15.0
 cruise_mps = 13.0
 capacity = 1
 """)
-    res = run_traffic(load(scen), tmp_path / "out")
+    res = run_cosim(load(scen), tmp_path / "out")
     assert res.status == "finished"
     classes = set(res.trips["class"])
     assert {"car", "formation"} <= classes and len(res.trips) > 100
@@ -781,12 +783,12 @@ def test_one_context_circle_gives_each_members_circle(tmp_path, monkeypatch):
         original_insert(self, f, *a, **kw)
         for vid in f.ids[1:]:
             self.conn.vehicle.subscribeContext(vid, tc.CMD_GET_VEHICLE_VARIABLE,
-                                               dm.CONTEXT_RANGE_M, (tc.VAR_POSITION, tc.VAR_SPEED))
+                                               plan.CONTEXT_RANGE_M, (tc.VAR_POSITION, tc.VAR_SPEED))
 
     original_sub = libsumo.vehicle.subscribeContext
 
     def subscribe(vid, domain, dist, *a):
-        if dist > dm.CONTEXT_RANGE_M:
+        if dist > plan.CONTEXT_RANGE_M:
             calls["wide"] += 1
         elif calls.get("in_traffic"):
             calls["own"] += 1
@@ -813,7 +815,7 @@ def test_one_context_circle_gives_each_members_circle(tmp_path, monkeypatch):
         pos = tc.VAR_POSITION
         ex, ey = big[f.ids[0]][pos]
         around = {v: r for v, r in big.items()
-                  if math.sqrt((ex - r[pos][0]) ** 2 + (ey - r[pos][1]) ** 2) <= dm.CONTEXT_RANGE_M}
+                  if math.sqrt((ex - r[pos][0]) ** 2 + (ey - r[pos][1]) ** 2) <= plan.CONTEXT_RANGE_M}
         for vid in f.ids[1:]:
             around.update(ctx[vid])  # SUMO's own circle of that member
         want = [v for v in around if v not in f.ids]
@@ -829,7 +831,7 @@ def test_one_context_circle_gives_each_members_circle(tmp_path, monkeypatch):
     # the check's own subscriptions stay (a member back in the circle drops only its own)
     monkeypatch.setattr(libsumo.vehicle, "unsubscribeContext", lambda *a: None)
     sc = load(PENETRATION, ["simulation.duration_s=150.0"])
-    res = dm.run_traffic(sc, tmp_path)
+    res = cosim.run_cosim(sc, tmp_path)
     assert res.status == "finished", res.message
     assert calls["traffic"] > 500 and calls["vehicles"] > 10 * calls["traffic"]
     assert calls["wide"] > 10 and calls["own"] > 10, calls

@@ -1,68 +1,48 @@
-"""A formation attached to a running SUMO simulation, as a ``traci.StepListener``.
+"""One formation on a route, driven by the controller inside a running SUMO simulation:
+the paper's formation (its polynomial leader, its switches, the supervisor's governed
+leader and lane waits), inserted at once (:meth:`PlacedFormation.enter`).
 
-After every SUMO step the listener reads what SUMO made of the last step (the formation
-vehicles and everything around them, through subscriptions, one call each), advances the
-plant and the controller by ``step_length / dt`` control steps, and places every
-formation vehicle for the coming step through the actuator. It works the same on libsumo
-and on traci (``conn`` is either module, or a traci connection)::
-
-    import libsumo
-    from sumo_formation.sumo.listener import attach
-
-    libsumo.start(["sumo", "-c", "my.sumocfg"])
-    formation = attach("scenarios/paper.toml", libsumo)   # inserts the formation now
-    while formation.active:
-        libsumo.simulationStep()
-    formation.write("runs/mine")
-
-Only ``traci.step`` (the StepListener base class) and ``traci.constants`` are imported
-here, both plain Python; every write to SUMO goes through the actuator.
+After every SUMO step (:meth:`PlacedFormation.step`, called by the runtime's step
+listener, runtime.py) it reads what SUMO made of the last step (the formation vehicles
+and everything around them, through subscriptions, one call each), advances the plant and
+the controller by ``step_length / dt`` control steps, and places every formation vehicle
+for the coming step through the actuator. It works the same on libsumo and on traci
+(``conn`` is either module, or a traci connection); every write to SUMO goes through the
+actuator.
 """
 
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 from traci import constants as tc
-from traci.step import StepListener
 
-from .road import RoadFrame
-from ..scenario import Scenario
-from .checks import load
-from .. import controller as ctl
-from ..simulation import Simulation
+from ... import controller as ctl
+from ...scenario import Scenario
+from ...simulation import Simulation
+from ...supervisor import Supervisor, Traffic
+from .. import SumoStepError
+from .. import lanes
+from ..actuator import FormationActuator
+from ..road import RoadFrame
+from ..spacing import SpacingRecorder
+from .frame import HEADING_MIN_SPEED_MPS, roadjit, to_road
 
-try:  # compiled road maps for the per-step pose and observation (numba)
-    from . import roadjit
-except ImportError:  # pragma: no cover - without numba
-    roadjit = None
-
-
-def to_road(road: RoadFrame, X, Y) -> tuple[np.ndarray, np.ndarray]:
-    """``RoadFrame.to_road`` of 1-D arrays of network coordinates, compiled where numba
-    is (roadjit.py: the same bits); the listener's observation and the demand's."""
-    return roadjit.to_road(road, X, Y) if roadjit is not None else road.to_road(X, Y)
-from ..supervisor import Supervisor, Traffic
-from . import SumoStepError
-from . import lanes
-from .actuator import FormationActuator
-from .spacing import SPACING_COLUMNS, SpacingRecorder  # noqa: F401 - SPACING_COLUMNS re-exported
+if TYPE_CHECKING:
+    from ..result import CoSimResult
 
 #: Range of the context subscription around each formation vehicle [m].
 CONTEXT_RANGE_M = 200.0
 #: Deceleration a background vehicle behind an entering formation vehicle is given room
 #: for under the 'clear' insertion policy [m/s^2].
 CLEAR_DECEL_MPS2 = 3.0
-#: Below this speed the heading follows the road rather than the velocity [m/s].
-HEADING_MIN_SPEED_MPS = 0.5
 #: What the subscriptions return every step; a vehicle's length and width are read once
-#: (FormationListener._dims) and forgotten when it leaves the network.
+#: (PlacedFormation._dims) and forgotten when it leaves the network.
 _VARS = (tc.VAR_POSITION, tc.VAR_SPEED)
 
 
@@ -79,8 +59,8 @@ class InsertionReport:
                 "cleared": len(self.cleared), "cleared_ids": list(self.cleared)}
 
 
-class FormationListener(StepListener):
-    """Drive a formation inside a running SUMO simulation.
+class PlacedFormation:
+    """One formation driven on its route inside a running SUMO simulation.
 
     Parameters
     ----------
@@ -91,8 +71,6 @@ class FormationListener(StepListener):
         ``libsumo``, ``traci`` or a ``traci.connection.Connection``.
     road : RoadFrame, optional
         Built from ``scenario.road`` when not given.
-    start_s : float, optional
-        SUMO time at which the formation enters [s]; default: at :meth:`attach`.
     measure : bool
         Record spacing to the vehicles around each formation vehicle every step.
     on_finish : {'release', 'remove', 'hold'}
@@ -106,14 +84,16 @@ class FormationListener(StepListener):
     ----------
     result : RunResult
         The controller's record (vehicles.csv etc.).
-    active : bool
-        False once the scenario has ended.
     sumo_start_s : float
         SUMO time of the formation's t = 0 [s].
     """
 
+    #: What the run's messages call the formations; the progress bar's cost model.
+    #: summary.json's kind of the run (record/summary.py).
+    NOUN, PHASE, KIND = "formation", "formation", "formation"
+
     def __init__(self, scenario: Scenario, conn: Any, road: RoadFrame | None = None, *,
-                 start_s: float | None = None, measure: bool = True,
+                 measure: bool = True,
                  on_finish: str = "release", type_id: str = "formation",
                  route_id: str = "formation", stream_to: str | None = None):
         if not scenario.cosim:
@@ -141,25 +121,25 @@ class FormationListener(StepListener):
             raise ValueError(f"SUMO's step length {delta} s is not a multiple of the control "
                              f"step {sc.dt_s} s")
         self.per_step = int(round(per))
-        self.start_s = start_s
         self.measure = measure
         self.on_finish = on_finish
-        self.active = True
         self.inserted = False
         self.sumo_start_s = float("nan")
         self.insertion = InsertionReport(sc.insertion.policy if sc.insertion else "none")
         self.sumo_steps = 0
-        #: Wall time spent in :meth:`step` (observation, controller, supervisor, placing
-        #: the vehicles): the coupling's own share of the run [s].
-        self.wall_s = 0.0
         self._spacing = SpacingRecorder(self.ids, (self.length_m, self.width_m),
                                         stream_to=stream_to, group=len(scenario.vehicles)
                                         if scenario.fleet.copies > 1 else None)
         self.supervisor: Supervisor | None = None
-        self._ID = None  # set by addStepListener
-        self.registered = False
         self.lost: list[str] = []
         self._dims: dict[str, tuple[float, float]] = {}  # vehicle id -> (length, width) [m]
+
+    @staticmethod
+    def prepare(sc: Scenario, road: RoadFrame) -> dict:
+        """Before SUMO starts: the formation on the road or refused (ScenarioError); the
+        run's SUMO inputs need nothing more for it (``cosim.write_inputs``' keywords)."""
+        lanes.check_on_road(lanes.to_network(sc, road), road)
+        return {}
 
     # ------------------------------------------------------------------ geometry
     def pose(self) -> tuple[np.ndarray, ...]:
@@ -183,7 +163,7 @@ class FormationListener(StepListener):
         return np.asarray(X), np.asarray(Y), np.asarray(angle), speed
 
     # ------------------------------------------------------------------ lifecycle
-    def attach(self) -> None:
+    def enter(self) -> None:
         """Insert the formation now (at SUMO's current time), clearing its footprints
         of background vehicles first under the 'clear' insertion policy."""
         conn = self.conn
@@ -240,27 +220,14 @@ class FormationListener(StepListener):
         hit = (lon & lat).any(axis=0)
         return [v for v, h in zip(ids, hit) if h]
 
-    def step(self, t: float = 0) -> bool:
-        """Called by SUMO after every simulation step; returns False when done."""
-        if not self.active:
-            return False
-        start = time.perf_counter()
-        try:
-            return self._step()
-        finally:
-            self.wall_s += time.perf_counter() - start
-
-    def _step(self) -> bool:
+    def step(self) -> bool:
+        """After every SUMO step: observe, measure, supervise, advance, place; False
+        once the scenario has ended (its final state shown and measured)."""
         conn = self.conn
-        if not self.inserted:
-            if self.start_s is not None and conn.simulation.getTime() + 1e-9 >= self.start_s:
-                self.attach()
-            return True
         self.sumo_steps += 1
         missing = self._check_present()
         if missing:
             self.lost = missing
-            self.active = False
             raise SumoStepError(f"SUMO removed formation vehicle(s) {', '.join(missing)} at "
                                 f"SUMO time {conn.simulation.getTime() - self.step_length_s:g} s")
         snap = self._observe() if (self.measure or self.supervisor is not None) else None
@@ -307,14 +274,10 @@ class FormationListener(StepListener):
             self._dims.pop(vid, None)
         return [v for v in self.ids if v in gone]
 
-    def setID(self, ID) -> None:
-        """Called by ``addStepListener``."""
-        super().setID(ID)
-        self.registered = True
-
-    def cleanUp(self) -> None:
-        """Called by ``removeStepListener`` (also when :meth:`step` returned False)."""
-        self.registered = False
+    @property
+    def t(self) -> float:
+        """The formation clock [s] (0: its entry)."""
+        return self.sim.k * self.sim.dt
 
     @property
     def result(self):
@@ -322,7 +285,6 @@ class FormationListener(StepListener):
         return self.sim.result
 
     def _finish(self) -> None:
-        self.active = False
         self.sim.status = "finished"
         self.sim.result.finalize("finished", self.sim.k, time.perf_counter() - self._t_start)
         if self.on_finish == "release":
@@ -370,15 +332,16 @@ class FormationListener(StepListener):
         self._spacing.add(sumo_t, round(sumo_t - self.sumo_start_s, 9), snap["ids"],
                           snap["s"], snap["d"], snap["v"], snap["length"], snap["width"])
 
-    def write(self, out_dir: str | Path) -> Path:
+    def write(self, out_dir: str | Path, listener_s: float = 0.0) -> Path:
         """The formation's files into ``out_dir``, as ``sumo-formation run`` writes them:
         vehicles.csv, triggers.csv, events.csv, spacing.csv, supervisor.csv and
         leader.csv (with the supervisor), summary.json with its ``sumo`` section.
 
         SUMO's own outputs (flow, conflicts, collisions, traffic, tripinfo) are the
         simulation's owner's, not the listener's: not written, ``null`` in the summary
-        (``collisions``, ``background``, ``conflicts.total``)."""
-        from .result import CoSimResult
+        (``collisions``, ``background``, ``conflicts.total``). ``listener_s``: the wall
+        time of the steps (the runtime's, summary.json ``timing.listener_s``)."""
+        from ..result import CoSimResult
 
         t0 = self.sumo_start_s
         sup = self.supervisor
@@ -388,11 +351,49 @@ class FormationListener(StepListener):
             spacing=self._spacing,  # written by finish(), flushed before the summary
             flow=None, conflicts=None, collisions=None, traffic=None, tripinfo=None,
             insertion=self.insertion.to_dict(), sumo_dir=None, wall_time_s=wall,
-            timing={"listener_s": round(self.wall_s, 3)}, lane_mapping=self.lane_map.to_dict(),
+            timing={"listener_s": round(listener_s, 3)}, lane_mapping=self.lane_map.to_dict(),
             supervisor=None if sup is None else sup.interventions(
                 self.scenario.duration_s, t0),
-            leader=None if sup is None else sup.leader_frame(t0))
+            leader=None if sup is None else sup.leader_frame(t0), kind="attached")
         return record.write(out_dir)
+
+    def closing(self, sess) -> None:
+        """Before SUMO closes: nothing to read (SUMO's outputs are read once it closed)."""
+
+    def record(self, sess, layout: pd.DataFrame, *, status: str, message: str,
+               start: float, timing: dict) -> "CoSimResult":
+        """The run's record once SUMO closed (``cosim.run_cosim``): the controller's and
+        SUMO's tables. ``status`` / ``message``: how the run's steps ended; ``start``:
+        its ``perf_counter`` at the beginning; ``timing``: its wall times."""
+        from .. import detectors as det
+        from ..result import CoSimResult
+        from ..tables import flow_table, shifted, traffic_table
+
+        sc = self.scenario
+        if status == "finished" and self.sim.status != "finished":  # pragma: no cover
+            status, message = "failed", "the formation did not finish in the scheduled steps"
+        if status != "finished":
+            self.sim.status = status
+            self.sim.result.message = message
+            self.sim.result.finalize(status, self.sim.k, time.perf_counter() - start)
+        t0 = self.sumo_start_s
+        sumo_dir = sess.out_dir
+        return CoSimResult(
+            run=self.sim.result, sumo_start_s=t0,
+            spacing=self._spacing if sc.streams else self.spacing(),
+            flow=flow_table(sumo_dir, layout, t0), conflicts=shifted(det.read_ssm(
+                sess.outputs["ssm"], missing_ok=True), t0,
+                ("begin_s", "end_s", "min_ttc_time_s", "max_drac_time_s", "pet_time_s")),
+            collisions=shifted(det.read_collisions(sess.outputs["collisions"]), t0,
+                               ("time_s",)),
+            traffic=traffic_table(sumo_dir, t0),
+            tripinfo=det.read_tripinfo(sess.outputs["tripinfo"]),
+            insertion=self.insertion.to_dict(), sumo_dir=sumo_dir,
+            wall_time_s=time.perf_counter() - start, timing=timing,
+            lane_mapping=self.lane_map.to_dict(),
+            supervisor=None if self.supervisor is None else
+            self.supervisor.interventions(sc.duration_s, t0),
+            leader=None if self.supervisor is None else self.supervisor.leader_frame(t0))
 
     def spacing(self) -> pd.DataFrame:
         """Per formation vehicle and SUMO step: the nearest vehicle ahead ('lead') and
@@ -401,67 +402,3 @@ class FormationListener(StepListener):
         (gap / closing speed, NaN when not closing), and every other
         formation vehicle ('formation': footprint gap, negative when overlapping)."""
         return self._spacing.frame()
-
-
-
-def attach(scenario: Scenario | str, conn: Any, *, start_s: float | None = None,
-           overrides: list[str] | tuple[str, ...] = (), **kwargs) -> FormationListener:
-    """Attach a formation to a simulation that is already running, in one call.
-
-    Parameters
-    ----------
-    scenario : Scenario or path
-        A co-simulation scenario (with ``[road]`` naming the network the simulation runs).
-    conn : module or traci connection
-        ``libsumo`` or ``traci`` after ``start()``, or a traci connection.
-    start_s : float, optional
-        SUMO time at which the formation enters [s]; default now.
-
-    Returns
-    -------
-    FormationListener
-        Registered with ``conn.addStepListener``; ``.active`` turns False at the end.
-    """
-    sc = load(scenario, list(overrides)) if not isinstance(scenario, Scenario) else scenario
-    warn_setup(conn)
-    listener = FormationListener(sc, conn, start_s=start_s, **kwargs)
-    if start_s is None:
-        listener.attach()
-    conn.addStepListener(listener)
-    return listener
-
-
-def setup_problems(conn: Any) -> list[str]:
-    """What a running simulation lacks for the formation to be measured right (empty:
-    nothing). Reads SUMO's options through ``simulation.getOption``."""
-    def option(name: str) -> str | None:
-        try:
-            return str(conn.simulation.getOption(name))
-        except Exception:  # an older SUMO without getOption: nothing to say
-            return None
-
-    problems = []
-    lat = option("lateral-resolution")
-    if lat is not None and not _positive(lat):
-        problems.append("no sublane model (--lateral-resolution not set): SUMO's lane-based "
-                        "collision check reports collisions between formation vehicles side "
-                        "by side that never touch, and background vehicles see a formation "
-                        "vehicle on one lane only; start SUMO with --lateral-resolution 0.8")
-    return problems
-
-
-def _positive(text: str) -> bool:
-    try:
-        return float(text) > 0
-    except ValueError:
-        return False
-
-
-def warn_setup(conn: Any) -> None:
-    """One warning (``warnings.warn``, once per problem) naming what the running
-    simulation lacks (:func:`setup_problems`)."""
-    problems = setup_problems(conn)
-    if problems:
-        warnings.warn("sumo_formation.attach: the simulation lacks what the formation needs "
-                      "to be measured right: " + "; ".join(problems), RuntimeWarning,
-                      stacklevel=3)
