@@ -445,10 +445,3 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
     return path
-
-
-def write_background_routes(path: str | os.PathLike, route_edges: Sequence[str],
-                            flows: Sequence[FlowSpec], vtypes: Sequence[VehicleTypeSpec] | None = None,
-                            begin_s: float = 0.0, end_s: float = 3600.0, **kwargs) -> Path:
-    """Alias of :func:`write_routes` (background flows plus formation vType / route)."""
-    return write_routes(path, route_edges, flows, vtypes, begin_s=begin_s, end_s=end_s, **kwargs)
