@@ -4,10 +4,10 @@
 ``fleet.copies`` formations of 4 (the scaling runs' 1000 vehicles at 250) through the
 compiled kernel (``Simulation(backend="numba").advance``, in SUMO-sized blocks of 100
 control steps, recording every second as the scaling runs do) and returns the best of
-``repeats`` wall times per vehicle step. With ``recurrence`` the kernel build that
-evaluates the Gaussian nodes by their recurrence (``controller.rbf_recurrence``, 3
-exps per vehicle and axis instead of 11; not bit-equal to the NumPy path, a build for
-this measurement only) is timed instead.
+``repeats`` wall times per vehicle step. With ``recurrence`` the kernel's build that
+evaluates the Gaussian nodes by their recurrence (bench/kernel_recurrence.py, 3 exps per
+vehicle and axis instead of 11; not bit-equal to the NumPy path, a build for this
+measurement only) is timed instead.
 
 Run as a script it prints one JSON line.
 """
@@ -23,8 +23,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sumo_formation import kernel, load  # noqa: E402
+from sumo_formation import load  # noqa: E402
 from sumo_formation.simulation import Simulation  # noqa: E402
+
+import kernel_recurrence  # noqa: E402 - bench/, the script's folder
 
 
 def kernel_cost(copies: int = 250, seconds: float = 5.0, repeats: int = 3,
@@ -37,8 +39,8 @@ def kernel_cost(copies: int = 250, seconds: float = 5.0, repeats: int = 3,
     for _ in range(repeats + 1):  # the first: numba's cache loaded (or compiled)
         sim = Simulation(sc, backend="numba")
         if recurrence:
-            sim._kernel.fn = kernel.kernel_for(sc.trigger.rule, sim._kernel.parallel,
-                                               rbf_recurrence=True)
+            sim._kernel.fn = kernel_recurrence.kernel_for(sc.trigger.rule,
+                                                          sim._kernel.parallel)
         t = time.perf_counter()
         while sim.k < sim.n_steps:
             sim.advance(min(100, sim.n_steps - sim.k))

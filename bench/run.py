@@ -22,15 +22,17 @@
    1000-vehicle run at two durations, with the resident memory sampled over the run
    (the 1000-vehicle runs are the better of two each); before them the kernel alone on
    the same 1000 vehicles (bench/kernel_cost.py), ns per vehicle and control step, with
-   one exp per Gaussian node (the kernel) and with the nodes' recurrence (3 exps, a
-   build for the measurement only), interleaved.
+   one exp per Gaussian node (the kernel) and with the nodes' recurrence (3 exps,
+   bench/kernel_recurrence.py, a build for the measurement only), interleaved.
 4. The whole command as a user times it: ``sumo-formation run scenarios/paper.toml``
    (process start to exit) against plain ``sumo -c <run folder>/sumo/run.sumocfg``
    replaying the same run's traffic, pair by pair (A B A B ...), the median of the
    pairs' ratios; the child's imports (``python -X importtime``) apart.
 5. A study: scenarios/study-switch-impact.toml (90 cases; ``--study-set`` shortens
-   them) swept with the case workers on 2 and on 1 worker, and with the runner as it
-   was (a fresh process per case, ``sweep(fresh=True)``) on 2, one after the other.
+   them) swept with the case workers on 2 and on 1 worker, and with a fresh process per
+   case on 2 (the runner's executor for platforms without ``os.fork``,
+   ``study.runner._run_fresh``, put in place of the case workers' for that sweep), one
+   after the other.
 6. The motorway hour with formations in the demand (scenarios/motorway-penetration.toml,
    an hour after a 300 s warm-up): ``sumo-formation run`` (whole process) against the same
    command with ``formations.control="none"``, one pair (A then B: about 20 minutes);
@@ -49,6 +51,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -61,7 +64,8 @@ from numpy_loop import run_numpy_loop  # noqa: E402
 from plain_sumo import run_plain_sumo  # noqa: E402
 
 from sumo_formation import kernel, load  # noqa: E402
-from sumo_formation.study import load_study, sweep as study_sweep  # noqa: E402
+from sumo_formation.study import load_study, runner as study_runner  # noqa: E402
+from sumo_formation.study import sweep as study_sweep  # noqa: E402
 from sumo_formation.sumo.cosim import run_cosim  # noqa: E402
 from sumo_formation.simulation import Simulation  # noqa: E402
 
@@ -424,11 +428,13 @@ def part_study(overrides: list[str]) -> dict:
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, workers, fresh in (("case workers, 2", 2, False), ("case workers, 1", 1, False),
-                                     ("a fresh process per case (the runner before), 2", 2,
-                                      True)):
+                                     ("a fresh process per case, 2", 2, True)):
+            # the fresh processes: the executor the runner uses without os.fork
+            executor = study_runner._run_fresh if fresh else study_runner._run_local
             t = time.perf_counter()
-            res = study_sweep(study, Path(tmp) / f"w{workers}{'f' if fresh else ''}",
-                              workers=workers, plots=False, fresh=fresh)
+            with mock.patch.object(study_runner, "_run_local", executor):
+                res = study_sweep(study, Path(tmp) / f"w{workers}{'f' if fresh else ''}",
+                                  workers=workers, plots=False)
             wall = time.perf_counter() - t
             runs.append({"name": name, "workers": workers, "fresh": fresh, "wall_s": wall,
                          "finished": res.finished, "failed": res.failed})

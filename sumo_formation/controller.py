@@ -25,7 +25,6 @@ No SUMO import here: the law is pure functions over arrays, the state is explici
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -154,30 +153,14 @@ def make_params(values: dict, *, preset: str, rho: float, eps: tuple[float, floa
     )
 
 
-def rbf_recurrence(p: LawParams) -> tuple[float, float, float, float, float]:
-    """The constants of the Gaussian nodes' recurrence (the kernel's bench-only
-    ``rbf_recurrence`` build): with ``d = (v - c_q) / zeta`` at the node q nearest to v
-    and ``delta = h / zeta``, ``K_{q+1} = K_q R``, ``R <- R exp(-2 delta^2)`` from ``R =
-    exp(2 delta d - delta^2)`` upwards, the same downwards from ``exp(-2 delta d -
-    delta^2)`` (starting at the nearest node no value that matters underflows). The first
-    centre c0 and the spacing h [m/s] (0 with one node), ``2 delta``, ``delta^2`` and
-    ``exp(-2 delta^2)`` with ``delta = h / zeta``."""
-    c = p.centres
-    m = len(c)
-    h = float((c[-1] - c[0]) / (m - 1)) if m > 1 else 0.0
-    delta = h / p.width
-    ratio = float(np.exp(np.array([-2.0 * delta * delta]))[0])
-    return float(c[0]), h, 2.0 * delta, delta * delta, ratio
-
-
 def rbf_basis(v: np.ndarray, p: LawParams) -> np.ndarray:
     """Gaussian activations ``exp(-(v - c_k)^2 / zeta^2)``, shape (n, 2, n_nodes).
 
     One exp per node. The centres are equally spaced, so the nodes' exponentials also
-    follow a recurrence (:func:`rbf_recurrence`, ``rbf_node``, ``rbf_arguments``: 3 exps
-    per vehicle and axis instead of 11); measured in the kernel it is 10-15 % slower
-    than NumPy's vectorised exp over the 11 nodes (bench/RESULTS.md part 3a), and 14x
-    slower here, so neither path uses it."""
+    follow a recurrence (3 exps per vehicle and axis instead of 11, bench/
+    kernel_recurrence.py); measured, it is slower in the kernel than NumPy's vectorised
+    exp over the 11 nodes (bench/RESULTS.md part 3a) and 14x slower here, so neither
+    path uses it."""
     d = (v[..., None] - p.centres) / p.width
     return np.exp(-d * d)
 
@@ -294,12 +277,12 @@ def law_constants(p: LawParams) -> tuple[float, ...]:
     sig2 = p.sigma2 * p.sigma2
     return (p.o1, p.o2, p.b1, p.b2, p.g, p.s, p.l, p.sigma2, p.vm, p.rate_limit, p.c,
             p.delta, p.width, p.rho, p.rho_bar, sig2, 1e-6 * sig2, -(1.0 + p.rho), two_delta,
-            -two_delta * p.c, p.c / two_delta, p.s * p.l, *rbf_recurrence(p))
+            -two_delta * p.c, p.c / two_delta, p.s * p.l)
 
 
 (K_O1, K_O2, K_B1, K_B2, K_G, K_S, K_L, K_SIGMA2, K_VM, K_RATE, K_C, K_DELTA, K_WIDTH, K_RHO,
  K_RHO_BAR, K_SIG2, K_FLOOR, K_GAIN_W, K_TWO_DELTA, K_NEG_TWO_DELTA_C, K_C_OVER_TWO_DELTA,
- K_S_L, K_RBF_C0, K_RBF_H, K_RBF_TWO_DELTA, K_RBF_DELTA_SQ, K_RBF_RATIO) = range(27)
+ K_S_L) = range(22)
 
 
 @jitable
@@ -307,29 +290,6 @@ def rbf_argument(v, centre, width):
     """The exponent of a Gaussian node, ``-((v - c) / zeta)^2`` (as rbf_basis)."""
     d = (v - centre) / width
     return -d * d
-
-
-@jitable
-def rbf_node(v, c0, h, m):
-    """The node nearest to v (the recurrence): ``floor((v - c0) / h + 0.5)`` within
-    [0, m - 1], 0 for NaN or a single node."""
-    if m < 2 or not h > 0.0:
-        return 0
-    u = (v - c0) / h + 0.5
-    if not u >= 1.0:  # also NaN
-        return 0
-    if u >= m - 1:
-        return m - 1
-    return int(math.floor(u))
-
-
-@jitable
-def rbf_arguments(v, centre, width, two_delta, delta_sq):
-    """The three exponents of the recurrence at the nearest node: the
-    node's ``-d^2`` and the ratios' ``2 delta d - delta^2`` (up) and ``-2 delta d -
-    delta^2`` (down), ``d = (v - c) / zeta``."""
-    d = (v - centre) / width
-    return -d * d, two_delta * d - delta_sq, -(two_delta * d) - delta_sq
 
 
 @jitable

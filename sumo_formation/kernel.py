@@ -61,7 +61,8 @@ PARALLEL_MIN_THREADS = 4
 #: Smallest block (control steps x vehicles) computed ahead in the worker thread by
 #: Kernel.prefetch: below it the hand-over of the GIL between the worker and the caller's
 #: SUMO calls costs more than the kernel (measured on the paper's 4-vehicle
-#: co-simulation: the listener's 0.18 s became 0.27 s with every block computed ahead).
+#: co-simulation: the listener takes 0.27 s with every block computed ahead, 0.18 s
+#: with none).
 PREFETCH_MIN_VEHICLE_STEPS = 20_000
 #: Vehicles per block of the kernel: a thread's unit of work, and the batch of values
 #: NumPy's exp and tanh loops get per step.
@@ -187,17 +188,13 @@ def _einsum_order_matches() -> bool:
 EINSUM_PAIRS = _einsum_order_matches()
 
 
-def _build(vehicle_range, fire, fp, rbf_recurrence=False):
+def _build(vehicle_range, fire, fp):
     """The kernel's Python function over the blocks' compiled entries, looping over
     vehicles with ``vehicle_range`` (``prange`` or ``range``) and triggering with the rule's
     ``fire``. A closure: numba's cache keys it on the closure's contents, so that the
     parallel and the serial build and every rule keep their own compiled code, and on
     ``fp`` (:func:`sumo_formation._jit.fingerprint` of the entries), so that a changed
-    entry compiles the kernel again (numba's cache watches the caller's file only).
-    ``rbf_recurrence`` evaluates the Gaussian nodes by their recurrence
-    (``controller.rbf_recurrence``: 3 exps per entry instead of one per node) instead of
-    as ``controller.rbf_basis`` does: a build timed in bench/kernel_cost.py only (10-15 %
-    slower; its last bits differ from the NumPy path's)."""
+    entry compiles the kernel again (numba's cache watches the caller's file only)."""
 
     def advance_block(k0, n_steps, law_k, literal, trig_p, q_star, eps, dt, delay_steps,
                       every, rec_first, lead_starts, lead_coeffs, lead_dcoeffs, sched_times,
@@ -258,11 +255,6 @@ def _build(vehicle_range, fire, fp, rbf_recurrence=False):
                 rec_t[k // every - rec_first] = t
 
         width = law_k[controller.K_WIDTH]
-        rbf_c0 = law_k[controller.K_RBF_C0]
-        rbf_h = law_k[controller.K_RBF_H]
-        rbf_two_delta = law_k[controller.K_RBF_TWO_DELTA]
-        rbf_delta_sq = law_k[controller.K_RBF_DELTA_SQ]
-        rbf_ratio = law_k[controller.K_RBF_RATIO]
         half_dt2 = 0.5 * dt * dt
 
         n_blocks = (n + VEHICLE_BLOCK - 1) // VEHICLE_BLOCK
@@ -278,15 +270,12 @@ def _build(vehicle_range, fire, fp, rbf_recurrence=False):
             for e in range(E):
                 for q in range(m):
                     W[q, e] = w_hat[(g0 + e) * m + q]
-            # the basis K (node, entry); the exponentials' arguments and values: with the
-            # recurrence the node's, the upward and the downward ratio's (3 E), else one
-            # per node (m E)
+            # the basis K (node, entry): one exponential per node and entry, its arguments
+            # in ex_in, its values written by NumPy's loop into the basis itself
             ex_out = np.empty((m, E))
-            n_ex = 3 * E if rbf_recurrence else m * E
+            n_ex = m * E
             ex_in = np.empty(n_ex)
-            # (one exp per node: NumPy's loop writes the basis itself)
-            ex_val = np.empty(n_ex) if rbf_recurrence else ex_out.reshape(m * E)
-            near = np.empty(E, dtype=np.int64)
+            ex_val = ex_out.reshape(n_ex)
             ex_args = np.empty(2, dtype=np.intp)
             ex_args[0] = ex_in.ctypes.data
             ex_args[1] = ex_val.ctypes.data
@@ -334,43 +323,15 @@ def _build(vehicle_range, fire, fp, rbf_recurrence=False):
                 lv0, lv1 = lead_vel[s, 0], lead_vel[s, 1]
                 d0, d1 = dist[s, 0], dist[s, 1]
                 # -- phase 1: the RBF basis (controller.rbf_basis) -------------------------
-                if not rbf_recurrence:
-                    for q in range(m):
-                        cq = centres[q]
-                        for e in range(E):
-                            ex_in[q * E + e] = controller.rbf_argument(v[g0 + e], cq, width)
-                else:
+                for q in range(m):
+                    cq = centres[q]
                     for e in range(E):
-                        ve = v[g0 + e]
-                        qn = controller.rbf_node(ve, rbf_c0, rbf_h, m)
-                        near[e] = qn
-                        a0, a1, a2 = controller.rbf_arguments(ve, centres[qn], width,
-                                                              rbf_two_delta, rbf_delta_sq)
-                        ex_in[e] = a0
-                        ex_in[E + e] = a1
-                        ex_in[2 * E + e] = a2
+                        ex_in[q * E + e] = controller.rbf_argument(v[g0 + e], cq, width)
                 if np_loops:
                     _np_exp_loop(ex_args.ctypes.data, ex_dims.ctypes.data, unit.ctypes.data, 0)
                 else:
                     for e in range(n_ex):
                         ex_val[e] = math.exp(ex_in[e])
-                if rbf_recurrence:  # the products of the recurrence, upwards and downwards
-                    for e in range(E):
-                        qn = near[e]
-                        k_q = ex_val[e]
-                        ex_out[qn, e] = k_q
-                        kk = k_q
-                        rr = ex_val[E + e]
-                        for q in range(qn + 1, m):
-                            kk = kk * rr
-                            ex_out[q, e] = kk
-                            rr = rr * rbf_ratio
-                        kk = k_q
-                        rr = ex_val[2 * E + e]
-                        for q in range(qn - 1, -1, -1):
-                            kk = kk * rr
-                            ex_out[q, e] = kk
-                            rr = rr * rbf_ratio
                 # -- phase 2: controller.evaluate up to the tanh arguments ---------------
                 # f_hat's sum over the nodes, in np.einsum's order (see _einsum_order)
                 if einsum_pairs:
@@ -514,22 +475,19 @@ _OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 
 def _entries(rule: str):
     return (triggers.module(rule).fire, leader.segment, leader.horner, leader.ramp,
-            controller.rbf_argument, controller.rbf_node, controller.rbf_arguments,
-            controller.law_entry, controller.command_entry,
+            controller.rbf_argument, controller.law_entry, controller.command_entry,
             controller.integrate_entry, controller.weight_entry, plant.saturate_entry,
             plant.disturbance_entry, plant.acceleration_entry, plant.advance_entry)
 
 
-def kernel_for(rule: str, parallel: bool = False, rbf_recurrence: bool = False):
+def kernel_for(rule: str, parallel: bool = False):
     """The compiled block function for a trigger rule (serial or ``parallel``), made on
-    first use (from numba's cache when it holds it). ``rbf_recurrence``: the build timed
-    in bench/ only (see _build)."""
-    key = (rule, bool(parallel), bool(rbf_recurrence))
+    first use (from numba's cache when it holds it)."""
+    key = (rule, bool(parallel))
     fn = _KERNELS.get(key)
     if fn is None:
         fire = triggers.module(rule).fire
-        py = _build(prange if parallel else range, fire, _jit.fingerprint(*_entries(rule)),
-                    bool(rbf_recurrence))
+        py = _build(prange if parallel else range, fire, _jit.fingerprint(*_entries(rule)))
         fn = _KERNELS[key] = numba.njit(parallel=bool(parallel), **_OPTIONS)(py)
     return fn
 

@@ -366,3 +366,14 @@ def test_streamed_tracking_rms_covers_every_sample(tmp_path, monkeypatch, backen
     # what the streamed record still holds in memory is one buffer, not the run
     held = streamed.err[: streamed.n_recorded - streamed.samples.base]
     assert held.shape[0] < len(frame) // len(streamed.ids)
+
+
+def test_bench_recurrence_build_applies_to_the_kernel(monkeypatch):
+    """bench/kernel_recurrence.py builds its variant from kernel._build's source by
+    replacing the RBF basis' texts: each is still there once (checked without compiling),
+    so bench/kernel_cost.py --recurrence times the kernel with only its basis changed."""
+    monkeypatch.syspath_prepend(str(ROOT / "bench"))
+    import kernel_recurrence
+
+    src = kernel_recurrence.patched_source()
+    assert "rbf_node(" in src and "controller.rbf_argument(" not in src

@@ -4,8 +4,8 @@ document (docs/studies.md).
 
 Two forms: ``report STUDY --out DIR`` (the study file and the sweep's folder, as ``sweep
 STUDY --out DIR`` wrote it) and ``report DIR`` (the sweep's folder alone: the study file
-is the one ``DIR/study.json`` names); in the second, ``--out FILE`` is where the Markdown
-goes, as before. Either way the study is read as the sweep ran it (its ``--set``,
+is the one ``DIR/study.json`` names); in the second, ``--out FILE`` (or ``--markdown
+FILE``) is where the Markdown goes. Either way the study is read as the sweep ran it (its ``--set``,
 ``--seeds``, ``--grid`` and ``--variants``, recorded in ``DIR/study.json``).
 """
 
@@ -64,7 +64,7 @@ def _where(args: argparse.Namespace) -> tuple[Path, str | None, Path | None] | N
     """(the sweep's folder, the study file or None, the Markdown file or None) of the
     command line, or None after one error line."""
     given = Path(args.study_dir)
-    if given.is_dir():  # report DIR [--out FILE]: the form before STUDY --out DIR
+    if given.is_dir():  # report DIR [--out FILE]: --out names the Markdown file
         if args.out is not None and args.markdown is not None:
             error("--out and --markdown both name the Markdown file; give one")
             return None

@@ -107,8 +107,8 @@ class _Stamps:
     """Text drawn straight into a frame's pixels: rendered by FreeType through
     matplotlib's font cache (the figures' font), kept per string when ``keep``, and
     blended in at a pixel position. A matplotlib Text lays out and renders its string on
-    every draw, with a good deal of Python around it: the vehicle labels, the clock and
-    the scrolling x axis's tick labels that way were most of a frame's time."""
+    every draw, with a good deal of Python around it: as Text artists the vehicle labels,
+    the clock and the scrolling x axis's tick labels take most of a frame's time."""
 
     def __init__(self, fontsize: float, dpi: float):
         from matplotlib.font_manager import FontProperties, findfont, get_font
@@ -156,8 +156,7 @@ class _ScrollingXAxis:
     """The x axis of a view that follows the formation, drawn straight into the frame's
     pixels: tick marks every ``step`` metres (matplotlib's 3.5 pt, 0.8 pt wide) and their
     labels (:class:`_Stamps`, each rendered once). matplotlib's own axis lays out and
-    renders every tick label anew on each frame: that was three quarters of a frame's
-    time."""
+    renders every tick label anew on each frame, three quarters of a frame's time."""
 
     def __init__(self, ax, window_m: float, fontsize: float, dpi: float):
         from matplotlib.ticker import MaxNLocator

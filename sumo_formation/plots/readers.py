@@ -56,7 +56,8 @@ class RunFolderError(FormationError):
 
 class NotARunFolder(RunFolderError, FileNotFoundError):
     """The folder is not a run folder (no such folder, or one of the four files missing);
-    also a :class:`FileNotFoundError`, as before there was :class:`RunFolderError`."""
+    also a :class:`FileNotFoundError`, so that ``except FileNotFoundError`` catches a
+    missing run folder as it catches a missing file."""
 
 
 #: summary.json ``status`` of a run that ended early: its streamed files may be cut.

@@ -494,7 +494,7 @@ class SweepResult(Tables):
 
 def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = None,
           progress: Callable[[int, int, dict | None], None] | None = None,
-          plots: bool = True, fresh: bool = False) -> SweepResult:
+          plots: bool = True) -> SweepResult:
     """Run every unfinished case of a study into ``out`` and write the tables.
 
     Parameters
@@ -509,9 +509,6 @@ def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = N
         Run the cases on this Dask cluster instead.
     progress : callable, optional
         ``progress(done, total, marker)`` after each case (marker None at the start).
-    fresh : bool
-        Locally, each case in a fresh Python process instead of forked from a case
-        worker (the same outputs; the runner as it was, timed against in bench/).
     """
     start = time.perf_counter()
     out = Path(out)
@@ -547,7 +544,7 @@ def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = N
             if scheduler is not None:
                 _run_dask(todo, scheduler, done)
             else:
-                (_run_fresh if fresh else _run_local)(todo, max(int(workers), 1), done)
+                _run_local(todo, max(int(workers), 1), done)
         tables = write_tables(study, out, plots=plots)
     result = SweepResult(**tables.__dict__, ran=len(todo), skipped=skipped,
                          wall_time_s=time.perf_counter() - start)

@@ -99,7 +99,7 @@ class LaneMap:
 
     def to_dict(self) -> dict[str, Any] | None:
         """What summary.json records of the map (its ``sumo.lane_mapping``); None for the
-        identity, which leaves summary.json as it was."""
+        identity, which summary.json then does not mention."""
         if self.identity:
             return None
         w = self.frame_width_m

@@ -6,7 +6,7 @@ seen, and keeps:
 
 * the given route edges: id, from / to node, lanes (id, index, width, speed, length and
   the shape as a ``(k, 2)`` float array);
-* the connections from and to those edges, with their ``via`` (internal) lanes; the
+* the connections leaving those edges' lanes, with their ``via`` (internal) lanes; the
   internal edges of the junctions at the route edges' ends, with their lanes' shapes, and
   the connections leaving those internal lanes (the chain of a junction's internal lanes);
 * the ``location`` element (netOffset, convBoundary, origBoundary, projParameter).
@@ -85,13 +85,12 @@ class Lane:
     connections leaving it (those the reader kept)."""
 
     __slots__ = ("_id", "_index", "_width", "_speed", "_length", "_shape", "_edge",
-                 "_outgoing", "_incoming")
+                 "_outgoing")
 
     def __init__(self, lane_id, index, width, speed, length, shape, edge):
         self._id, self._index, self._width = lane_id, index, width
         self._speed, self._length, self._shape, self._edge = speed, length, shape, edge
         self._outgoing: list[Connection] = []
-        self._incoming: list[Connection] = []
 
     def getID(self) -> str:  # noqa: N802
         return self._id
@@ -117,9 +116,6 @@ class Lane:
 
     def getOutgoing(self) -> list["Connection"]:  # noqa: N802
         return self._outgoing
-
-    def getIncoming(self) -> list["Connection"]:  # noqa: N802
-        return self._incoming
 
     def __repr__(self) -> str:
         return f"Lane({self._id!r}, width={self._width:g}, points={len(self._shape)})"
@@ -167,25 +163,15 @@ class Edge:
 
 
 class Connection:
-    """A connection between two lanes; ``from`` may be a lane the reader did not keep
-    (a connection into a route edge from elsewhere): then :meth:`getFromLane` is None."""
+    """A connection between two lanes, held by the lane it leaves (``getOutgoing``): the
+    lane and edge it leads to, its ``via`` lane and direction; ``from_lane_id`` (for
+    its repr) names the lane it leaves."""
 
-    __slots__ = ("_from_edge", "_from_lane", "_to_edge", "_to_lane", "_via", "_dir",
-                 "_from_lane_id")
+    __slots__ = ("_to_edge", "_to_lane", "_via", "_dir", "_from_lane_id")
 
-    def __init__(self, from_edge, from_lane, to_edge, to_lane, via, direction, from_lane_id):
-        self._from_edge, self._from_lane = from_edge, from_lane
+    def __init__(self, to_edge, to_lane, via, direction, from_lane_id):
         self._to_edge, self._to_lane = to_edge, to_lane
         self._via, self._dir, self._from_lane_id = via, direction, from_lane_id
-
-    def getFrom(self):  # noqa: N802
-        return self._from_edge
-
-    def getFromLane(self):  # noqa: N802
-        return self._from_lane
-
-    def getFromLaneID(self) -> str:  # noqa: N802
-        return self._from_lane_id
 
     def getTo(self) -> Edge:  # noqa: N802
         return self._to_edge
@@ -229,13 +215,6 @@ class SubNet:
         """The lane (KeyError if its edge was not kept, IndexError for a bad index)."""
         edge_id, index = lane_id.rsplit("_", 1)
         return self._edges[edge_id].getLane(int(index))
-
-    def hasLane(self, lane_id: str) -> bool:  # noqa: N802
-        try:
-            self.getLane(lane_id)
-        except (KeyError, IndexError, ValueError):
-            return False
-        return True
 
     def getLocation(self) -> Location:  # noqa: N802
         return self.location
@@ -353,7 +332,7 @@ def read_net(path: str | os.PathLike, route_edges: Iterable[str]) -> SubNet:
                 elif tag == "connection":
                     get = el.get
                     frm, to = get("from"), get("to")
-                    if frm in wanted or to in wanted or frm[:1] == ":":
+                    if frm in wanted or frm[:1] == ":":  # from a lane that may be kept
                         conns.append((frm, int(get("fromLane")), to, int(get("toLane")),
                                       get("via", ""), get("dir", "")))
                     root.clear()
@@ -388,25 +367,20 @@ def read_net(path: str | os.PathLike, route_edges: Iterable[str]) -> SubNet:
                                 edge) for a in lanes]
             edges[eid] = edge
     for frm, from_lane, to, to_lane, via, direction in conns:
-        to_edge = edges.get(to)
         from_edge = edges.get(frm)
-        if to_edge is None and from_edge is None:
-            continue
+        if from_edge is None or from_lane >= from_edge.getLaneNumber():
+            continue  # held by the lane it leaves, which is not kept
+        to_edge = edges.get(to)
         if to_edge is None:
             if frm[:1] == ":":
                 continue  # from an internal lane kept, to an edge not kept
             to_edge = Edge(to, None, None)  # a stub: the edge beyond the route's ends
-        fl = from_edge.getLane(from_lane) if from_edge is not None \
-            and from_lane < from_edge.getLaneNumber() else None
         if to_lane < to_edge.getLaneNumber():
             tl = to_edge.getLane(to_lane)
         else:
             tl = Lane(f"{to}_{to_lane}", to_lane, 3.2, 0.0, 0.0, _shape(None), to_edge)
-        c = Connection(from_edge, fl, to_edge, tl, via, direction, f"{frm}_{from_lane}")
-        if fl is not None:
-            fl._outgoing.append(c)
-        if to in edges:
-            tl._incoming.append(c)
+        from_edge.getLane(from_lane)._outgoing.append(
+            Connection(to_edge, tl, via, direction, f"{frm}_{from_lane}"))
     return SubNet(path, route, edges, location, version)
 
 
