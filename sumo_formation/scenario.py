@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from .errors import ScenarioError
+from .sumo.sumocfg import read_sumocfg, sumocfg_files
 from .triggers import RULES
 
 # ---------------------------------------------------------------------------------------
@@ -1255,43 +1256,6 @@ DEFERRABLE = {"lateral_resolution_m": "lateral-resolution",
               "collision_action": "collision.action",
               "collision_check_junctions": "collision.check-junctions",
               "time_to_teleport_s": "time-to-teleport"}
-
-#: Long names of the SUMO options read from a .sumocfg under their short synonyms.
-SUMOCFG_SYNONYMS = {"n": "net-file", "net": "net-file", "r": "route-files",
-                    "routes": "route-files", "a": "additional-files",
-                    "additional": "additional-files", "b": "begin", "e": "end",
-                    "c": "configuration-file"}
-
-
-def read_sumocfg(path: str | Path) -> dict[str, str]:
-    """The options of a SUMO configuration file, ``{long option name: value}``.
-
-    SUMO's sections (``<input>``, ``<time>``, ...) are only grouping; every element with
-    a ``value`` (or ``v``) attribute is an option. Raises OSError or ValueError (not a
-    readable SUMO configuration)."""
-    import xml.etree.ElementTree as ET
-
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise ValueError(f"not well-formed XML ({exc})") from None
-    if root.tag not in ("configuration", "sumoConfiguration"):
-        raise ValueError(f"not a SUMO configuration (root element <{root.tag}>, expected "
-                         "<configuration>)")
-    out: dict[str, str] = {}
-    for el in root.iter():
-        value = el.get("value", el.get("v"))
-        if el is not root and value is not None:
-            out[SUMOCFG_SYNONYMS.get(el.tag, el.tag)] = value
-    return out
-
-
-def sumocfg_files(config: str | Path, value: str) -> list[Path]:
-    """A .sumocfg file-list option (comma or space separated) as paths, a relative one
-    resolved against the config's folder (as SUMO does)."""
-    base = Path(config).resolve().parent
-    items = [v for v in value.replace(",", " ").split() if v]
-    return [(base / v).resolve() if not Path(v).is_absolute() else Path(v) for v in items]
 
 
 def _user_config(file: str, table: Any) -> tuple[Path, dict] | None:

@@ -15,10 +15,16 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "sumo_formation"
 
 #: The layer order, bottom first (docs/architecture.md). A module may import its own
-#: layer and those below; the package's face (__init__) and __main__ stand outside.
+#: layer and those below; the package's face (__init__) and __main__ stand outside. A
+#: room is a module or package of the package (``scenario``: scenario/ and every module
+#: in it), or a dotted module of a package whose other modules sit higher
+#: (``sumo.sumocfg``); the longest room that holds a module is its room.
 LAYERS = (
     ("base", ("errors", "_jit", "fileio", "safepoint")),
     ("trigger rules", ("triggers",)),
+    # what the scenario layer reads from the packages above it, standard library only:
+    # a user's .sumocfg beside the other SUMO readers
+    ("scenario inputs", ("sumo.sumocfg",)),
     ("scenario", ("scenario",)),
     ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor")),
     ("kernel", ("kernel",)),
@@ -80,9 +86,11 @@ def layer_of(name: str, package: str) -> int | None:
     parts = name.split(".")
     if len(parts) == 1 or parts[1] in FACE:
         return None
-    for i, (_, rooms) in enumerate(LAYERS):
-        if parts[1] in rooms:
-            return i
+    for depth in range(len(parts) - 1, 0, -1):  # the longest room first
+        room = ".".join(parts[1:depth + 1])
+        for i, (_, rooms) in enumerate(LAYERS):
+            if room in rooms:
+                return i
     raise AssertionError(f"{name} is in no layer of LAYERS (tests/test_architecture.py)")
 
 
@@ -205,8 +213,15 @@ def test_the_checker_catches_an_upward_import_and_a_cycle(tmp_path):
     (pkg / "sumo" / "session.py").write_text("from .. import controller\n")
     (pkg / "scenario.py").write_text("from .cli import main\n")
     (pkg / "cli.py").write_text("from . import scenario\n")
+    # a dotted room sits in its own layer, below its package's other modules
+    (pkg / "sumo" / "sumocfg.py").write_text("from .session import x\n")
+    (pkg / "triggers.py").write_text("from .sumo.sumocfg import y\n")
     problems = check(pkg, "sumo_formation")
     text = "\n".join(problems)
+    assert ("sumo.sumocfg (scenario inputs) imports sumo_formation.sumo.session (sumo)"
+            in text)
+    assert ("triggers (trigger rules) imports sumo_formation.sumo.sumocfg (scenario inputs)"
+            in text)
     assert "controller (core blocks) imports sumo_formation.sumo.session (sumo)" in text
     assert "scenario (scenario) imports sumo_formation.cli (cli)" in text
     assert "import cycle: sumo_formation.controller <-> sumo_formation.sumo.session" in text

@@ -14,7 +14,8 @@ from . import options as sumo_args
 from .lanes import check_on_road, to_network
 from .netread import NetReadError
 from .road import RoadFrame
-from ..scenario import MAX_LANE_DEMAND_VPH, Scenario, check_footprints, read_sumocfg
+from .sumocfg import read_sumocfg
+from ..scenario import MAX_LANE_DEMAND_VPH, Scenario, check_footprints
 from ..scenario import load as _load_file
 
 

@@ -449,7 +449,7 @@ def output_files(tokens: Sequence[str], out_dir: str | os.PathLike,
 
 def check_config(opts: dict[str, str], options: dict[str, Option] | None = None) -> None:
     """Refuse a user's ``.sumocfg`` options (``{name: value}``, as
-    :func:`sumo_formation.scenario.read_sumocfg` reads them) that open a port, save a
+    :func:`sumo_formation.sumo.sumocfg.read_sumocfg` reads them) that open a port, save a
     configuration, print and exit or rename every output (:data:`CONFIG_ESCAPES`), when
     set away from their default.
 

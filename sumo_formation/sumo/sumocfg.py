@@ -1,0 +1,46 @@
+"""A user's SUMO configuration file (``.sumocfg``) read as options: what the scenario's
+``sumo.config`` brings (its network, files, begin, step length, seed) and what a run
+gives SUMO beside it. Standard library only (ElementTree, no sumolib): the scenario
+layer imports it while loading a scenario."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+#: Long names of the SUMO options read from a .sumocfg under their short synonyms.
+SUMOCFG_SYNONYMS = {"n": "net-file", "net": "net-file", "r": "route-files",
+                    "routes": "route-files", "a": "additional-files",
+                    "additional": "additional-files", "b": "begin", "e": "end",
+                    "c": "configuration-file"}
+
+
+def read_sumocfg(path: str | Path) -> dict[str, str]:
+    """The options of a SUMO configuration file, ``{long option name: value}``.
+
+    SUMO's sections (``<input>``, ``<time>``, ...) are only grouping; every element with
+    a ``value`` (or ``v``) attribute is an option. Raises OSError or ValueError (not a
+    readable SUMO configuration)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ValueError(f"not well-formed XML ({exc})") from None
+    if root.tag not in ("configuration", "sumoConfiguration"):
+        raise ValueError(f"not a SUMO configuration (root element <{root.tag}>, expected "
+                         "<configuration>)")
+    out: dict[str, str] = {}
+    for el in root.iter():
+        value = el.get("value", el.get("v"))
+        if el is not root and value is not None:
+            out[SUMOCFG_SYNONYMS.get(el.tag, el.tag)] = value
+    return out
+
+
+def sumocfg_files(config: str | Path, value: str) -> list[Path]:
+    """A .sumocfg file-list option (comma or space separated) as paths, a relative one
+    resolved against the config's folder (as SUMO does)."""
+    base = Path(config).resolve().parent
+    items = [v for v in value.replace(",", " ").split() if v]
+    return [(base / v).resolve() if not Path(v).is_absolute() else Path(v) for v in items]
+
