@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from .errors import ScenarioError
+from .record.columns import EVENT_BYTES, FLUSH_ROWS, ROW_BYTES, STREAM_ROW_BYTES
 from .sumo.sumocfg import read_sumocfg, sumocfg_files
 from .triggers import RULES
 
@@ -1502,11 +1503,11 @@ def _gib(nbytes: float) -> str:
     return f"{nbytes / 2**30:.1f} GiB" if nbytes >= 2**30 / 10 else f"{nbytes / 2**20:.0f} MiB"
 
 
-#: Numbers of the modules above the scenario layer that size a run's arrays (mirrored
-#: here, which may not import them; tests/test_bounds.py holds them equal).
+#: Numbers of kernel.py and sumo/lanes.py that size their arrays, mirrored here: both sit
+#: above the scenario layer, and kernel.py imports numba, which loading a scenario does not
+#: (tests/test_bounds.py holds them equal). The record's are record/columns.py's.
 KERNEL_BLOCK_ENTRIES = 1 << 20  # kernel.MAX_BLOCK_ENTRIES
 KERNEL_VEHICLE_BLOCK = 64  # kernel.VEHICLE_BLOCK
-RECORD_FLUSH_ROWS = 50_000  # record.sinks.FLUSH_ROWS
 CHECK_STEP_S = 0.1  # sumo.lanes.CHECK_STEP_S
 
 
@@ -1546,16 +1547,16 @@ def memory_needs(sc: Scenario) -> dict[str, tuple[float, str, str]]:
                   f"the state of {n:,} vehicles", vkey),
         # RunResult in memory: times and 7 arrays (samples, n, 2) float64, and as much
         # again while vehicles.csv is formatted
-        "record": (2 * 128.0 * n * samples,
+        "record": (2 * ROW_BYTES * n * samples,
                    f"the in-memory record ({n:,} vehicles x {samples:,.0f} samples)",
                    "simulation.stream"),
         # streamed: a buffer of max(FLUSH_ROWS / n, 1) samples, its formatted lines
-        "stream": (1024.0 * max(RECORD_FLUSH_ROWS, n),
+        "stream": (STREAM_ROW_BYTES * float(max(FLUSH_ROWS, n)),
                    f"the streamed record's buffer ({n:,} vehicles)", vkey),
     }
     if sc.trigger.rule == "continuous":  # every step triggers both axes, kept as events
         rec = out["record"]
-        out["record"] = (rec[0] + 100.0 * 2 * n * steps, rec[1] + f" and "
+        out["record"] = (rec[0] + EVENT_BYTES * 2 * n * steps, rec[1] + f" and "
                          f"{2 * n * steps:,.0f} trigger events", rec[2])
     if sc.road is not None:  # the on-road check's references (samples, n, 2), 4 arrays
         t = sc.duration_s / CHECK_STEP_S + f + 2

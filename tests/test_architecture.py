@@ -23,8 +23,8 @@ LAYERS = (
     ("base", ("errors", "_jit", "fileio", "safepoint")),
     ("trigger rules", ("triggers",)),
     # what the scenario layer reads from the packages above it, standard library only:
-    # a user's .sumocfg beside the other SUMO readers
-    ("scenario inputs", ("sumo.sumocfg",)),
+    # a user's .sumocfg beside the other SUMO readers, the record's tables and row sizes
+    ("scenario inputs", ("sumo.sumocfg", "record.columns")),
     ("scenario", ("scenario",)),
     ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor")),
     ("kernel", ("kernel",)),

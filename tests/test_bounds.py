@@ -145,12 +145,10 @@ def test_a_run_that_does_not_fit_even_streamed_names_its_largest_array(monkeypat
 
 def test_mirrored_sizes_equal_the_modules_they_come_from():
     from sumo_formation import kernel
-    from sumo_formation.record import sinks
     from sumo_formation.sumo import lanes
 
     assert scn.KERNEL_BLOCK_ENTRIES == kernel.MAX_BLOCK_ENTRIES
     assert scn.KERNEL_VEHICLE_BLOCK == kernel.VEHICLE_BLOCK
-    assert scn.RECORD_FLUSH_ROWS == sinks.FLUSH_ROWS
     assert scn.CHECK_STEP_S == lanes.CHECK_STEP_S
 
 

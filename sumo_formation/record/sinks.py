@@ -25,17 +25,12 @@ import numpy as np
 
 from .._jit import HAVE_NUMBA, njit
 from ..fileio import atomic_write, csv_decimals, csv_round
+from .columns import EVENT_COLUMNS, FLUSH_ROWS, VEHICLE_COLUMNS
 from .metrics import AXES
 
 if TYPE_CHECKING:  # pragma: no cover - pandas is imported where a table is asked for
     import pandas as pd
 
-VEHICLE_COLUMNS = ("time_s", "vehicle", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x_m", "ref_y_m",
-                   "err_x_m", "err_y_m", "w_x_mps2", "w_y_mps2", "u_x_mps2", "u_y_mps2",
-                   "a_x_mps2", "a_y_mps2")
-EVENT_COLUMNS = ("time_s", "vehicle", "axis", "value")
-#: Rows of vehicles.csv a streamed record holds before it writes them [rows].
-FLUSH_ROWS = 50_000
 #: Wall time [s] after which a streamed file gets the complete lines it holds, full
 #: buffer or not: a process that dies loses at most about this much of its record.
 SYNC_S = 1.0
