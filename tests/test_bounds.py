@@ -18,6 +18,9 @@ from conftest import PAPER, ROOT
 from sumo_formation import load
 from sumo_formation import scenario as scn
 from sumo_formation.errors import ScenarioError
+from sumo_formation.scenario import checks as scenario_checks
+from sumo_formation.scenario import files as scenario_files
+from sumo_formation.scenario import memory as scenario_memory
 
 COSIM = ROOT / "scenarios" / "paper.toml"
 
@@ -121,7 +124,7 @@ def test_auto_streams_a_record_that_would_not_fit(monkeypatch):
     base = sum(b for k, (b, _, _) in needs.items() if k not in ("record", "stream"))
     assert needs["stream"][0] < needs["record"][0]
     limit = base + (needs["stream"][0] + needs["record"][0]) / 2
-    monkeypatch.setattr(scn, "machine_memory", lambda: int(limit))
+    monkeypatch.setattr(scenario_memory, "machine_memory", lambda: int(limit))
     assert scn.load(PAPER, over).streams  # "auto": to disk, as it would not fit
     with pytest.raises(ScenarioError) as info:
         scn.load(PAPER, over + ["simulation.stream=false"])
@@ -130,7 +133,7 @@ def test_auto_streams_a_record_that_would_not_fit(monkeypatch):
 
 
 def test_a_run_that_does_not_fit_even_streamed_names_its_largest_array(monkeypatch):
-    monkeypatch.setattr(scn, "machine_memory", lambda: 8 * 2**30)  # an 8 GiB machine
+    monkeypatch.setattr(scenario_memory, "machine_memory", lambda: 8 * 2**30)  # an 8 GiB machine
     with pytest.raises(ScenarioError) as info:
         scn.load(PAPER, ["fleet.copies=25000", "controller.rbf_nodes=10000"])
     assert info.value.key == "controller.rbf_nodes"
@@ -147,9 +150,9 @@ def test_mirrored_sizes_equal_the_modules_they_come_from():
     from sumo_formation import kernel
     from sumo_formation.sumo import lanes
 
-    assert scn.KERNEL_BLOCK_ENTRIES == kernel.MAX_BLOCK_ENTRIES
-    assert scn.KERNEL_VEHICLE_BLOCK == kernel.VEHICLE_BLOCK
-    assert scn.CHECK_STEP_S == lanes.CHECK_STEP_S
+    assert scenario_memory.KERNEL_BLOCK_ENTRIES == kernel.MAX_BLOCK_ENTRIES
+    assert scenario_memory.KERNEL_VEHICLE_BLOCK == kernel.VEHICLE_BLOCK
+    assert scenario_memory.CHECK_STEP_S == lanes.CHECK_STEP_S
 
 
 # -- files that are not scenario files, nesting -----------------------------------------
@@ -216,7 +219,7 @@ def test_nesting_a_scenario_needs_still_loads(tmp_path):
     path = tmp_path / "ok.toml"
     path.write_text(f'extends = "{PAPER}"\n[metrics]\nfootprint_m = [5.0, 1.8]\n')
     load(path)
-    assert scn._depth({"a": [[[[1]]]]}) == 5
+    assert scenario_files._depth({"a": [[[[1]]]]}) == 5
     with pytest.raises(ScenarioError):
         load(PAPER, ["name=" + "[" * scn.MAX_NESTING + "]" * scn.MAX_NESTING])
 
@@ -317,7 +320,7 @@ def test_the_grid_search_finds_what_comparing_every_pair_finds():
         gx = np.abs(pts[i, 0] - pts[j, 0]) - 5.0
         gy = np.abs(pts[i, 1] - pts[j, 1]) - 1.8
         gap = np.where((gx > 0) & (gy > 0), np.hypot(gx, gy), np.maximum(gx, gy))
-        found = scn._overlap(pts, 5.0, 1.8)
+        found = scenario_checks._overlap(pts, 5.0, 1.8)
         if (gap < -scn.OVERLAP_TOLERANCE_M).any():
             assert found is not None, trial
             a, b, g = found

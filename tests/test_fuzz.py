@@ -81,7 +81,7 @@ def fuzz_settings(n: int):
 # TOML: the bundled files resolved, and a writer of the mutants
 # ---------------------------------------------------------------------------------------
 
-#: Keys holding file names, relative to the file that sets them (scenario.PATH_KEYS).
+#: Keys holding file names, relative to the file that sets them (scenario/files.py's PATH_KEYS).
 PATH_KEYS = (("road", "network"), ("sumo", "config"), ("sumo", "route_files"),
              ("sumo", "additional_files"))
 

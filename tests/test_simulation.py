@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
 
@@ -18,7 +20,7 @@ def run(*over):
 
 def test_one_vehicle_alone_equals_it_inside_the_fleet():
     fleet = run("simulation.duration_s=10.0")
-    raw = scn.tomllib.loads(PAPER.read_text())
+    raw = tomllib.loads(PAPER.read_text())
     for i in (0, 2):
         one = dict(raw)
         one["vehicles"] = [raw["vehicles"][i]]
