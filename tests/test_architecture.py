@@ -40,8 +40,8 @@ FACE = ("__init__", "__main__")
 #: outputs; the formation runtime; the entry that runs a scenario. sumo/__init__ (its
 #: error types) stands below them all.
 SUMO_LAYERS = (
-    ("session and road frame", ("options", "session", "gui", "netread", "sumocfg", "road",
-                                "roadjit", "lanes", "checks")),
+    ("session and road frame", ("options", "settings", "session", "gui", "netread",
+                                "sumocfg", "road", "roadjit", "lanes", "checks")),
     ("vehicles and outputs", ("actuator", "traffic", "detectors", "spacing", "tables",
                               "result")),
     ("formation runtime", ("formations",)),

@@ -194,7 +194,7 @@ FORMATION_LAYOUTS = ("column", "pairs")
 
 @dataclass(frozen=True)
 class FormationsConfig:
-    """Formations in the demand (``[formations]``, sumo/demand.py): each one a copy of
+    """Formations in the demand (``[formations]``, sumo/formations/demand.py): each one a copy of
     ``[[vehicles]]`` (masses; their order is the slot order) with its own cruising
     virtual leader, controller state, triggers and lane-change decisions."""
 

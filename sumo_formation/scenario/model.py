@@ -55,7 +55,7 @@ class Scenario:
     on_nonfinite: str = "stop"  # a non-finite plant state: 'stop' (failed) or 'continue'
     on_barrier: str = "record"  # |z2| >= sigma2: 'record' and go on, or 'stop' (failed)
     stream: bool | str = "auto"  # the record to disk as it comes: True, False, 'auto'
-    formations: FormationsConfig | None = None  # formations in the demand (sumo/demand.py)
+    formations: FormationsConfig | None = None  # formations in the demand (sumo/formations/demand.py)
 
     @property
     def streams(self) -> bool:

@@ -158,7 +158,7 @@ def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
     """The metrics of a variant's run (see the module notes), JSON-able; NaN where a
     metric does not apply."""
     from ..sumo import detectors as det
-    from ..sumo.session import OUTPUT_FILES
+    from ..sumo.settings import OUTPUT_FILES
 
     sc, sumo_dir = vr.scenario, vr.sumo_dir
     t0 = vr.sumo_start_s

@@ -380,7 +380,7 @@ def _write_sumo_tables(out: Path, sumo_dir: Path, layout: pd.DataFrame, t0: floa
     from ..fileio import write_csv
     from ..sumo import tables
     from ..sumo import detectors as det
-    from ..sumo.session import OUTPUT_FILES
+    from ..sumo.settings import OUTPUT_FILES
 
     frames = {
         "flow": tables.flow_table(sumo_dir, layout, t0),

@@ -14,10 +14,12 @@ listener
     :class:`~sumo_formation.sumo.formations.runtime.FormationListener`, the StepListener plugin.
 spacing
     ``spacing.csv`` rows, compiled.
+settings
+    :class:`~sumo_formation.sumo.settings.SumoOptions`, a run's SUMO command line, and
+    the names of its raw outputs.
 session
-    :class:`~sumo_formation.sumo.session.SumoOptions` and the
-    :class:`~sumo_formation.sumo.session.SumoSession` context manager (starts libsumo,
-    or traci + sumo-gui, writes SUMO's raw outputs into one directory).
+    The :class:`~sumo_formation.sumo.session.SumoSession` context manager (starts
+    libsumo, or traci + sumo-gui, writes SUMO's raw outputs into one directory).
 actuator
     :class:`~sumo_formation.sumo.actuator.FormationActuator`, the only writer of SUMO
     vehicle state: drives the formation vehicles with ``vehicle.moveToXY``.
@@ -26,6 +28,9 @@ traffic
 detectors
     E1 induction loops and edgeData as an additional file, and streaming parsers of
     SUMO's XML outputs into :class:`pandas.DataFrame`.
+sumocfg
+    A user's ``.sumocfg`` read as options (ElementTree, no sumolib): the scenario layer
+    reads it while it loads a scenario that names one (``sumo.config``).
 
 Importing this package (or ``traffic``, ``detectors``, ``road``, ``roadjit``,
 ``cosim``) does not import libsumo or traci (``listener`` imports traci's plain-Python

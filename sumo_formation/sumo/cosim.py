@@ -30,7 +30,8 @@ from . import traffic as trf
 from . import SumoError, SumoStepError
 from . import options as sumo_args
 from .result import CoSimResult, TrafficRun  # noqa: F401 - the records of run_cosim
-from .session import SumoOptions, SumoSession, _fmt, stderr_to_file
+from .session import SumoSession, stderr_to_file
+from .settings import SumoOptions, _fmt
 
 ROUTES_FILE, DETECTORS_FILE = "routes.rou.xml", "detectors.add.xml"
 #: The run folder's replayable SUMO configuration (in ``OUT/sumo/``) and the prefix of

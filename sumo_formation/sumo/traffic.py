@@ -4,7 +4,7 @@ No libsumo / traci here: the functions write XML that SUMO loads with ``-r``.
 
 Randomness (type draws from the ``vTypeDistribution``, speed factors, ``"random"``
 depart lanes, Poisson arrivals) is drawn by SUMO itself and is therefore reproducible
-through the run's ``--seed`` (:attr:`sumo_formation.sumo.session.SumoOptions.seed`);
+through the run's ``--seed`` (:attr:`sumo_formation.sumo.settings.SumoOptions.seed`);
 the files written here contain no random numbers.
 
 SUMO semantics used (route-file reference, "Definition of Vehicles, Vehicle Types, and

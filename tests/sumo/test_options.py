@@ -18,7 +18,8 @@ from sumo_formation import cli, load
 from sumo_formation.errors import ScenarioError
 from sumo_formation.sumo import cosim, detectors
 from sumo_formation.sumo import options as po
-from sumo_formation.sumo.session import OUTPUT_FILES, SumoOptions, SumoSession
+from sumo_formation.sumo.session import SumoSession
+from sumo_formation.sumo.settings import OUTPUT_FILES, SumoOptions
 from sumo_formation.study import variants
 
 ROOT = Path(__file__).resolve().parents[2]

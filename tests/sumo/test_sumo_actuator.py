@@ -12,7 +12,8 @@ from sumo_formation.sumo.actuator import (FormationActuator, SIGNAL_BLINKER_LEFT
 from sumo_formation.sumo.road import heading_to_sumo_angle_deg as heading_to_sumo_angle
 from sumo_formation.sumo.road import sumo_angle_to_heading_rad as sumo_angle_to_heading
 from sumo_formation.sumo.detectors import read_collisions, read_fcd, read_ssm, read_tripinfo
-from sumo_formation.sumo.session import SumoOptions, SumoSession
+from sumo_formation.sumo.session import SumoSession
+from sumo_formation.sumo.settings import SumoOptions
 from sumo_formation.sumo.traffic import VehicleTypeSpec, write_routes
 from sumo_testnet import straight_net  # noqa: F401  (pytest fixture)
 

@@ -12,8 +12,8 @@ import pytest
 
 from sumo_formation.errors import FormationError
 from sumo_formation.sumo import SumoError, SumoStartError, SumoStepError
-from sumo_formation.sumo.session import (OUTPUT_FILES, SumoOptions, SumoSession, sumo_binary,
-                                         sumo_error_line, sumo_home)
+from sumo_formation.sumo.session import SumoSession, sumo_binary, sumo_error_line, sumo_home
+from sumo_formation.sumo.settings import OUTPUT_FILES, SumoOptions
 from sumo_formation.sumo.traffic import per_lane_flows, write_routes
 from sumo_testnet import straight_net  # noqa: F401  (pytest fixture)
 
@@ -159,7 +159,8 @@ def test_runs_without_sumo_home(tmp_path, straight_net, routes):
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     code = (
         "import os, sys\n"
-        "from sumo_formation.sumo.session import SumoSession, SumoOptions\n"
+        "from sumo_formation.sumo.session import SumoSession\n"
+        "from sumo_formation.sumo.settings import SumoOptions\n"
         "assert 'SUMO_HOME' not in os.environ\n"
         f"with SumoSession({str(straight_net.path)!r}, [{str(routes)!r}], [], SumoOptions(), "
         f"{str(tmp_path / 'out')!r}) as s:\n"

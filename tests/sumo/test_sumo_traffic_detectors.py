@@ -13,7 +13,8 @@ from sumo_formation.sumo.detectors import (COLLISION_COLUMNS, E1_COLUMNS, EDGEDA
                                            read_collisions, read_e1, read_edgedata, read_fcd,
                                            read_route_lanes, read_ssm, read_tripinfo,
                                            write_detectors)
-from sumo_formation.sumo.session import SumoOptions, SumoSession
+from sumo_formation.sumo.session import SumoSession
+from sumo_formation.sumo.settings import SumoOptions
 from sumo_formation.sumo.traffic import (FlowSpec, VehicleTypeSpec, default_background_vtypes,
                                          formation_vtype, per_lane_flows, split_total_flow,
                                          write_routes)
