@@ -569,12 +569,12 @@ class Kernel:
             job.done.wait()
             if job.error is not None:
                 raise job.error
-            sup = getattr(sim, "supervisor", None)
-            # a block computed on the nominal references holds while the supervisor
-            # (deciding after SUMO's step, before this call) still does not intervene
+            src = sim.reference_source
+            # a block computed on the nominal references holds while the reference
+            # source (deciding after SUMO's step, before this call) still does not
+            # intervene
             if (job.k0 == sim.k and job.n_steps <= n_steps and job.ctrl is sim.ctrl
-                    and not job.governed
-                    and (sup is None or not getattr(sup, "intervening", True))):
+                    and not job.governed and (src is None or not src.intervening)):
                 self._commit(sim, job)
                 n_steps -= job.n_steps
                 if defer and n_steps <= 0:
@@ -598,13 +598,14 @@ class Kernel:
         """Start computing the next ``n_steps`` (one block at most) in the worker thread,
         on a private copy of the state, while the caller does something else (SUMO's
         step: the kernel runs without the GIL). The next :meth:`advance` takes it over.
-        With a supervisor only while it does not intervene, on the nominal references:
+        With a reference source only while it does not intervene, on the nominal
+        references:
         the block is kept if it still does not after its next decision (else dropped
         and computed again). Returns whether a block was started."""
         n_steps = min(n_steps, self.block)
-        sup = getattr(sim, "supervisor", None)
+        src = sim.reference_source
         if (n_steps <= 0 or self._pending is not None
-                or (sup is not None and getattr(sup, "intervening", True))
+                or (src is not None and src.intervening)
                 or n_steps * sim.n < PREFETCH_MIN_VEHICLE_STEPS):
             return False
         job = self._prepare(sim, n_steps, private=True)
@@ -630,11 +631,11 @@ class Kernel:
         fleet = sim.fleet
         state = fleet.arrays()
         accum = rec_obj.accumulators()
-        sup = getattr(sim, "supervisor", None)
-        if sup is not None and getattr(sup, "intervening", True):
-            # a governed reference (supervisor.py): Simulation.reference, step by step
-            # (a supervisor that does not intervene leaves the references nominal)
-            ref_x, ref_v = governed_reference(sim, sup, k0, n_steps)
+        src = sim.reference_source
+        if src is not None and src.intervening:
+            # a governed reference (leader.ReferenceSource): Simulation.reference, step
+            # by step (a source that does not intervene leaves the references nominal)
+            ref_x, ref_v = governed_reference(sim, src, k0, n_steps)
             ref = (True, ref_x.reshape(n_steps, 2 * n), ref_v.reshape(n_steps, 2 * n))
         else:
             ref = (False, self._no_ref, self._no_ref)
@@ -753,28 +754,29 @@ class _Job:
         self.views = self.state = self.accum = self.args = None
         self.flags = self.values = None
         self.private = False
-        self.governed = False  # computed on a supervisor's references
+        self.governed = False  # computed on a reference source's references
         self.done: threading.Event | None = None  # set by the worker
         self.started: threading.Event | None = None  # set by the worker as it starts
 
 
-def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """``Simulation.reference`` at steps ``k0 .. k0 + n_steps - 1``, shape (K, n, 2) each:
-    for :class:`~sumo_formation.supervisor.Supervisor` (``block_params``) one compiled
-    call (``_governed_block``); for any other supervisor the leader and the schedule
-    evaluated for the whole block (``Leader.block``: the same operations as
+def governed_reference(sim: "simulation.Simulation", src: "leader.ReferenceSource", k0: int,
+                       n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """``Simulation.reference`` at steps ``k0 .. k0 + n_steps - 1``, shape (K, n, 2) each,
+    under the reference source ``src``: its own ``block_reference`` when it gives one
+    (the formations of the demand); one compiled call (``_governed_block``) for one with
+    ``block_params`` (:class:`~sumo_formation.supervisor.Supervisor`); else the leader and
+    the schedule evaluated for the whole block (``Leader.block``: the same operations as
     ``Leader.at`` / ``Schedule.at``, so the same bits), then its ``adjust`` per step."""
-    given = getattr(sup, "block_reference", None)
-    if given is not None:  # a supervisor that computes the whole reference (sumo/formations/demand.py)
-        return given(sim, k0, n_steps)
+    given = src.block_reference(sim, k0, n_steps)
+    if given is not None:
+        return given
     lead = sim.leader
     n = sim.n
     ref_x = np.empty((n_steps, n, 2))
     ref_v = np.empty((n_steps, n, 2))
-    params = getattr(sup, "block_params", None)
+    params = src.block_params()
     if params is not None:
-        lag, rate, accel, t_update, held, held_rel = params()
+        lag, rate, accel, t_update, held, held_rel = params
         sch = sim.schedule
         _governed_block(k0, n_steps, float(sim.dt), lead.starts, lead.coeffs, lead.dcoeffs,
                         sch.times, sch.offsets, sch.deltas, sch.transitions, float(lag),
@@ -788,9 +790,9 @@ def governed_reference(sim: "simulation.Simulation", sup, k0: int, n_steps: int
     moving = np.zeros(n_steps, dtype=bool)
     if sim.schedule.smooth:
         moving = np.array([sim.schedule.rate(float(t)) is not None for t in ts])
-    held = getattr(sup, "held", None)
+    held = src.held
     for s in range(n_steps):
-        p, v, o = sup.adjust(float(ts[s]), pos[s], vel[s], offsets[s])
+        p, v, o = src.adjust(float(ts[s]), pos[s], vel[s], offsets[s])
         ref_x[s] = p + o
         if moving[s]:  # as Simulation.reference
             r = rates[s]

@@ -205,3 +205,40 @@ class Schedule:
                     rates[k] = d * sd
                     accels[k] = d * sdd
         return offsets, rates, accels
+
+
+class ReferenceSource:
+    """What governs a :class:`~sumo_formation.simulation.Simulation`'s references in
+    SUMO (``Simulation.reference_source``): a co-simulation's supervisor (the governed
+    leader, held slots) or the formations of the demand (their cruising leaders). The
+    kernel and ``Simulation.reference`` ask it through these members only; this base
+    leaves the nominal references (the leader and the schedule) as they are.
+
+    ``intervening``: True while the references differ from the nominal ones (then no
+    block is computed ahead on the nominal references). ``held``: (n,) bool, the slots
+    held in place (their offsets' rate is 0), or None.
+    """
+
+    intervening: bool = False
+    held: np.ndarray | None = None
+
+    def bind(self, schedule: "Schedule") -> None:
+        """Called once, when set on a simulation, with its formation schedule."""
+
+    def adjust(self, t: float, pos: np.ndarray, vel: np.ndarray, offsets: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The leader's position and velocity (2,) and the offsets in force (n, 2) at
+        ``t``, from the nominal ones."""
+        return pos, vel, offsets
+
+    def block_reference(self, sim, k0: int, n_steps: int
+                        ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The references of steps ``k0 .. k0 + n_steps - 1``, (K, n, 2) each, computed
+        by the source itself; None: the kernel computes them (``block_params`` or
+        ``adjust`` per step)."""
+        return None
+
+    def block_params(self) -> tuple | None:
+        """(lag, rate, accel, t_update, held, held_rel) for the kernel's compiled
+        governed block (the supervisor's arithmetic); None: ``adjust`` per step."""
+        return None

@@ -21,7 +21,7 @@ from . import plant as plt_
 from . import safepoint
 from .errors import RunFailed, ScenarioError
 from .fleet import FleetState, PlantState
-from .leader import Leader, Schedule
+from .leader import Leader, ReferenceSource, Schedule
 from .record import RunResult
 from .scenario import Scenario
 from .triggers import Trigger
@@ -135,7 +135,7 @@ class Simulation:
                                 "sumo_formation.sumo.cosim.run_cosim(scenario, out_dir) "
                                 "(or `sumo-formation run`), or plug it into a SUMO you "
                                 "started with sumo_formation.attach(scenario, conn)")
-        self.supervisor = None  # set by a co-simulation that governs the references
+        self.reference_source = None  # set by a co-simulation that governs the references
         base = scenario
         self.scenario = sc = scenario.expanded()
         self.ids = tuple(v.id for v in sc.vehicles)
@@ -178,18 +178,22 @@ class Simulation:
             self._kernel = None
 
     @property
-    def supervisor(self):
-        """What governs the references (a co-simulation's
-        :class:`~sumo_formation.supervisor.Supervisor`), or None; one with a ``schedule``
-        attribute left None is handed this simulation's :class:`Schedule` (its lane
-        changes then see the formation's smooth transitions)."""
-        return self._supervisor
+    def reference_source(self) -> ReferenceSource | None:
+        """What governs the references in SUMO (:class:`~sumo_formation.leader.
+        ReferenceSource`: a co-simulation's supervisor, the formations of the demand), or
+        None for the nominal ones; set, it is bound to this simulation's
+        :class:`Schedule` (a supervisor's lane changes then see the formation's smooth
+        transitions)."""
+        return self._reference_source
 
-    @supervisor.setter
-    def supervisor(self, sup) -> None:
-        self._supervisor = sup
-        if sup is not None and getattr(sup, "schedule", False) is None:
-            sup.schedule = self.schedule
+    @reference_source.setter
+    def reference_source(self, source: ReferenceSource | None) -> None:
+        if source is not None and not isinstance(source, ReferenceSource):
+            raise TypeError(f"a reference source must be a leader.ReferenceSource, got "
+                            f"{type(source).__name__}")
+        self._reference_source = source
+        if source is not None:
+            source.bind(self.schedule)
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference positions relative to ``origin`` [m] and velocities [m/s], (n, 2):
@@ -199,9 +203,10 @@ class Simulation:
         pos, vel = self.leader.at(t)
         offsets = self.schedule.at(t)
         rate = self.schedule.rate(t)
-        if self.supervisor is not None:  # governed leader and held slots (supervisor.py)
-            pos, vel, offsets = self.supervisor.adjust(t, pos, vel, offsets)
-            held = getattr(self.supervisor, "held", None)
+        source = self._reference_source
+        if source is not None:  # a governed leader and held slots (supervisor.py)
+            pos, vel, offsets = source.adjust(t, pos, vel, offsets)
+            held = source.held
             if rate is not None and held is not None and held.any():
                 rate = np.where(held[:, None], 0.0, rate)  # a held slot does not move
         if rate is not None:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._jit import njit
+from .leader import ReferenceSource
 from .scenario import SupervisorConfig
 
 
@@ -192,7 +193,7 @@ class Episode:
 
 
 @dataclass
-class Supervisor:
+class Supervisor(ReferenceSource):
     """Governs the references of a formation; see the module docstring.
 
     Parameters
@@ -427,6 +428,11 @@ class Supervisor:
             if self.rate < 1e-12:
                 self.rate, self.accel = 0.0, 0.0
         self.t_update = t
+
+    def bind(self, schedule) -> None:
+        """The simulation's schedule, unless one was given."""
+        if self.schedule is None:
+            self.schedule = schedule
 
     @property
     def intervening(self) -> bool:

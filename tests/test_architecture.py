@@ -244,3 +244,15 @@ def test_the_public_face(name):
 
     assert name in sumo_formation.__all__
     assert getattr(sumo_formation, name) is not None
+
+
+#: The longest a module of the package may be: a room one reader can hold in mind.
+MAX_MODULE_LINES = 900
+
+
+def test_no_module_is_over_the_limit():
+    long = sorted((len(p.read_text(encoding="utf-8").splitlines()), str(p.relative_to(ROOT)))
+                  for p in PACKAGE.rglob("*.py"))
+    over = [(n, name) for n, name in long if n > MAX_MODULE_LINES]
+    assert over == [], f"modules over {MAX_MODULE_LINES} lines: {over}"
+    assert long[-1][0] > MAX_MODULE_LINES // 2  # the files were read

@@ -21,6 +21,7 @@ import pytest
 from conftest import PAPER, ROOT
 from sumo_formation import kernel
 from sumo_formation import scenario as scn
+from sumo_formation.leader import ReferenceSource
 from sumo_formation.simulation import Simulation
 
 pytestmark = pytest.mark.skipif(not kernel.HAVE_NUMBA, reason="numba is not installed")
@@ -142,7 +143,7 @@ def test_written_files_have_the_same_format(tmp_path):
             assert f == r, name
 
 
-class _Governor:
+class _Governor(ReferenceSource):
     """A stand-in for supervisor.Supervisor: lags the leader and holds one slot."""
 
     def __init__(self, n):
@@ -166,7 +167,7 @@ def test_governed_reference_equals_numpy():
     runs = []
     for backend in ("numba", "numpy"):
         sim = Simulation(sc, backend=backend)
-        sim.supervisor = _Governor(sim.n)
+        sim.reference_source = _Governor(sim.n)
         runs.append(sim.run())
     assert_equal_runs(*runs)
 
@@ -304,7 +305,7 @@ def test_compiled_governed_reference_equals_the_supervisors_adjust(governed):
         sup.lag, sup.rate, sup.accel, sup.t_update = 1.5, 0.7, -0.3, 19.95
         sup.held[2] = True
         sup.held_rel[2] = (-3.25, 4.5)
-    sim.supervisor = sup
+    sim.reference_source = sup
     assert sup.intervening == governed
     for k0, n_steps in ((19_950, 100), (21_990, 20), (29_990, 30), (0, 5)):
         ref_x, ref_v = kernel.governed_reference(sim, sup, k0, n_steps)
@@ -325,12 +326,12 @@ def test_a_block_prefetched_under_a_supervisor_holds_only_while_it_does_not_inte
     runs = []
     for pre in (True, False):
         sim = Simulation(sc, backend="numba")
-        sim.supervisor = Supervisor(SupervisorConfig(), sim.ids, sim.origin,
-                                    lambda d: np.zeros(len(d)), lambda lane: 0.0)
+        sim.reference_source = Supervisor(SupervisorConfig(), sim.ids, sim.origin,
+                                            lambda d: np.zeros(len(d)), lambda lane: 0.0)
         sim.advance(100, prefetch=pre)
         assert (sim._kernel._pending is not None) == pre
         if intervenes:  # its decision for the next block: the leader governed
-            sim.supervisor.rate, sim.supervisor.t_update = 0.5, sim.k * sim.dt
+            sim.reference_source.rate, sim.reference_source.t_update = 0.5, sim.k * sim.dt
         kept = sim._kernel._pending
         calls = []
         fn = sim._kernel.fn

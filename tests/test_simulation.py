@@ -105,3 +105,32 @@ def test_leader_piecewise_polynomial():
         a, va = lead.at(t - 1e-9)
         b, vb = lead.at(t)
         assert a == pytest.approx(b, abs=1e-6) and va == pytest.approx(vb, abs=1e-6)
+
+
+def test_a_reference_source_is_the_explicit_interface():
+    """Simulation.reference_source takes a leader.ReferenceSource (the kernel and
+    Simulation.reference ask nothing else of it); any other object is refused."""
+    from sumo_formation.leader import ReferenceSource
+
+    sim = Simulation(scn.load(PAPER, ["simulation.duration_s=0.01"]), backend="numpy")
+    nominal = sim.reference(0.005)
+
+    class Lagging(ReferenceSource):
+        intervening = True
+
+        def adjust(self, t, pos, vel, offsets):
+            return pos - 1.0, vel, offsets
+
+    sim.reference_source = ReferenceSource()  # the base: the nominal references
+    np.testing.assert_array_equal(sim.reference(0.005)[0], nominal[0])
+    sim.reference_source = Lagging()
+    np.testing.assert_array_equal(sim.reference(0.005)[0], nominal[0] - 1.0)
+
+    class DuckTyped:
+        intervening = True
+
+        def adjust(self, t, pos, vel, offsets):
+            return pos, vel, offsets
+
+    with pytest.raises(TypeError, match="leader.ReferenceSource"):
+        sim.reference_source = DuckTyped()

@@ -16,7 +16,7 @@ from conftest import PAPER, ROOT
 from sumo_formation import scenario as scn
 from sumo_formation.errors import ScenarioError
 from sumo_formation import leader
-from sumo_formation.leader import Schedule
+from sumo_formation.leader import ReferenceSource, Schedule
 from sumo_formation.simulation import Simulation
 
 COSIM = ROOT / "scenarios" / "paper.toml"
@@ -149,9 +149,9 @@ def test_governed_reference_follows_the_transition(governed):
         sup.lag, sup.rate, sup.accel, sup.t_update = 1.5, 0.7, -0.3, 29.95
         sup.held[3] = True
         sup.held_rel[3] = (-3.25, 4.5)
-    sim.supervisor = sup
+    sim.reference_source = sup
 
-    class Other:  # a supervisor without block_params: the per-step path
+    class Other(ReferenceSource):  # a source without block_params: the per-step path
         held = sup.held
 
         def adjust(self, t, pos, vel, offsets):
@@ -258,7 +258,7 @@ def test_the_supervisor_decides_a_lane_change_once_on_the_phases_end_slot():
     sup = Supervisor(SupervisorConfig(), sim.ids, sim.origin,
                      lambda d: np.floor((np.asarray(d) + 2.5) / 5.0).astype(int),
                      lambda lane: 5.0 * lane)
-    sim.supervisor = sup
+    sim.reference_source = sup
     assert sup.schedule is sim.schedule  # handed over when attached
     av4 = sim.ids.index("AV4")
     for t in np.arange(29.5, 31.55, 0.1):

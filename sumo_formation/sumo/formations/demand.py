@@ -45,6 +45,7 @@ import pandas as pd
 from traci import constants as tc
 
 from ... import controller as ctl
+from ...leader import ReferenceSource
 from ...scenario import FormationStep, LeaderSegment, Scenario, Vehicle
 from ...supervisor import Traffic, allowed_speed, refusing_vehicle, required_gap
 from .. import SumoStepError
@@ -62,12 +63,11 @@ from .references import _quintic_q, _reference_block
 if TYPE_CHECKING:
     from ..result import TrafficRun
 
-class _References:
-    """The kernel's references for all slots (``Simulation.supervisor``): the cruising
-    leaders and the offsets of every formation, one block at a time."""
+class _References(ReferenceSource):
+    """The kernel's references for all slots (``Simulation.reference_source``): the
+    cruising leaders and the offsets of every formation, one block at a time."""
 
     intervening = True  # never a nominal block: every reference comes from here
-    schedule = False
 
     def __init__(self, demand: "Demand"):
         self.demand = demand
@@ -127,7 +127,7 @@ class Demand:
             record_interval_s=sc.duration_s, stream=False, formations=None,
             fleet=dataclasses.replace(sc.fleet, copies=1))
         self.sim = Simulation(inner, coupled=True)
-        self.sim.supervisor = _References(self)
+        self.sim.reference_source = _References(self)
         self.slot_of = -np.ones(cap, dtype=np.int64)  # formation index per slot
         self.formations = [Formation(k, f"F{k}", origin, due,
                                      tuple(f"F{k}.{m}" for m in range(n)))

@@ -187,7 +187,7 @@ class PlacedFormation:
         if cfg is not None and cfg.enabled:
             self.supervisor = Supervisor(cfg, self.ids, self.sim.origin, self.road.lane_index_at,
                                          self.road.lane_centre_d, self.width_m, self.length_m)
-            self.sim.supervisor = self.supervisor
+            self.sim.reference_source = self.supervisor
         self.inserted = True
         self.sim.status = "running"
         self._t_start = time.perf_counter()
