@@ -488,10 +488,27 @@ def _print_traffic_headline(run, out: Path) -> None:
               f"peak heading {c['peak_heading_deg']['max']:.1f} deg, RMS jerk "
               f"{c['rms_jerk_mps3']['mean'] or 0:.2f} m/s^3 (mean)")
     for cls, v in s["classes"].items():
-        print(f"  {cls}: {v['vehicles']} trips, mean travel time {v['mean_travel_time_s'] or 0:.1f}"
-              f" s, time loss {v['mean_time_loss_s'] or 0:.1f} s")
+        print(f"  {cls}: {_trips(v)}")
     print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
           "formation vehicles")
+
+
+def _background_loss(bg: dict) -> str:
+    """The background's mean time loss, of its finished trips, for the terminal."""
+    if not bg["finished"]:
+        return "none finished"
+    still = f", {bg['unfinished']} still driving" if bg["unfinished"] else ""
+    return f"{bg['finished']} finished, mean time loss {bg['mean_time_loss_s']:.1f} s{still}"
+
+
+def _trips(v: dict) -> str:
+    """A trip class's figures for the terminal: the means are of the finished trips,
+    and the trips still driving at the end are counted apart."""
+    still = f", {v['unfinished']} still driving at the end" if v["unfinished"] else ""
+    if not v["finished"]:
+        return f"{v['vehicles']} trips, none finished{still}"
+    return (f"{v['vehicles']} trips, {v['finished']} finished (mean travel time "
+            f"{v['mean_travel_time_s']:.1f} s, time loss {v['mean_time_loss_s']:.1f} s){still}")
 
 
 def _pct(value) -> str:
@@ -508,8 +525,8 @@ def _print_sumo_headline(s: dict) -> None:
     bg, col = s["background"], s["collisions"]
     print(f"  SUMO: formation entered at {s['sumo_start_s']:g} s "
           f"({s['insertion']['cleared']} background vehicle(s) cleared); "
-          f"{bg['vehicles']} background vehicles, mean time loss "
-          f"{bg['mean_time_loss_s'] or 0:.1f} s; {s['conflicts']['total']} SSM conflict(s)")
+          f"{bg['vehicles']} background vehicles ({_background_loss(bg)}); "
+          f"{s['conflicts']['total']} SSM conflict(s)")
     if col["total"]:
         print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
               f"formation vehicles: see collisions.csv")

@@ -21,7 +21,7 @@ from ..record.summary import head, write_summary
 from ..record import RunResult
 from ..scenario import Scenario
 from .spacing import SpacingRecorder
-from .tables import _r, stop_and_go
+from .tables import _r, class_trips, stop_and_go
 
 
 @dataclass
@@ -64,6 +64,7 @@ class CoSimResult:
             bg = ttc = None
         else:
             bg = self.tripinfo[~self.tripinfo.id.isin(ids)]
+            done = bg[bg.finished]
             ttc = (self.conflicts.min_ttc_s if "min_ttc_s" in self.conflicts
                    else pd.Series(dtype=float))
         out = {
@@ -84,8 +85,10 @@ class CoSimResult:
                           "min_footprint_ttc_s": min_footprint_ttc},
             "background": None if bg is None else {
                 "vehicles": int(len(bg)),
-                "finished": int(bg.finished.sum()) if len(bg) else 0,
-                "mean_time_loss_s": float(bg.time_loss_s.mean()) if len(bg) else None,
+                "finished": int(len(done)),
+                "unfinished": int(len(bg) - len(done)),
+                # of the finished trips: a trip still driving has lost time so far only
+                "mean_time_loss_s": float(done.time_loss_s.mean()) if len(done) else None,
                 "total_time_loss_s": float(bg.time_loss_s.sum()) if len(bg) else 0.0,
                 "mean_speed_mps": float((bg.route_length_m / bg.duration_s).replace(
                     [np.inf, -np.inf], np.nan).mean()) if len(bg) else None,
@@ -194,18 +197,7 @@ class TrafficRun:
         fm, trips = self.formations, self.trips
         entered = fm[fm.status != "not entered"]
         done = fm[fm.status == "left"]
-        per_class = {}
-        for cls, g in trips.groupby("class"):
-            per_class[cls] = {
-                "vehicles": int(len(g)),
-                "mean_travel_time_s": _r(g.travel_time_s.mean()),
-                "mean_time_loss_s": _r(g.time_loss_s.mean()),
-                "co2_g_per_km": _r(1000.0 * g.co2_g.sum() / g.route_length_m.sum())
-                if g.route_length_m.sum() > 0 else None,
-                "nox_g_per_km": _r(1000.0 * g.nox_g.sum() / g.route_length_m.sum())
-                if g.route_length_m.sum() > 0 else None,
-                "fuel_g_per_km": _r(1000.0 * g.fuel_g.sum() / g.route_length_m.sum())
-                if g.route_length_m.sum() > 0 else None}
+        per_class = class_trips(trips)
         form_ids = {f"F{k}.{m}" for k in range(len(fm)) for m in range(int(fm.vehicles.max())
                                                                           if len(fm) else 0)}
         comfort = {}

@@ -17,9 +17,11 @@ FLOW_COLUMNS = ("time_s", "sumo_time_s", "station", "station_m", "lane", "begin_
 TRAFFIC_COLUMNS = ("time_s", "sumo_time_s", "edge", "begin_s", "end_s", "speed_mps",
                    "density_vehpkm", "occupancy_pct", "time_loss_s", "entered", "left",
                    "sampled_s")
-#: The columns of trips.csv (one row per vehicle that drove, SUMO's tripinfo).
+#: The columns of trips.csv (one row per vehicle that drove, SUMO's tripinfo): a trip
+#: still driving when the run ended has ``finished`` False, no ``arrival_s`` and its
+#: ``travel_time_s`` / ``route_length_m`` so far.
 TRIP_COLUMNS = ("vehicle", "class", "formation", "vtype", "depart_s", "arrival_s",
-                "travel_time_s", "route_length_m", "time_loss_s", "waiting_time_s",
+                "finished", "travel_time_s", "route_length_m", "time_loss_s", "waiting_time_s",
                 "depart_delay_s", "co2_g", "nox_g", "fuel_g")
 
 
@@ -85,13 +87,36 @@ def trips_table(tripinfo: Path, formation_ids: dict[str, str],
                 cls = "truck" if "truck" in vtype else "car"
             g = (lambda k: float(em.get(k)) / 1000.0 if em is not None and em.get(k) else
                  math.nan)  # mg -> g
+            arrival = float(el.get("arrival", "-1"))  # SUMO writes -1: still driving
             rows.append((vid, cls, fid, vtype, float(el.get("depart")),
-                         float(el.get("arrival", "-1")), float(el.get("duration")),
+                         arrival if arrival >= 0 else math.nan, arrival >= 0,
+                         float(el.get("duration")),
                          float(el.get("routeLength")), float(el.get("timeLoss")),
                          float(el.get("waitingTime")), float(el.get("departDelay")),
                          g("CO2_abs"), g("NOx_abs"), g("fuel_abs")))
             el.clear()
-    return pd.DataFrame(rows, columns=list(TRIP_COLUMNS))
+    return pd.DataFrame(rows, columns=list(TRIP_COLUMNS)).astype({"finished": bool})
+
+
+def class_trips(trips: pd.DataFrame) -> dict[str, dict]:
+    """summary.json's ``classes``: per trip class, the trips (``vehicles``), how many
+    ``finished`` and how many were still driving at the end (``unfinished``), the mean
+    travel time and time loss of the finished trips (None without one), and the
+    emissions per km over every trip's distance driven (None without SUMO's emission
+    device)."""
+    out = {}
+    for cls, g in trips.groupby("class"):
+        done = g[g.finished]
+        km = g.route_length_m.sum()
+        out[cls] = {
+            "vehicles": int(len(g)), "finished": int(len(done)),
+            "unfinished": int(len(g) - len(done)),
+            "mean_travel_time_s": _r(done.travel_time_s.mean()),
+            "mean_time_loss_s": _r(done.time_loss_s.mean()),
+            "co2_g_per_km": _r(1000.0 * g.co2_g.sum(min_count=1) / km) if km > 0 else None,
+            "nox_g_per_km": _r(1000.0 * g.nox_g.sum(min_count=1) / km) if km > 0 else None,
+            "fuel_g_per_km": _r(1000.0 * g.fuel_g.sum(min_count=1) / km) if km > 0 else None}
+    return out
 
 
 def shifted(frame: pd.DataFrame, t0: float, cols: tuple[str, ...]) -> pd.DataFrame:
