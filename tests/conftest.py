@@ -1,9 +1,7 @@
-"""Shared fixtures: the bundled scenarios and cached runs of the paper's scenario; and
-the suite's default of running on every core (pytest-xdist)."""
+"""Shared fixtures: the bundled scenarios and cached runs of the paper's scenario."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -13,26 +11,6 @@ from sumo_formation.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "scenarios" / "paper-standalone.toml"
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_cmdline_main(config):
-    """Plain ``python -m pytest`` runs the tests on every core: pytest-xdist's ``-n auto
-    --dist loadfile``, set here rather than in pyproject's addopts so that
-    ``-p no:xdist`` (or pytest without xdist installed) still runs the suite in one
-    process. ``-n N`` / ``-n0``, ``--tx`` and ``--dist`` given on the command line win;
-    ``--pdb``, ``--collect-only`` and ``--looponfail`` stay in one process.
-    ``loadfile``: a file's tests run in one worker, so that a module-scoped fixture (a
-    SUMO run that several tests read, the wheel's venv) is made once, not once per
-    worker; a session-scoped one is made once per worker that uses it."""
-    opt = config.option
-    if (getattr(opt, "numprocesses", False) is not None or opt.tx
-            or getattr(opt, "looponfail", False) or hasattr(config, "workerinput")
-            or os.environ.get("PYTEST_XDIST_WORKER") or opt.collectonly or opt.usepdb):
-        return
-    opt.numprocesses = "auto"
-    if opt.dist == "no" and not opt.distload:
-        opt.dist = "loadfile"
 
 
 @pytest.fixture(scope="session")
