@@ -74,6 +74,8 @@ MAX_BLOCK_ENTRIES = 1 << 20
 # Bits of the per-step flag array.
 FLAG_TRIGGER = 1
 FLAG_ONSET = 2
+#: the plant held the vehicle at standstill (plant.standstill_entry), longitudinal entries
+FLAG_STANDSTILL = 4
 
 
 # -- NumPy's own exp and tanh, called from the kernel -----------------------------------
@@ -447,7 +449,11 @@ def _build(vehicle_range, fire, fp):
                      h_hat[gi]) = controller.integrate_entry(
                         literal, law_k, dt, vi, psi1[gi], psi2[gi], xs[gi], vs[gi], eta1[gi],
                         eta2[gi], h_hat[gi], alpha_[e], s_m_[e], f_hat_[e], sat_u, applied)
-                    x[gi], v[gi] = plant.advance_entry(xi, vi, acc, dt, half_dt2)
+                    xn, vn = plant.advance_entry(xi, vi, acc, dt, half_dt2)
+                    if (e & 1) == 0 and vn < 0.0:  # no driving backwards (plant.advance)
+                        xn, vn = plant.standstill_entry(xi, vi, acc)
+                        flags[s, gi] |= FLAG_STANDSTILL
+                    x[gi], v[gi] = xn, vn
                 for b in range(nb):
                     if trig_[2 * b] or trig_[2 * b + 1]:
                         update_counts[i0 + b] += 1
@@ -477,7 +483,8 @@ def _entries(rule: str):
     return (triggers.module(rule).fire, leader.segment, leader.horner, leader.ramp,
             controller.rbf_argument, controller.law_entry, controller.command_entry,
             controller.integrate_entry, controller.weight_entry, plant.saturate_entry,
-            plant.disturbance_entry, plant.acceleration_entry, plant.advance_entry)
+            plant.disturbance_entry, plant.acceleration_entry, plant.advance_entry,
+            plant.standstill_entry)
 
 
 def kernel_for(rule: str, parallel: bool = False):
@@ -692,7 +699,9 @@ class Kernel:
                 np.copyto(dst, src)
         if job.n_rec:
             rec_obj.commit(job.first, job.n_rec)
-        ek, ei, ej, ev, ok, og = _compact(job.flags, job.values, job.k0)
+        ek, ei, ej, ev, ok, og, held = _compact(job.flags, job.values, job.k0)
+        if held.any():
+            rec_obj.standstill_counts += held
         if ek.size:
             rec_obj.add_events(ek, ei, ej, ev)
         if ok.size:
@@ -808,14 +817,17 @@ def governed_reference(sim: "simulation.Simulation", src: "leader.ReferenceSourc
 def _compact(flags, values, k0):
     """A block's per-step flags as lists, in (step, vehicle, axis) order (np.nonzero's):
     the triggers' global step, vehicle, axis and new held value, and the barrier
-    onsets' global step and flat (vehicle, axis) index."""
+    onsets' global step and flat (vehicle, axis) index; and per vehicle the steps at
+    which the plant held it at standstill."""
     n_t = 0
     n_o = 0
+    held = np.zeros(flags.shape[1] >> 1, dtype=np.int64)
     for s in range(flags.shape[0]):
         for g in range(flags.shape[1]):
             f = flags[s, g]
             n_t += 1 if f & FLAG_TRIGGER else 0
             n_o += 1 if f & FLAG_ONSET else 0
+            held[g >> 1] += 1 if f & FLAG_STANDSTILL else 0
     ek = np.empty(n_t, dtype=np.int64)
     ei = np.empty(n_t, dtype=np.int64)
     ej = np.empty(n_t, dtype=np.int64)
@@ -837,7 +849,7 @@ def _compact(flags, values, k0):
                 ok[o] = k0 + s
                 og[o] = g
                 o += 1
-    return ek, ei, ej, ev, ok, og
+    return ek, ei, ej, ev, ok, og, held
 
 
 def _build_governed(fp):

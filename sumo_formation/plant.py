@@ -110,11 +110,15 @@ class DelayLine:
         return self.buffer[self.head].copy()
 
 
-def advance(x: np.ndarray, v: np.ndarray, acc: np.ndarray, dt: float) -> None:
+def advance(x: np.ndarray, v: np.ndarray, acc: np.ndarray, dt: float) -> np.ndarray | None:
     """Advance position and velocity in place over one step of constant acceleration.
 
     Exact for the zero-order hold of the applied input (the held, delayed command is
     constant over a control step); drag and disturbance are evaluated at the step start.
+    A vehicle does not drive backwards: where the step would take the longitudinal
+    velocity (axis 0, along the road) below zero, the vehicle brakes to a stop within
+    the step and stays there (:func:`standstill_entry`); elsewhere the bits are those of
+    the plain update.
 
     Parameters
     ----------
@@ -124,9 +128,21 @@ def advance(x: np.ndarray, v: np.ndarray, acc: np.ndarray, dt: float) -> None:
         Acceleration over the step [m/s^2].
     dt : float
         Step [s].
+
+    Returns
+    -------
+    ndarray of bool, shape (n,), or None
+        The vehicles held at standstill this step (None: none).
     """
+    x0, v0 = x[:, 0].copy(), v[:, 0].copy()
     x += dt * v + (0.5 * dt * dt) * acc
     v += dt * acc
+    held = v[:, 0] < 0.0
+    if not held.any():
+        return None
+    for i in np.flatnonzero(held):
+        x[i, 0], v[i, 0] = standstill_entry(float(x0[i]), float(v0[i]), float(acc[i, 0]))
+    return held
 
 
 # -- the compiled entries: the plant for one (vehicle, axis) entry ------------------------
@@ -161,3 +177,14 @@ def acceleration_entry(neg_drag_k, v, force, mass, applied):
 def advance_entry(x, v, acc, dt, half_dt2):
     """advance() of one entry: the new position [m] and velocity [m/s]."""
     return x + (dt * v + half_dt2 * acc), v + dt * acc
+
+
+@jitable
+def standstill_entry(x, v, acc):
+    """Where a step of constant acceleration ``acc`` from (x, v) would end with a
+    negative longitudinal velocity: the vehicle brakes to a stop, ``v^2 / (2 |acc|)``
+    further on when it was moving forwards (``acc < 0`` then), and stays at rest
+    (velocity 0). A road vehicle's brakes stop it; they do not reverse it."""
+    if v > 0.0 and acc < 0.0:
+        return x - v * v / (2.0 * acc), 0.0
+    return x, 0.0

@@ -73,6 +73,7 @@ class StepOutput:
     law: ctl.LawOutput
     mask: np.ndarray  # bool, which entries triggered
     applied: np.ndarray  # sat(u(t - tau)) [m/s^2]
+    held: np.ndarray | None = None  # (n,) bool: held at standstill (plant.advance)
 
 
 def control_step(first: bool, t: float, dt: float, ps: PlantState, st: ctl.ControllerState,
@@ -91,8 +92,8 @@ def control_step(first: bool, t: float, dt: float, ps: PlantState, st: ctl.Contr
     acc = (plt_.drag(ps.v, plant.drag_k) + plt_.disturbance_force(t, plant) / plant.mass[:, None]
            + applied)
     ctl.integrate(st, out, ps.v, sat_u, applied, dt, law)
-    plt_.advance(ps.x, ps.v, acc, dt)
-    return StepOutput(x_r, v_r, out, mask, applied)
+    held = plt_.advance(ps.x, ps.v, acc, dt)
+    return StepOutput(x_r, v_r, out, mask, applied, held)
 
 
 class Simulation:

@@ -59,3 +59,29 @@ def assert_valid_summary(path: Path) -> dict:
     assert not errors, "; ".join(f"{'/'.join(map(str, e.absolute_path))}: {e.message}"
                                  for e in errors[:5])
     return doc
+
+
+def backward_steps(fcd: Path, ids) -> list[tuple[str, float, float]]:
+    """Where a vehicle of ``ids`` (a set or list of ids, or a tuple of id prefixes) drove
+    backwards in SUMO's fcd.xml: (vehicle, time, metres) for every step whose lane
+    position is behind the step before's on the same lane."""
+    import xml.etree.ElementTree as ET
+
+    wanted = (lambda v: v.startswith(tuple(ids))) if isinstance(ids, tuple) else \
+        (lambda v: v in ids)
+    last: dict[str, tuple[str, float]] = {}
+    out = []
+    for _, el in ET.iterparse(fcd):
+        if el.tag != "timestep":
+            continue
+        t = float(el.get("time"))
+        for v in el:
+            vid = v.get("id", "")
+            if not wanted(vid):
+                continue
+            lane, pos = v.get("lane"), float(v.get("pos"))
+            if vid in last and last[vid][0] == lane and pos < last[vid][1]:
+                out.append((vid, t, last[vid][1] - pos))
+            last[vid] = (lane, pos)
+        el.clear()
+    return out

@@ -295,3 +295,11 @@ def test_numeric_depart_speed_reaches_sumo_in_mps(tmp_path):
     routes, _, _ = write_inputs(sc, tmp_path)
     flows = ET.parse(routes).getroot().findall("flow")
     assert flows and {float(f.get("departSpeed")) for f in flows} == {25.0}
+
+
+@pytest.mark.parametrize("which", ["default_run", "unsupervised_run"])
+def test_the_paper_formation_never_drives_backwards(which, request):
+    from conftest import backward_steps
+
+    out, _ = request.getfixturevalue(which)
+    assert backward_steps(out / "sumo" / "fcd.xml", {"AV1", "AV2", "AV3", "AV4"}) == []

@@ -40,6 +40,7 @@ def assert_equal_runs(fast, ref, *, pos_tol=1e-6):
     np.testing.assert_array_equal(fast.trigger_counts, ref.trigger_counts)
     np.testing.assert_array_equal(fast.update_counts, ref.update_counts)
     np.testing.assert_array_equal(fast.barrier_counts, ref.barrier_counts)
+    np.testing.assert_array_equal(fast.standstill_counts, ref.standstill_counts)
     assert np.abs(fast.x - ref.x).max() <= pos_tol
     assert np.abs(fast.err - ref.err).max() <= pos_tol
     ev_f, ev_r = fast.events(), ref.events()
@@ -378,3 +379,34 @@ def test_bench_recurrence_build_applies_to_the_kernel(monkeypatch):
 
     src = kernel_recurrence.patched_source()
     assert "rbf_node(" in src and "controller.rbf_argument(" not in src
+
+
+class _Stopping(ReferenceSource):
+    """The leader stops dead at t = 0.5 s: every vehicle must brake to a standstill and
+    the law's chatter about its slot asks for backward motion."""
+
+    intervening = True
+
+    def __init__(self, leader):
+        self.stop = leader.at(0.5)[0].copy()
+
+    def adjust(self, t, pos, vel, offsets):
+        if t < 0.5:
+            return pos, vel, offsets
+        return self.stop, np.zeros(2), offsets
+
+
+def test_standstill_holds_equal_numpy():
+    """The plant's standstill (no driving backwards) in the kernel is NumPy's, step for
+    step, and both count the same held steps."""
+    sc = scn.load(PAPER, ["simulation.duration_s=4.0"])
+    runs = []
+    for backend in ("numba", "numpy"):
+        sim = Simulation(sc, backend=backend)
+        sim.reference_source = _Stopping(sim.leader)
+        runs.append(sim.run())
+    assert_equal_runs(*runs)
+    fast = runs[0]
+    assert fast.standstill_counts.sum() > 0
+    assert (fast.v[..., 0] >= 0.0).all()
+    assert fast.metrics()["standstill"]["steps"] == int(fast.standstill_counts.sum())

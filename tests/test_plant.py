@@ -96,3 +96,26 @@ def test_disturbance_matches_formula():
         f = plant.disturbance_force(t, p)
         assert f[0] == pytest.approx(200 * np.sin(0.5 * t) + 100 * np.cos(t))
         assert f[1] == pytest.approx(100 * np.sin(0.4 * t + 1))
+
+
+def test_braking_stops_the_vehicle_it_does_not_reverse_it():
+    """Braking at 3 m/s^2 from 1.5 m/s: at rest after 0.5 s, 0.375 m on (v^2 / 2|a|),
+    and there it stays while the brake is held; the lateral axis is free to go either
+    way. The steps held are reported."""
+    dt = 1e-3
+    x, v = np.zeros((2, 2)), np.array([[1.5, -0.2], [10.0, 0.0]])
+    a = np.array([[-3.0, -1.0], [-3.0, 0.0]])
+    held_steps = 0
+    for k in range(1000):
+        held = plant.advance(x, v, a, dt)
+        if held is not None:
+            assert held.tolist() == [True, False]
+            held_steps += 1
+    assert v[0, 0] == 0.0 and x[0, 0] == pytest.approx(0.375, abs=1e-12)
+    assert held_steps == 500  # the steps from the stop on (the first ends exactly at 0)
+    assert v[0, 1] < -1.0  # sideways: a velocity of either sign
+    assert v[1, 0] == pytest.approx(7.0) and x[1, 0] == pytest.approx(8.5)
+    # a step that ends below zero stops at v^2 / 2|a| within the step
+    x, v = np.zeros((1, 2)), np.array([[0.001, 0.0]])
+    assert plant.advance(x, v, np.array([[-3.0, 0.0]]), dt).tolist() == [True]
+    assert v[0, 0] == 0.0 and x[0, 0] == pytest.approx(0.001 ** 2 / 6.0, rel=1e-12)

@@ -473,6 +473,10 @@ def _print_headline(result, out: Path) -> None:
     if gap["gap_m"] is not None:
         print(f"  min footprint gap {gap['gap_m']:.3f} m ({'/'.join(gap['pair'])} at "
               f"{gap['time_s']:g} s); barrier violations {m['barrier_violations']['steps']}")
+    held = m["standstill"]["held_s"]
+    if held:
+        print(f"  the law asked {len(held)} vehicle(s) to drive backwards: the plant held "
+              f"them at standstill ({', '.join(f'{v} {s:g} s' for v, s in held.items())})")
 
 
 def _print_traffic_headline(run, out: Path) -> None:
@@ -491,6 +495,9 @@ def _print_traffic_headline(run, out: Path) -> None:
         print(f"  {cls}: {_trips(v)}")
     print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
           "formation vehicles")
+    if fm["standstill_s"]:
+        print(f"  the law asked formation vehicles to drive backwards: the plant held them "
+              f"at standstill for {fm['standstill_s']:g} s in all")
 
 
 def _background_loss(bg: dict) -> str:

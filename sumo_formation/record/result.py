@@ -54,6 +54,9 @@ class RunResult:
         Largest |applied input| and |law| over every control step [m/s^2].
     barrier_counts : ndarray of int, shape (n, 2)
         Control steps with |z2| >= sigma2.
+    standstill_counts : ndarray of int, shape (n,)
+        Control steps at which the plant held the vehicle at standstill: the applied
+        input would have driven it backwards (``plant.advance``).
     prev_violated : ndarray of bool, shape (n, 2)
         Whether |z2| >= sigma2 at the last step (for onsets).
     onsets : list of (time [s], vehicle index, axis index)
@@ -70,6 +73,7 @@ class RunResult:
         self.max_abs_a = np.zeros((n, 2))
         self.max_abs_w = np.zeros((n, 2))
         self.barrier_counts = np.zeros((n, 2), dtype=np.int64)
+        self.standstill_counts = np.zeros(n, dtype=np.int64)
         self.prev_violated = np.zeros((n, 2), dtype=bool)
         self.onsets: list = []
         self.onsets_total = 0
@@ -130,6 +134,8 @@ class RunResult:
             self.update_counts += mask.any(axis=1)
         np.maximum(self.max_abs_a, np.abs(out.applied), out=self.max_abs_a)
         np.maximum(self.max_abs_w, np.abs(out.law.w), out=self.max_abs_w)
+        if out.held is not None:
+            self.standstill_counts += out.held
         viol = out.law.violated
         if viol.any() or self.prev_violated.any():
             self.barrier_counts += viol
@@ -207,6 +213,14 @@ class RunResult:
 
     # -- headline metrics ---------------------------------------------------------------
 
+    def standstill(self) -> dict[str, Any]:
+        """The control steps at which the plant held a vehicle at standstill because the
+        applied input would have driven it backwards: their total ``steps`` and, per
+        vehicle held, the time it was held ``held_s`` [s]."""
+        return {"steps": int(self.standstill_counts.sum()),
+                "held_s": {self.ids[i]: round(int(c) * self.dt, 9)
+                             for i, c in enumerate(self.standstill_counts) if c}}
+
     def metrics(self) -> dict[str, Any]:
         """Headline metrics of the run (JSON-able)."""
         run = self._folded()
@@ -221,6 +235,7 @@ class RunResult:
                        for t, i, j in self.onsets[:MAX_ONSETS]],
             "onsets_total": self.onsets_total,
         }
+        out["standstill"] = self.standstill()
         both = [r for r in self.trigger_rows() if r["axis"] == "both"]
         out["triggers"] = {
             r["vehicle"]: {"x": int(self.trigger_counts[i, 0]),

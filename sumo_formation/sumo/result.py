@@ -192,6 +192,8 @@ class TrafficRun:
     sumo_time_s: float
     sumo_start_s: float = 0.0  # SUMO's time at the formations' t = 0 [s]
     steps: int = 0  # control steps the formations' clock ran
+    # vehicle-steps at which the plant held a member at standstill (plant.advance)
+    standstill_steps: int = 0
 
     def summary(self) -> dict:
         fm, trips = self.formations, self.trips
@@ -221,7 +223,8 @@ class TrafficRun:
                            "lane_changes": int(entered.lane_changes.sum()),
                            "lane_change_waits": int(entered.lane_change_waits.sum()),
                            "governed_s": _r(entered.governed_s.sum()),
-                           "min_gap_m": _r(entered.min_gap_m.min())},
+                           "min_gap_m": _r(entered.min_gap_m.min()),
+                           "standstill_s": round(self.standstill_steps * self.sc.dt_s, 9)},
             "comfort": comfort, "classes": per_class,
             "stop_and_go": stop_and_go(self.flow),
             "versions": versions(), "scenario": self.sc.to_dict()}

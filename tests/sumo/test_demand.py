@@ -835,3 +835,10 @@ def test_one_context_circle_gives_each_members_circle(tmp_path, monkeypatch):
     assert res.status == "finished", res.message
     assert calls["traffic"] > 500 and calls["vehicles"] > 10 * calls["traffic"]
     assert calls["wide"] > 10 and calls["own"] > 10, calls
+
+
+def test_motorway_members_never_drive_backwards(motorway_run):
+    from conftest import backward_steps
+
+    out, _ = motorway_run
+    assert backward_steps(out / "sumo" / "fcd.xml", ("F",)) == []

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import backward_steps
 from sumo_formation import attach, load
 from sumo_formation.errors import ScenarioError
 from sumo_formation.sumo import detectors as det
@@ -44,6 +45,7 @@ def test_hamburg_in_its_own_traffic(tmp_path):
     frame = RoadFrame.from_net(sc.road.network, sc.road.route, sc.road.reference_lane,
                                sc.road.start_m)
     fcd = det.read_fcd(tmp_path / "sumo" / "fcd.xml", ids=IDS)
+    assert backward_steps(tmp_path / "sumo" / "fcd.xml", set(IDS)) == []
     t0 = json.loads((tmp_path / "summary.json").read_text())["sumo"]["sumo_start_s"]
     s, d = frame.to_road(fcd.x_m.to_numpy(), fcd.y_m.to_numpy())
     got = pd.DataFrame({"time_s": (fcd.time_s - t0).round(6), "vehicle": fcd.id, "s": s,

@@ -866,7 +866,7 @@ class Demand:
             traffic_table(sumo_dir, t0),
             shifted(det.read_collisions(sumo_dir / "collisions.xml"), t0, ("time_s",)),
             sumo_dir, time.perf_counter() - start, timing, self.sumo_end_s, t0,
-            steps=self.sim.k)
+            steps=self.sim.k, standstill_steps=int(self.sim.result.standstill_counts.sum()))
 
     def finish(self, t: float) -> None:
         for f in self.formations:
