@@ -134,15 +134,14 @@ def advance(x: np.ndarray, v: np.ndarray, acc: np.ndarray, dt: float) -> np.ndar
     ndarray of bool, shape (n,), or None
         The vehicles held at standstill this step (None: none).
     """
-    x0, v0 = x[:, 0].copy(), v[:, 0].copy()
+    held = v[:, 0] + dt * acc[:, 0] < 0.0  # the new longitudinal velocity's sign
+    stop = [(i, standstill_entry(float(x[i, 0]), float(v[i, 0]), float(acc[i, 0])))
+            for i in np.flatnonzero(held)] if held.any() else ()
     x += dt * v + (0.5 * dt * dt) * acc
     v += dt * acc
-    held = v[:, 0] < 0.0
-    if not held.any():
-        return None
-    for i in np.flatnonzero(held):
-        x[i, 0], v[i, 0] = standstill_entry(float(x0[i]), float(v0[i]), float(acc[i, 0]))
-    return held
+    for i, (xi, vi) in stop:
+        x[i, 0], v[i, 0] = xi, vi
+    return held if stop else None
 
 
 # -- the compiled entries: the plant for one (vehicle, axis) entry ------------------------
