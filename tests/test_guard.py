@@ -19,6 +19,7 @@ import pytest
 from conftest import PAPER, ROOT
 from sumo_formation import cli
 from sumo_formation.record import result as record_result
+from sumo_formation.record import summary as record_summary
 from sumo_formation.sumo import result as sumo_result
 
 COSIM = ROOT / "scenarios" / "paper.toml"
@@ -169,6 +170,7 @@ def _signalling(module, monkeypatch, calls):
 def test_second_ctrl_c_while_writing_loses_nothing_standalone(tmp_path, monkeypatch, capsys):
     calls: list[str] = []
     _signalling(record_result, monkeypatch, calls)
+    _signalling(record_summary, monkeypatch, calls)
     out = tmp_path / "out"
     code = cli.main(["run", str(PAPER), "--out", str(out), "--quiet",
                      "--set", "simulation.duration_s=2.0"])
@@ -186,6 +188,7 @@ def test_second_ctrl_c_while_writing_loses_nothing_standalone(tmp_path, monkeypa
 def test_ctrl_c_while_writing_a_cosimulation_loses_nothing(tmp_path, monkeypatch, capfd):
     calls: list[str] = []
     _signalling(record_result, monkeypatch, calls)
+    _signalling(record_summary, monkeypatch, calls)
     _signalling(sumo_result, monkeypatch, calls)
     out = tmp_path / "out"
     code = cli.main(["run", str(COSIM), "--out", str(out), "--quiet",

@@ -348,8 +348,12 @@ def test_interrupted_run_drops_the_cut_line_of_events(run_dir, tmp_path):
 # -- a SUMO run: its CSV files and SUMO's own outputs ------------------------------------------
 
 def _cut_xml(p: Path) -> None:
+    """The file cut two thirds in, inside an element's start tag (an unclosed token,
+    wherever the cut would fall: SUMO's header holds the run folder's path, so the
+    length before the cut differs from one temporary folder to another)."""
     raw = p.read_bytes()
-    p.write_bytes(raw[:len(raw) * 2 // 3])
+    cut = raw.rfind(b"<", 0, len(raw) * 2 // 3)
+    p.write_bytes(raw[:cut + 4])
 
 
 SUMO_CASES = {
