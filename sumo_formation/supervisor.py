@@ -458,7 +458,7 @@ class Supervisor(ReferenceSource):
 
     def block_params(self):
         """What :meth:`adjust` uses, for its compiled twin over a whole block
-        (``kernel._governed_block``, the same arithmetic element by element, so the same
+        (``governed._governed_block``, the same arithmetic element by element, so the same
         bits): lag, rate, accel, t_update, held, held_rel."""
         return self.lag, self.rate, self.accel, self.t_update, self.held, self.held_rel
 

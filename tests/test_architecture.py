@@ -27,7 +27,7 @@ LAYERS = (
     ("scenario inputs", ("sumo.sumocfg", "record.columns")),
     ("scenario", ("scenario",)),
     ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor")),
-    ("kernel", ("kernel",)),
+    ("kernel", ("kernel", "governed")),
     ("record", ("record",)),
     ("simulation", ("simulation",)),
     ("sumo", ("sumo",)),

@@ -293,7 +293,7 @@ def test_streamed_memory_stays_flat(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("governed", [True, False])
 def test_compiled_governed_reference_equals_the_supervisors_adjust(governed):
-    """kernel._governed_block (the supervisor's references for a block, compiled) gives
+    """governed._governed_block (the supervisor's references for a block, compiled) gives
     the bits of Simulation.reference through Supervisor.adjust, step by step, across the
     leader's segments and the formation switch."""
     from sumo_formation.supervisor import Supervisor, SupervisorConfig

@@ -99,7 +99,7 @@ class Scenario:
                 del table[key]
         if out.get("formations") is None:
             out.pop("formations", None)
-        for step in out["formation"]:  # the paper's step: recorded as before the key came
+        for step in out["formation"]:  # a step (the paper's) with no transition: the key left out
             if step.get("transition_s") == 0.0:
                 del step["transition_s"]
         return out
