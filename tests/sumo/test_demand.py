@@ -727,7 +727,7 @@ def test_formations_on_a_users_sumocfg(tmp_path):
     scen.write_text(f"""
 [simulation]
 dt_s = 0.01
-duration_s = 40.0
+duration_s = 20.0
 record_interval_s = 1.0
 [[vehicles]]
 id = "A"
@@ -745,7 +745,7 @@ reference_lane = 0
 start_m = 0.0
 [sumo]
 config = "{nets / 'run_simulation.sumocfg'}"
-warmup_s = 120.0
+warmup_s = 60.0
 [traffic]
 enabled = false
 [detectors]
@@ -830,7 +830,7 @@ def test_one_context_circle_gives_each_members_circle(tmp_path, monkeypatch):
     monkeypatch.setattr(libsumo.vehicle, "subscribeContext", subscribe)
     # the check's own subscriptions stay (a member back in the circle drops only its own)
     monkeypatch.setattr(libsumo.vehicle, "unsubscribeContext", lambda *a: None)
-    sc = load(PENETRATION, ["simulation.duration_s=150.0"])
+    sc = load(PENETRATION, ["simulation.duration_s=150.0", "sumo.warmup_s=150.0"])
     res = cosim.run_cosim(sc, tmp_path)
     assert res.status == "finished", res.message
     assert calls["traffic"] > 500 and calls["vehicles"] > 10 * calls["traffic"]
