@@ -15,11 +15,18 @@ SUMOCFG_SYNONYMS = {"n": "net-file", "net": "net-file", "r": "route-files",
 
 
 def read_sumocfg(path: str | Path) -> dict[str, str]:
-    """The options of a SUMO configuration file, ``{long option name: value}``.
+    """The options of a SUMO configuration file, ``{long option name: value}``, read as
+    SUMO reads them.
 
-    SUMO's sections (``<input>``, ``<time>``, ...) are only grouping; every element with
-    a ``value`` (or ``v``) attribute is an option. Raises OSError or ValueError (not a
-    readable SUMO configuration)."""
+    SUMO's sections (``<input>``, ``<time>``, ...) are only grouping: every element
+    without children is an option, under its name or a synonym (``<b>`` is ``begin``).
+    Its value is the ``value`` attribute; where that is empty or absent, the ``v``
+    attribute; where that is empty or absent too, the element's text (its line breaks
+    dropped, as SUMO drops them). An option given no value is not set. An option given
+    twice, in one element (``value`` and ``v``, or an attribute and text) or in two, is
+    refused as SUMO refuses it. ``tests/sumo/test_sumocfg.py`` holds this against SUMO's
+    own reading (``--save-configuration``). Raises OSError or ValueError (not a readable
+    SUMO configuration)."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -31,9 +38,19 @@ def read_sumocfg(path: str | Path) -> dict[str, str]:
                          "<configuration>)")
     out: dict[str, str] = {}
     for el in root.iter():
-        value = el.get("value", el.get("v"))
-        if el is not root and value is not None:
-            out[SUMOCFG_SYNONYMS.get(el.tag, el.tag)] = value
+        if el is root or len(el):
+            continue
+        name = SUMOCFG_SYNONYMS.get(el.tag, el.tag)
+        given = [x for x in (el.get("value", ""), el.get("v", "")) if x != ""]
+        text = (el.text or "").replace("\r", "").replace("\n", "")
+        if text.strip():
+            given.append(text)
+        if not given:
+            continue
+        if len(given) > 1 or name in out:
+            raise ValueError(f"option '{name}' is given twice (SUMO refuses it: \"Could not "
+                             f"set option '{name}' (probably defined twice)\")")
+        out[name] = given[0]
     return out
 
 
