@@ -195,12 +195,16 @@ def test_missing_route_file_is_refused(tmp_path):
 def config_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("user")
     # outputs of their own config: SUMO would write them beside the config
+    # and SUMO's verbose log, which it prints on stdout
     cfg = user_setup(folder, extra='<summary-output value="their_summary.xml"/>'
-                                   '<log value="logs/their.log"/>')
+                                   '<log value="logs/their.log"/><verbose value="true"/>')
     path = with_config(folder, cfg)
     out = folder / "run"
     proc = run_cli(str(path), "--out", str(out), *sum((["--set", s] for s in SHORT), []))
     assert proc.returncode == 0, proc.stderr
+    # what SUMO prints lands in the run's sumo/console.log, not on the terminal
+    assert proc.stdout == "", proc.stdout
+    assert "Loading net-file" in (out / "sumo" / "console.log").read_text()
     return folder, out
 
 

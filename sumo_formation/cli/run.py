@@ -486,6 +486,9 @@ def _print_traffic_headline(run, out: Path) -> None:
     print(f"{run.sc.name}: {run.status}; wrote {out}/ ({', '.join(files)})")
     print(f"  formations: {fm['due']} due, {fm['entered']} entered, {fm['completed']} "
           f"completed the route; {fm['lane_changes']} lane changes")
+    if fm["due"] > fm["entered"]:
+        print(f"  {fm['due'] - fm['entered']} formation(s) due never entered (no room on the "
+              "road by the run's end): see formations.csv, status 'not entered'")
     c = s["comfort"]
     if c and c.get("peak_lateral_speed_mps"):
         print(f"  comfort: peak lateral speed {c['peak_lateral_speed_mps']['max']:.2f} m/s, "
@@ -537,3 +540,16 @@ def _print_sumo_headline(s: dict) -> None:
     if col["total"]:
         print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
               f"formation vehicles: see collisions.csv")
+    for line in _unfinished_phases(s.get("supervisor")):
+        print(f"  {line}")
+
+
+def _unfinished_phases(sup: dict | None) -> list[str]:
+    """One line per formation phase whose vehicles never all settled within the band of
+    their slots before the run ended (sumo.supervisor.switch)."""
+    if not sup:
+        return []
+    return [f"formation phase {p + 1} (from {ph['phase_start_s']:g} s) never completed: a "
+            f"vehicle was still more than {ph['band_m']:g} m from its slot at the end "
+            "(see supervisor.csv for the lane changes the supervisor held)"
+            for p, ph in enumerate(sup.get("switch") or []) if ph["completed_after_s"] is None]

@@ -227,7 +227,7 @@ def _run_plain(sc: Scenario, out: Path, native: NativeConfig | None) -> VariantR
     n_warm = int(round(sc.sumo.warmup_s / step))
     n_run = int(round(sc.duration_s / step)) + 1
     notes: dict[str, Any] = {}
-    with stderr_to_file(sumo_dir / "console.log"), SumoSession(
+    with stderr_to_file(sumo_dir / "console.log", stdout=True), SumoSession(
             sc.road.network, route_files, [adds], options, sumo_dir) as sess:
         for _ in range(n_warm):
             sess.step()

@@ -321,9 +321,11 @@ def run_cosim(sc: Scenario, out_dir: str | Path, *, gui: "bool | GuiOptions" = F
     options = session.options
     n_warm, n_run = steps(sc)
     total = n_warm + n_run
-    # SUMO's warnings go to sumo/sumo.log (and, with libsumo, its console to
-    # sumo/console.log) rather than over the terminal
-    quiet = contextlib.nullcontext() if gui else stderr_to_file(sumo_dir / "console.log")
+    # SUMO's warnings go to sumo/sumo.log and, with libsumo, what it prints (its
+    # loading messages, a user configuration's verbose log) to sumo/console.log, not over
+    # the terminal
+    quiet = (contextlib.nullcontext() if gui else
+             stderr_to_file(sumo_dir / "console.log", stdout=True))
     listener = None
     t_run = None  # when the formations' SUMO steps began
     status, message = "finished", ""

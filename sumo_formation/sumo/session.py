@@ -171,23 +171,32 @@ class VehicleStates:
 
 # --------------------------------------------------------------------------- session
 @contextlib.contextmanager
-def stderr_to_file(path: Path) -> Iterator[None]:
-    """Redirect the process' file descriptor 2 (C-level stderr) into ``path``."""
-    sys.stderr.flush()
-    saved = os.dup(2)
+def stderr_to_file(path: Path, stdout: bool = False) -> Iterator[None]:
+    """Redirect the process' file descriptor 2 (C-level stderr) into ``path``; with
+    ``stdout`` also descriptor 1, so that what SUMO prints (its loading messages, a
+    user configuration's ``verbose`` log) lands in the file, not on the terminal."""
+    fds = (1, 2) if stdout else (2,)
+    streams = (sys.stdout, sys.stderr) if stdout else (sys.stderr,)
+    for s in streams:
+        s.flush()
+    saved = [os.dup(fd) for fd in fds]
     try:
         with open(path, "wb") as sink:
-            os.dup2(sink.fileno(), 2)
+            for fd in fds:
+                os.dup2(sink.fileno(), fd)
             try:
                 yield
             finally:
-                try:
-                    sys.stderr.flush()
-                except Exception:  # pragma: no cover
-                    pass
-                os.dup2(saved, 2)
+                for s in streams:
+                    try:
+                        s.flush()
+                    except Exception:  # pragma: no cover
+                        pass
+                for fd, keep in zip(fds, saved):
+                    os.dup2(keep, fd)
     finally:
-        os.close(saved)
+        for keep in saved:
+            os.close(keep)
 
 
 _ERROR_RE = re.compile(r"^(?:Error|Fatal error):\s*(.*)$")

@@ -56,3 +56,15 @@ def test_the_terminal_says_what_the_means_are_of():
         "36 trips, none finished, 36 still driving at the end"
     assert _background_loss({"finished": 5, "unfinished": 0, "mean_time_loss_s": 2.0}) == \
         "5 finished, mean time loss 2.0 s"
+
+
+def test_the_terminal_names_a_phase_that_never_completed():
+    from sumo_formation.cli.run import _unfinished_phases
+
+    sup = {"switch": [{"phase_start_s": 0.0, "band_m": 0.5, "completed_after_s": 8.2},
+                      {"phase_start_s": 30.0, "band_m": 0.5, "completed_after_s": None}]}
+    assert _unfinished_phases(sup) == [
+        "formation phase 2 (from 30 s) never completed: a vehicle was still more than 0.5 m "
+        "from its slot at the end (see supervisor.csv for the lane changes the supervisor "
+        "held)"]
+    assert _unfinished_phases(None) == [] and _unfinished_phases({"switch": []}) == []
