@@ -146,6 +146,36 @@ def _centres(widths: np.ndarray, ref_index: int) -> np.ndarray:
     return centres
 
 
+def _worst_lane(lanes, offsets, centres, tol: float):
+    """(lane, its vertex's d, the d expected) of the first lane with a vertex more than
+    ``tol`` [m] from ``centres``; None when every vertex is within it."""
+    for lane, d in zip(lanes, offsets):
+        if d.size == 0:
+            continue
+        expected = centres[lane.getIndex()]
+        worst = float(d[np.argmax(np.abs(d - expected))])
+        if abs(worst - expected) > tol:
+            return lane, worst, float(expected)
+    return None
+
+
+def _even_spacing(lanes, offsets, ref_index: int, tol: float) -> float | None:
+    """The spacing [m] of lanes that lie evenly spaced, each parallel to the reference
+    lane (every vertex within ``tol`` of its lane's median ``d``, the medians'
+    differences equal within ``tol`` and at least each lane's width less ``tol``); None
+    otherwise."""
+    if len(lanes) < 2 or any(d.size == 0 for d in offsets):
+        return None
+    med = np.array([float(np.median(d)) for d in offsets])
+    if any(np.abs(d - m).max() > tol for d, m in zip(offsets, med)):
+        return None
+    gaps = np.diff(med)
+    widths = np.array([lane.getWidth() for lane in lanes])
+    if gaps.max() - gaps.min() > tol or (gaps < 0.5 * (widths[:-1] + widths[1:]) - tol).any():
+        return None
+    return round(float(gaps.mean()), 3)
+
+
 @dataclass(frozen=True)
 class EdgeLanes:
     """The lanes of one route edge in the road frame.
@@ -270,11 +300,7 @@ class RoadFrame:
         self.s_max = self.length_m - self.s_origin_m
 
         self.ref_lane_index = int(ref_lane_index)
-        self.lane_widths_m = widths
-        centres = _centres(widths, ref_lane_index)
-        self.lane_centres_d = centres
-        self.lane_bounds_d = np.concatenate([centres - 0.5 * widths,
-                                             [centres[-1] + 0.5 * widths[-1]]])
+        self._set_lanes(widths)
         self.route_edges = tuple(route_edges)
         if edge_start_path_m is None:
             edge_start_path_m = [0.0] * max(1, len(self.route_edges))
@@ -283,6 +309,14 @@ class RoadFrame:
         #: Per route edge, its lanes in the frame (from_net); one table for all otherwise.
         self.edge_lanes: list[EdgeLanes] = [
             EdgeLanes("", self.ref_lane_index, self.lane_widths_m, self.lane_centres_d)]
+
+    def _set_lanes(self, widths: np.ndarray) -> None:
+        """The frame's lane table (the first route edge's): widths, centres, bounds."""
+        self.lane_widths_m = widths
+        centres = _centres(widths, self.ref_lane_index)
+        self.lane_centres_d = centres
+        self.lane_bounds_d = np.concatenate([centres - 0.5 * widths,
+                                             [centres[-1] + 0.5 * widths[-1]]])
 
     # ------------------------------------------------------------------ construction
 
@@ -366,6 +400,11 @@ class RoadFrame:
             part = (lo, lo + float(ref.getLength()))
             frame.edge_lanes.append(frame._lane_table(edge, ref.getIndex(), check_lanes_tol_m,
                                                       part))
+        first = frame.edge_lanes[0].widths_m
+        if not np.array_equal(first, frame.lane_widths_m):  # lanes spaced by their shapes
+            frame._set_lanes(first)
+            frame.edge_lanes[0] = EdgeLanes(route_edges[0], ref_lane_index, first,
+                                            frame.lane_centres_d)
         return frame
 
     def _lane_table(self, edge, ref_index: int, tol: float | None,
@@ -379,24 +418,41 @@ class RoadFrame:
         lanes = edge.getLanes()
         widths = np.array([lane.getWidth() for lane in lanes], dtype=float)
         centres = _centres(widths, ref_index)
-        if tol is not None:
-            for lane in lanes:
-                shape = np.asarray(lane.getShape(), dtype=float)
-                s_v, d = self.to_road(shape[:, 0], shape[:, 1])
-                d = np.atleast_1d(np.asarray(d, dtype=float))
-                if part is not None:
-                    p = np.atleast_1d(np.asarray(s_v, dtype=float)) + self.s_origin_m
-                    d = d[(p >= part[0] - 1e-6) & (p <= part[1] + 1e-6)]
-                    if d.size == 0:
-                        continue
-                expected = centres[lane.getIndex()]
-                worst = float(d[np.argmax(np.abs(d - expected))])
-                if abs(worst - expected) > tol:
-                    raise ValueError(
-                        f"edge {edge.getID()!r}: lane {lane.getID()!r} lies at d = "
-                        f"{worst:.3f} m where its width implies {expected:.3f} m (more than "
-                        f"{tol:g} m off: lanes not parallel to the reference lane)")
-        return EdgeLanes(edge.getID(), ref_index, widths, centres)
+        if tol is None:
+            return EdgeLanes(edge.getID(), ref_index, widths, centres)
+        offsets = [self._lane_offsets(lane, part) for lane in lanes]
+        if _worst_lane(lanes, offsets, centres, 0.5 * tol) is None:
+            return EdgeLanes(edge.getID(), ref_index, widths, centres)
+        # lanes where their shapes put them: a network written by netconvert before SUMO
+        # 1.0 spaces its lanes 3.3 m apart whatever their widths (3.2 m by default), and
+        # SUMO drives them there. Evenly spaced lanes, each parallel to the reference
+        # lane: the frame's lanes are that spacing wide, centred on SUMO's lanes.
+        spaced = _even_spacing(lanes, offsets, ref_index, tol)
+        if spaced is not None:
+            eff = np.full(len(lanes), spaced)
+            if _worst_lane(lanes, offsets, _centres(eff, ref_index), tol) is None:
+                return EdgeLanes(edge.getID(), ref_index, eff, _centres(eff, ref_index))
+        worst = _worst_lane(lanes, offsets, centres, tol)
+        if worst is None:  # within the tolerance of the widths' offsets after all
+            return EdgeLanes(edge.getID(), ref_index, widths, centres)
+        lane, at, expected = worst
+        raise ValueError(
+            f"edge {edge.getID()!r}: lane {lane.getID()!r} lies at d = {at:.3f} m where its "
+            f"width implies {expected:.3f} m (more than {tol:g} m off), and the edge's lanes "
+            f"are not evenly spaced parallel to the reference lane; if the network's lane "
+            f"shapes are out of date, `netconvert -s NET -o repaired.net.xml` writes them "
+            f"where SUMO's lane widths put them")
+
+    def _lane_offsets(self, lane, part: tuple[float, float] | None) -> np.ndarray:
+        """``d`` of the lane's shape vertices [m], those projecting onto ``part`` (the
+        edge's stretch of the reference path) only when given."""
+        shape = np.asarray(lane.getShape(), dtype=float)
+        s_v, d = self.to_road(shape[:, 0], shape[:, 1])
+        d = np.atleast_1d(np.asarray(d, dtype=float))
+        if part is not None:
+            p = np.atleast_1d(np.asarray(s_v, dtype=float)) + self.s_origin_m
+            d = d[(p >= part[0] - 1e-6) & (p <= part[1] + 1e-6)]
+        return d
 
     @staticmethod
     def _next_lane(lane, edge):
