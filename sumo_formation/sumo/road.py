@@ -440,8 +440,8 @@ class RoadFrame:
             f"edge {edge.getID()!r}: lane {lane.getID()!r} lies at d = {at:.3f} m where its "
             f"width implies {expected:.3f} m (more than {tol:g} m off), and the edge's lanes "
             f"are not evenly spaced parallel to the reference lane; if the network's lane "
-            f"shapes are out of date, `netconvert -s NET -o repaired.net.xml` writes them "
-            f"where SUMO's lane widths put them")
+            f"shapes are out of date, `netconvert -s {self.net_file or 'NET'} -o "
+            f"repaired.net.xml` writes them where SUMO's lane widths put them")
 
     def _lane_offsets(self, lane, part: tuple[float, float] | None) -> np.ndarray:
         """``d`` of the lane's shape vertices [m], those projecting onto ``part`` (the

@@ -64,7 +64,7 @@ def test_a_network_whose_lanes_are_truly_off_is_refused_with_the_repair(tmp_path
                                    'shape="0.000000,2.500000 500.000000,3.500000"')
     bad = tmp_path / "bent.net.xml"
     bad.write_text(text)
-    with pytest.raises(ValueError, match=r"edge 'e0': lane 'e0_2'.*netconvert -s NET -o"):
+    with pytest.raises(ValueError, match=r"edge 'e0': lane 'e0_2'.*netconvert -s .*bent.net.xml -o"):
         RoadFrame.from_net(bad, ["e0"], 0)
 
 
