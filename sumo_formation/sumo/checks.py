@@ -85,6 +85,16 @@ def check_network(sc: Scenario) -> None:
     if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
         raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
                             f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")
+    closed = dict(frame.edge_lanes[0].closed)  # (the reference lane is open: road.py)
+    if traffic.enabled and len(closed) == frame.n_lanes:
+        raise ScenarioError(file, "traffic.enabled", f"the route's first edge "
+                            f"{frame.edge_lanes[0].edge!r} has no lane open to cars for the "
+                            f"package's traffic")
+    for i, q in enumerate(traffic.lane_demand_vph or ()):
+        if q > 0 and i in closed and traffic.enabled:
+            raise ScenarioError(file, "traffic.lane_demand_vph", f"lane {i} "
+                                f"({frame.edge_lanes[0].edge}_{i}) is closed to cars "
+                                f"({closed[i]}): its demand must be 0, got {q:g}")
     if sc.formations is not None:
         check_formations(sc, frame)
         return

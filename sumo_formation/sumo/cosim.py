@@ -143,16 +143,26 @@ def write_inputs(sc: Scenario, sumo_dir: Path, frame=None, *, keep: float = 1.0,
         # the scenario holds SUMO's word or a number as text ('25.0'): FlowSpec wants m/s
         kw = {"depart_speed": tr.depart_speed if tr.depart_speed in trf.DEPART_SPEED_KEYWORDS
               else float(tr.depart_speed)}
+        # the package's traffic departs on the lanes open to cars only (not a sidewalk)
+        closed = {i for i, _ in frame.edge_lanes[0].closed} if frame is not None else set()
         flows = (trf.per_lane_flows([q * keep for q in tr.lane_demand_vph], **kw)
                  if tr.lane_demand_vph
-                 else trf.per_lane_flows(tr.demand_vph * keep / n_lanes, n_lanes, **kw))
+                 else trf.per_lane_flows(tr.demand_vph * keep / n_lanes, n_lanes, **kw)
+                 if not closed else
+                 trf.per_lane_flows([0.0 if i in closed else
+                                     tr.demand_vph * keep / (n_lanes - len(closed))
+                                     for i in range(n_lanes)], **kw))
         if tr.ramp_route and tr.ramp_demand_vph * keep > 0:
             ramp = (("ramp", tr.ramp_route, (trf.FlowSpec(
                 tr.ramp_demand_vph * keep, depart_lane=0, id="ramp_0", **kw),)),)
         if keep < 1.0:  # the whole demand in the warm-up, the formations' share after it
             t0 = sc.sumo.warmup_s
             full = (trf.per_lane_flows(list(tr.lane_demand_vph), **kw) if tr.lane_demand_vph
-                    else trf.per_lane_flows(tr.demand_vph / n_lanes, n_lanes, **kw))
+                    else trf.per_lane_flows(tr.demand_vph / n_lanes, n_lanes, **kw)
+                    if not closed else
+                    trf.per_lane_flows([0.0 if i in closed else
+                                        tr.demand_vph / (n_lanes - len(closed))
+                                        for i in range(n_lanes)], **kw))
             flows = tuple(replace(f, id=f"{f.id}w", end_s=t0) for f in full) + tuple(
                 replace(f, begin_s=t0) for f in flows)
             if tr.ramp_route and tr.ramp_demand_vph > 0:

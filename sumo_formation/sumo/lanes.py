@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import ScenarioError
 from ..leader import Leader, Schedule
 from ..scenario import Scenario
-from .road import RoadFrame
+from .road import FORMATION_VCLASS, RoadFrame
 
 #: Time step of the reference's check over the run [s].
 CHECK_STEP_S = 0.1
@@ -157,16 +157,31 @@ def to_network(sc: Scenario, frame: RoadFrame) -> Scenario:
 
 def _off_road(frame: RoadFrame, s: np.ndarray, d: np.ndarray, lo_s: float,
               hi_s: float) -> np.ndarray:
-    """Where (s, d) [m] is off the route or on no lane of the edge there (bool, shape of s)."""
+    """Where (s, d) [m] is off the route, or on no lane of the edge there that is open to
+    the formation's vehicles (road.FORMATION_VCLASS), bool, shape of s."""
     bad = (s < lo_s) | (s > hi_s)
     edge = frame.edge_index_at(s)
     for k, lanes in enumerate(frame.edge_lanes):
         here = edge == k
         if here.any():
             lo, hi = lanes.bounds
+            open_ = np.ones(len(lo), dtype=bool)
+            open_[[i for i, _ in lanes.closed]] = False
             dd = d[here][..., None]
-            bad[here] |= ~((dd >= lo - 1e-9) & (dd <= hi + 1e-9)).any(axis=-1)
+            bad[here] |= ~((dd >= lo - 1e-9) & (dd <= hi + 1e-9) & open_).any(axis=-1)
     return bad
+
+
+def _closed_lane_at(lanes, d: float) -> str | None:
+    """The lane closed to the formation's vehicles that holds ``d``, described for a
+    message (None: no closed lane there)."""
+    lo, hi = lanes.bounds
+    for i, perms in lanes.closed:
+        if lo[i] - 1e-9 <= d <= hi[i] + 1e-9:
+            name = f"{lanes.edge}_{i}" if lanes.edge else f"lane {i}"
+            return (f"on lane {name!r}, closed to {FORMATION_VCLASS} vehicles "
+                    f"({perms or 'no class allowed'})")
+    return None
 
 
 def check_on_road(sc: Scenario, frame: RoadFrame) -> None:
@@ -186,6 +201,9 @@ def check_on_road(sc: Scenario, frame: RoadFrame) -> None:
             return (f"route position {s + start:.1f} m, off the route "
                     f"({frame.s_min + start + length:.0f}..{frame.s_max + start:.0f} m)")
         lanes = frame.lanes_at(s)
+        closed = _closed_lane_at(lanes, d)
+        if closed:
+            return f"route position {s + start:.1f} m, lateral {d:.2f} m: {closed}"
         lo, hi = lanes.bounds
         return (f"route position {s + start:.1f} m, lateral {d:.2f} m: on no lane of "
                 f"edge {lanes.edge or frame.route_edges[0]!r} "

@@ -81,16 +81,34 @@ class Node:
 
 
 class Lane:
-    """A lane: id, index, width, speed, length, shape ``(k, 2)`` [m], its edge and the
-    connections leaving it (those the reader kept)."""
+    """A lane: id, index, width, speed, length, shape ``(k, 2)`` [m], its edge, the
+    vehicle classes it is open to (SUMO's ``allow`` / ``disallow``) and the connections
+    leaving it (those the reader kept)."""
 
     __slots__ = ("_id", "_index", "_width", "_speed", "_length", "_shape", "_edge",
-                 "_outgoing")
+                 "_outgoing", "_allow", "_disallow")
 
-    def __init__(self, lane_id, index, width, speed, length, shape, edge):
+    def __init__(self, lane_id, index, width, speed, length, shape, edge,
+                 allow: str | None = None, disallow: str | None = None):
         self._id, self._index, self._width = lane_id, index, width
         self._speed, self._length, self._shape, self._edge = speed, length, shape, edge
         self._outgoing: list[Connection] = []
+        self._allow = None if allow is None else frozenset(allow.split())
+        self._disallow = frozenset((disallow or "").split())
+
+    def allows(self, vclass: str) -> bool:  # sumolib's Lane.allows
+        """Whether vehicles of SUMO class ``vclass`` may drive on the lane: those the
+        ``allow`` list names (``all``: every class), else every class but those of
+        ``disallow`` (``all``: none)."""
+        if self._allow is not None:
+            return "all" in self._allow or vclass in self._allow
+        return "all" not in self._disallow and vclass not in self._disallow
+
+    def permissions(self) -> str:
+        """The lane's ``allow`` or ``disallow`` as the network writes it (messages)."""
+        if self._allow is not None:
+            return f'allow="{" ".join(sorted(self._allow))}"'
+        return f'disallow="{" ".join(sorted(self._disallow))}"' if self._disallow else ""
 
     def getID(self) -> str:  # noqa: N802
         return self._id
@@ -272,7 +290,8 @@ def _junction_of(internal_edge_id: str) -> str:
 def _lane(el, edge: Edge) -> Lane:
     get = el.get
     return Lane(get("id"), int(get("index")), float(get("width", 3.2)), float(get("speed")),
-                float(get("length")), _shape(get("shape")), edge)
+                float(get("length")), _shape(get("shape")), edge, get("allow"),
+                get("disallow"))
 
 
 def read_net(path: str | os.PathLike, route_edges: Iterable[str]) -> SubNet:
@@ -364,7 +383,7 @@ def read_net(path: str | os.PathLike, route_edges: Iterable[str]) -> SubNet:
             edge = Edge(eid, j, j, "internal")
             edge._lanes = [Lane(a["id"], int(a["index"]), float(a.get("width", 3.2)),
                                 float(a["speed"]), float(a["length"]), _shape(a.get("shape")),
-                                edge) for a in lanes]
+                                edge, a.get("allow"), a.get("disallow")) for a in lanes]
             edges[eid] = edge
     for frm, from_lane, to, to_lane, via, direction in conns:
         from_edge = edges.get(frm)

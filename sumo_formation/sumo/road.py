@@ -176,6 +176,11 @@ def _even_spacing(lanes, offsets, ref_index: int, tol: float) -> float | None:
     return round(float(gaps.mean()), 3)
 
 
+#: SUMO's vehicle class of the formation's vehicles (traffic.formation_vtype): a lane
+#: closed to it (SUMO's allow / disallow) is no road for a formation.
+FORMATION_VCLASS = "passenger"
+
+
 @dataclass(frozen=True)
 class EdgeLanes:
     """The lanes of one route edge in the road frame.
@@ -187,12 +192,17 @@ class EdgeLanes:
         SUMO index, on this edge, of the lane the reference path follows.
     widths_m, centres_d : ndarray, shape (n_lanes,)
         Lane widths and the ``d`` of their centres, by SUMO index [m].
+    closed : tuple of (int, str)
+        The lanes closed to FORMATION_VCLASS, with their permissions.
     """
 
     edge: str
     ref_index: int
     widths_m: np.ndarray
     centres_d: np.ndarray
+    #: (SUMO index, its allow / disallow) of each lane closed to the formation's
+    #: vehicle class (FORMATION_VCLASS): a sidewalk, a bike or bus lane, rail
+    closed: tuple = ()
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -374,6 +384,11 @@ class RoadFrame:
         if not 0 <= ref_lane_index < n_lanes:
             raise ValueError(f"reference lane {ref_lane_index} not on edge {route_edges[0]!r}, "
                              f"which has lanes 0..{n_lanes - 1}")
+        first = edges[0].getLane(ref_lane_index)
+        if not first.allows(FORMATION_VCLASS):
+            raise ValueError(f"reference lane {ref_lane_index} ({first.getID()}) is closed to "
+                             f"{FORMATION_VCLASS} vehicles ({first.permissions()}): the "
+                             "reference lane must be one the formation may drive")
         widths = [lane.getWidth() for lane in edges[0].getLanes()]
         # the reference lane, followed from edge to edge through its connections (a lane
         # added or dropped on the right shifts SUMO's indices)
@@ -404,7 +419,7 @@ class RoadFrame:
         if not np.array_equal(first, frame.lane_widths_m):  # lanes spaced by their shapes
             frame._set_lanes(first)
             frame.edge_lanes[0] = EdgeLanes(route_edges[0], ref_lane_index, first,
-                                            frame.lane_centres_d)
+                                            frame.lane_centres_d, frame.edge_lanes[0].closed)
         return frame
 
     def _lane_table(self, edge, ref_index: int, tol: float | None,
@@ -416,13 +431,15 @@ class RoadFrame:
         edge's end may project onto the next edge's part of the path, where a lane drop's
         S-curve (an acceleration lane ending) bends the reference path away."""
         lanes = edge.getLanes()
+        closed = tuple((lane.getIndex(), lane.permissions()) for lane in lanes
+                       if not lane.allows(FORMATION_VCLASS))
         widths = np.array([lane.getWidth() for lane in lanes], dtype=float)
         centres = _centres(widths, ref_index)
         if tol is None:
-            return EdgeLanes(edge.getID(), ref_index, widths, centres)
+            return EdgeLanes(edge.getID(), ref_index, widths, centres, closed)
         offsets = [self._lane_offsets(lane, part) for lane in lanes]
         if _worst_lane(lanes, offsets, centres, 0.5 * tol) is None:
-            return EdgeLanes(edge.getID(), ref_index, widths, centres)
+            return EdgeLanes(edge.getID(), ref_index, widths, centres, closed)
         # lanes where their shapes put them: a network written by netconvert before SUMO
         # 1.0 spaces its lanes 3.3 m apart whatever their widths (3.2 m by default), and
         # SUMO drives them there. Evenly spaced lanes, each parallel to the reference
@@ -431,10 +448,10 @@ class RoadFrame:
         if spaced is not None:
             eff = np.full(len(lanes), spaced)
             if _worst_lane(lanes, offsets, _centres(eff, ref_index), tol) is None:
-                return EdgeLanes(edge.getID(), ref_index, eff, _centres(eff, ref_index))
+                return EdgeLanes(edge.getID(), ref_index, eff, _centres(eff, ref_index), closed)
         worst = _worst_lane(lanes, offsets, centres, tol)
         if worst is None:  # within the tolerance of the widths' offsets after all
-            return EdgeLanes(edge.getID(), ref_index, widths, centres)
+            return EdgeLanes(edge.getID(), ref_index, widths, centres, closed)
         lane, at, expected = worst
         raise ValueError(
             f"edge {edge.getID()!r}: lane {lane.getID()!r} lies at d = {at:.3f} m where its "

@@ -1,0 +1,125 @@
+"""Lanes closed to cars (SUMO's allow / disallow): a road whose rightmost lane is a
+sidewalk, built by netconvert from an edge with ``sidewalkWidth`` the way OSM imports
+come out. No formation slot, reference lane or package traffic lands on the sidewalk:
+what would is refused before SUMO starts, naming the vehicle and the lane."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+from sumo_formation import load
+from sumo_formation.errors import ScenarioError
+from sumo_formation.sumo.road import RoadFrame
+from sumo_formation.sumo.session import sumo_binary, sumo_env
+
+pytestmark = pytest.mark.sumo
+
+
+@pytest.fixture(scope="module")
+def sidewalk_net(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("sidewalk")
+    (d / "sw.nod.xml").write_text(
+        '<nodes><node id="n0" x="0" y="0" type="priority"/>'
+        '<node id="n1" x="1500" y="0" type="priority"/>'
+        '<node id="n2" x="3000" y="0" type="priority"/></nodes>')
+    (d / "sw.edg.xml").write_text(
+        '<edges><edge id="a" from="n0" to="n1" numLanes="3" speed="13.89" width="3.5" '
+        'sidewalkWidth="2.0"/><edge id="b" from="n1" to="n2" numLanes="3" speed="13.89" '
+        'width="3.5" sidewalkWidth="2.0"/></edges>')
+    net = d / "sw.net.xml"
+    subprocess.run([str(sumo_binary("netconvert")), "--node-files", str(d / "sw.nod.xml"),
+                    "--edge-files", str(d / "sw.edg.xml"), "-o", str(net),
+                    "--no-turnarounds"], check=True, capture_output=True, env=sumo_env())
+    return net
+
+
+def scenario(folder: Path, net: Path, body: str) -> Path:
+    path = folder / "mine.toml"
+    path.write_text(body.replace("NET", str(net)))
+    return path
+
+
+PAPER_ON_IT = f"""extends = "{ROOT / 'scenarios' / 'paper.toml'}"
+name = "paper-sidewalk"
+[road]
+network = "NET"
+route = ["a", "b"]
+reference_lane = 2
+start_m = 200.0
+"""
+
+
+def test_the_frame_knows_the_sidewalk(sidewalk_net):
+    frame = RoadFrame.from_net(sidewalk_net, ["a", "b"], 2)
+    assert [lanes.closed for lanes in frame.edge_lanes] == [((0, 'allow="pedestrian"'),)] * 2
+
+
+def test_a_slot_on_the_sidewalk_is_refused_naming_vehicle_and_lane(tmp_path, sidewalk_net):
+    path = scenario(tmp_path, sidewalk_net, PAPER_ON_IT)
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "validate", str(path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert ("vehicles.1.position_m: vehicle AV2 starts off the road: at route position "
+            "230.0 m" in proc.stderr)
+    assert "on lane 'a_0', closed to passenger vehicles (allow=\"pedestrian\")" in proc.stderr
+
+
+def test_the_sidewalk_as_reference_lane_is_refused(tmp_path, sidewalk_net):
+    path = scenario(tmp_path, sidewalk_net, PAPER_ON_IT.replace("reference_lane = 2",
+                                                                "reference_lane = 0"))
+    with pytest.raises(ScenarioError, match=r"road.reference_lane: reference lane 0 \(a_0\) is closed to passenger "
+                       r"vehicles \(allow=\"pedestrian\"\)"):
+        load(path)
+
+
+def test_formations_and_the_packages_traffic_keep_off_the_sidewalk(tmp_path, sidewalk_net):
+    from sumo_formation.sumo.cosim import run_cosim
+
+    path = scenario(tmp_path, sidewalk_net, """
+[simulation]
+dt_s = 0.01
+duration_s = 20.0
+record_interval_s = 0.5
+[[vehicles]]
+id = "A"
+mass_kg = 2000.0
+[[vehicles]]
+id = "B"
+mass_kg = 2000.0
+[controller]
+rbf_v_min = -10.0
+rbf_v_max = 30.0
+[road]
+network = "NET"
+route = ["a", "b"]
+reference_lane = 1
+start_m = 0.0
+[sumo]
+warmup_s = 30.0
+[traffic]
+enabled = true
+demand_vph = 1500.0
+[detectors]
+stations_m = [100.0, 1000.0]
+[formations]
+at_s = [1.0]
+lane = 1
+spacing_m = 15.0
+cruise_mps = 12.0
+capacity = 1
+""")
+    res = run_cosim(load(path), tmp_path / "out")
+    assert res.status == "finished", res.message
+    trips = ET.parse(tmp_path / "out" / "sumo" / "tripinfo.xml").getroot()
+    lanes = {t.get("departLane") for t in trips.iter("tripinfo")}
+    assert lanes and not any(lane.endswith("_0") for lane in lanes), lanes
+    fcd = ET.parse(tmp_path / "out" / "sumo" / "fcd.xml").getroot()
+    on = {v.get("lane") for v in fcd.iter("vehicle") if v.get("id", "").startswith("F")}
+    assert on and not any(lane.endswith("_0") for lane in on), on
