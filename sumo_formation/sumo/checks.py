@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import ScenarioError
 from . import SumoStartError
 from . import options as sumo_args
@@ -53,6 +55,44 @@ def check_formations(sc: Scenario, frame: RoadFrame) -> None:
                        for c in ln.getOutgoing()):
                 raise ScenarioError(file, "traffic.ramp_route", f"edge {b!r} does not follow "
                                     f"{a!r}: route edges must be consecutive")
+        if fm.ramp_share > 0:  # formations enter from the ramp
+            check_ramp_entry(sc, frame, net)
+
+
+#: How far the lane a ramp formation enters on may lie from where the road frame puts it
+#: (beside the main carriageway, at the acceleration lane's d) [m].
+RAMP_ENTRY_TOL_M = 0.5
+
+
+def check_ramp_entry(sc: Scenario, frame: RoadFrame, net) -> None:
+    """Ramp formations are placed in the main road's frame, on the acceleration lane's
+    ``d``, over the ramp edge before it joins ``road.route``: that edge must run beside
+    the main carriageway there. A ramp that meets the road at an angle (a real
+    interchange's) is refused before SUMO starts, naming the edge: its members would be
+    put tens of metres off any lane, where SUMO cannot place them."""
+    ramp = list(sc.traffic.ramp_route)  # (its edges checked above: consecutive, joining)
+    k = next(i for i, e in enumerate(ramp) if e in frame.route_edges)
+    entry, merge = ramp[k - 1], ramp[k]
+    s_merge = frame.edge_start_s(merge)
+    d_ramp = float(frame.lanes_at(s_merge + 1.0).centres_d[0])
+    lane = net.getEdge(entry).getLanes()[0]
+    shape = np.asarray(lane.getShape(), dtype=float)
+    # the shape every 5 m, so that a bend between two vertices counts
+    seg = np.hypot(*np.diff(shape, axis=0).T)
+    at = np.concatenate([[0.0], np.cumsum(seg)])
+    u = np.linspace(0.0, at[-1], max(2, int(at[-1] / 5.0) + 1))
+    pts = np.column_stack([np.interp(u, at, shape[:, 0]), np.interp(u, at, shape[:, 1])])
+    s, d = (np.asarray(a, dtype=float) for a in frame.to_road(pts[:, 0], pts[:, 1]))
+    off = np.abs(d - d_ramp)
+    worst = int(np.argmax(off))
+    if off[worst] > RAMP_ENTRY_TOL_M:
+        raise ScenarioError(sc.source, "traffic.ramp_route", (
+            f"formations cannot enter from edge {entry!r}: its lane {lane.getID()!r} does "
+            f"not run beside the main carriageway before joining {merge!r} (it lies up to "
+            f"{off[worst]:.1f} m from the acceleration lane's line, {u[worst]:.0f} m along "
+            f"it); ramp formations are driven in the main road's frame, so the ramp's last "
+            f"edge before road.route must run parallel to it (set formations.ramp_share = "
+            f"0 to keep every formation on the main road)"))
 
 
 def check_network(sc: Scenario) -> None:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
@@ -842,3 +844,39 @@ def test_motorway_members_never_drive_backwards(motorway_run):
 
     out, _ = motorway_run
     assert backward_steps(out / "sumo" / "fcd.xml", ("F",)) == []
+
+
+@pytest.mark.sumo
+def test_a_ramp_at_an_angle_is_refused_before_sumo_starts(tmp_path):
+    """Formations from a real interchange's on-ramp (the A10 at Königs Wusterhausen, an
+    OSM network from SUMO 0.27 inside the eclipse-sumo wheel): the ramp meets the motorway
+    at an angle, where the road frame would put its members 120 m off any lane (SUMO died
+    of signal 11 at their entry). Refused by validate, naming the ramp's edge."""
+    from sumo_formation.sumo.session import sumo_binary
+
+    net = sumo_binary().resolve().parents[1] / "tools" / "game" / "A10KW" / "osm.net.xml"
+    path = tmp_path / "a10.toml"
+    path.write_text(f"""extends = "{MOTORWAY}"
+name = "a10-ramp"
+[road]
+network = "{net}"
+route = ["264308383", "4054057", "264308376"]
+reference_lane = 1
+[traffic]
+demand_vph = 1200.0
+ramp_route = ["256366918", "24498409", "4054057", "264308376"]
+[detectors]
+stations_m = [100.0, 500.0]
+[formations]
+lane = 1
+cruise_mps = 25.0
+""")
+    proc = subprocess.run([sys.executable, "-m", "sumo_formation", "validate", str(path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert ("traffic.ramp_route: formations cannot enter from edge '24498409': its lane "
+            "'24498409_0' does not run beside the main carriageway" in proc.stderr)
+    # on the main road only, the same interchange validates
+    ok = subprocess.run([sys.executable, "-m", "sumo_formation", "validate", str(path),
+                         "--set", "formations.ramp_share=0.0"], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
