@@ -1,13 +1,14 @@
 """The package as a user installs it (issue 17): build the wheel from a copy of the
-repository, install it with its real dependencies into a fresh venv outside the
-repository, and run the main job (``sumo-formation run``, no scenario argument) from an
-empty temporary folder: the bundled scenario and its network come from the installed
-package data (sumo_formation/_data/), not from the repository.
+repository, install it into a fresh venv outside the repository, and run the main job
+(``sumo-formation run``, no scenario argument) from an empty temporary folder: the
+bundled scenario and its network come from the installed package data
+(sumo_formation/_data/), not from the repository.
 
-It takes about 1.5 minutes on 2 cores (measured: build 9 s, venv and install 46 s, the
-run 32 s; 4 minutes when other tests share the cores): the venv's dependencies are
-installed by pip (``--no-compile``) from the package index. Hence ``slow``; CI
-(``.ci/run``: ``python -m pytest``) runs it like every other test.
+The wheel is installed without its dependencies, which the venv then finds in this
+test run's own environment (a ``.pth`` line naming its site-packages, after the venv's
+own: the package imported is the wheel's). That the dependencies resolve from
+pyproject.toml is what CI's install (``pip install -e ".[dev]"``) shows; unpacking
+eclipse-sumo, numba and the rest a second time took 46 s of this test's 90.
 """
 
 from __future__ import annotations
@@ -66,11 +67,18 @@ def installed(tmp_path_factory):
     wheels = list((tmp / "dist").glob("sumo_formation-*.whl"))
     assert len(wheels) == 1, wheels
     start = time.perf_counter()
-    venv = tmp / "venv"  # a plain venv: no system site-packages, nothing of /work/venv
+    venv = tmp / "venv"  # a plain venv: no system site-packages, nothing of this checkout
     _run([sys.executable, "-m", "venv", venv], tmp)
     py = venv / "bin" / "python"
-    # --no-compile: no .pyc of every dependency written (a minute of the install)
-    _run([py, "-m", "pip", "install", "-q", "--no-compile", wheels[0]], tmp, _env(venv))
+    _run([py, "-m", "pip", "install", "-q", "--no-compile", "--no-deps", wheels[0]], tmp,
+         _env(venv))
+    # the dependencies: this environment's site-packages, after the venv's own (a .pth
+    # line is not a site directory: this checkout's editable install is not imported)
+    import sysconfig
+
+    own = Path(_run([py, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                    tmp, _env(venv)).stdout.strip())
+    (own / "zz_test_dependencies.pth").write_text(sysconfig.get_path("purelib") + "\n")
     times["install"] = time.perf_counter() - start
     where = _run([py, "-c", "import sumo_formation, pathlib; "
                   "print(pathlib.Path(sumo_formation.__file__).resolve().parent)"],
