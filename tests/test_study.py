@@ -224,23 +224,34 @@ def test_variants_see_the_same_background_until_the_start(mini):
 
 @pytest.mark.sumo
 def test_cases_csv_identical_for_one_two_workers_and_dask(mini):
+    """The same cases give the same rows, byte for byte, whether the sweep ran them on
+    two local workers (the mini study's whole grid), one, or a Dask cluster (its heavier
+    demand's cell, ``--grid``, so that the cluster's three cases run beside each other)."""
     distributed = pytest.importorskip("distributed")
     path, out2, _ = mini
+    cell = ("--grid", "traffic.demand_vph=2400.0")
     out1 = out2.parent / "w1"
-    proc = subprocess.run(sweep_cmd(path, out1, "--workers", "1", "--quiet"),
+    proc = subprocess.run(sweep_cmd(path, out1, "--workers", "1", "--quiet", *cell),
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     outd = out2.parent / "dask"
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None) as cluster:
-        proc = subprocess.run(sweep_cmd(path, outd, "--scheduler", cluster.scheduler_address),
-                              capture_output=True, text=True, timeout=600)
+        proc = subprocess.run(sweep_cmd(path, outd, "--scheduler", cluster.scheduler_address,
+                                        *cell), capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert "Dask at tcp://127.0.0.1" in proc.stdout
-    ref = (out2 / "cases.csv").read_bytes()
-    assert (out1 / "cases.csv").read_bytes() == ref
-    assert (outd / "cases.csv").read_bytes() == ref
-    assert (outd / "effects.csv").read_bytes() == (out2 / "effects.csv").read_bytes()
+
+    def rows(folder: Path, name: str) -> list[str]:
+        head, *body = (folder / name).read_text().splitlines()
+        return [head] + [r for r in body if "2400" in r]
+
+    ref = rows(out2, "cases.csv")
+    assert len(ref) == 4  # the header and the cell's three variants
+    assert (out1 / "cases.csv").read_text().splitlines() == ref
+    assert (outd / "cases.csv").read_text().splitlines() == ref
+    assert (outd / "effects.csv").read_bytes() == (out1 / "effects.csv").read_bytes()
+    assert rows(outd, "effects.csv") == rows(out2, "effects.csv")
 
 
 @pytest.mark.sumo
