@@ -118,7 +118,7 @@ def test_a_fault_in_the_warmup_keeps_sumos_record(tmp_path, monkeypatch, capfd, 
 def test_interrupted_run_keeps_its_outputs(tmp_path, sig):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "run", str(COSIM),
-                             "--out", str(out), "--set", "sumo.warmup_s=10.0",
+                             "--out", str(out), "--set", "sumo.warmup_s=2.0",
                              # 1 ms SUMO steps: a run of about a minute to interrupt
                              "--set", "sumo.step_length_s=0.001",
                              # streamed: .vehicles.csv.part appears when the formation
@@ -138,7 +138,7 @@ def test_interrupted_run_keeps_its_outputs(tmp_path, sig):
     while not stepping() and proc.poll() is None:
         assert time.monotonic() < deadline, "the formation never entered"
         time.sleep(0.1)
-    time.sleep(6.0)  # well into the formation's steps (about 40 s of them at 1 ms)
+    time.sleep(2.0)  # into the formation's steps (some 10 s of them at 1 ms)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
