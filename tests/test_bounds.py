@@ -77,6 +77,40 @@ def test_numbers_that_reach_sumo_or_a_step_count_are_bounded(override, key):
     assert info.value.key == key and "\n" not in str(info.value)
 
 
+MOTORWAY_PEN = ROOT / "scenarios" / "motorway-penetration.toml"
+
+
+@pytest.mark.parametrize("scenario,overrides,key,words", [
+    # every case then failed in SUMO (its --seed is a C int)
+    (PAPER, ["simulation.seed=4294967296"], "simulation.seed", "must be <= 2147483647"),
+    # built the whole schedule of formations first: it hung
+    (MOTORWAY_PEN, ["formations.share=0.0", "formations.rate_vph=1e12"],
+     "formations.rate_vph", "about 1e+12 formations"),
+    (MOTORWAY_PEN, ["simulation.dt_s=0.1", "simulation.record_interval_s=0.1",
+                    "simulation.duration_s=1e7"], "formations.share", "formations over"),
+], ids=["seed", "rate", "share-over-a-long-run"])
+def test_counts_that_size_a_run_are_bounded(scenario, overrides, key, words):
+    with pytest.raises(ScenarioError) as info:
+        load(scenario, overrides)
+    assert info.value.key == key and words in str(info.value), str(info.value)
+
+
+def test_a_studys_seeds_are_bounded(tmp_path):
+    from sumo_formation import study as st
+
+    path = tmp_path / "s.toml"
+    for seeds, words in (("1000000000", "a count must be in 1..10000"),
+                         ("[0, 4294967296]", "each at most 2147483647")):
+        path.write_text(f'name = "s"\nscenario = "{COSIM}"\nseeds = {seeds}\n'
+                        'variants = ["background"]\n[grid]\n"traffic.demand_vph" = [800.0]\n')
+        with pytest.raises(ScenarioError, match=words):
+            st.load_study(path)
+    from sumo_formation.study.spec import parse_selection
+
+    with pytest.raises(Exception, match="above the largest seed SUMO takes"):
+        parse_selection(seeds="3,99999999999")
+
+
 # -- memory: what the run's arrays need, against what the machine holds -----------------
 
 def test_memory_needs_follow_the_array_shapes():

@@ -33,5 +33,10 @@ MAX_LANE_DEMAND_VPH = 10_000.0
 ID_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 ID_RULE = ("1 to 64 ASCII letters, digits, '_', '.' or '-', not starting with '.' or '-' "
            "(SUMO writes ids unescaped into its XML outputs)")
+#: Largest random seed (simulation.seed, a study's seeds): SUMO's --seed is a C int.
+MAX_SEED = 2**31 - 1
+#: Most formations due in one run ([formations]: rate_vph x duration, at_s): each one a
+#: schedule entry drawn before the run and a row of formations.csv.
+MAX_FORMATIONS_DUE = 100_000
 #: Two footprints overlap when the gap between them is below this [m] (rounding).
 OVERLAP_TOLERANCE_M = 1e-6

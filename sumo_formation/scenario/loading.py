@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from ..errors import ScenarioError
+from .bounds import MAX_SEED
 from .checks import _check_ids, _check_sizes, check_footprints
 from .config import FormationStep, LeaderSegment
 from .core_sections import (_controller, _fleet, _formation, _leader, _metrics, _plant,
@@ -75,7 +76,7 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
     dt = sim.number("dt_s", 1e-3, check=_positive)
     duration = sim.number("duration_s", check=_positive)
     rec = sim.number("record_interval_s", 0.01, check=_positive)
-    seed = sim.integer("seed", 0, minimum=0)
+    seed = sim.integer("seed", 0, minimum=0, maximum=MAX_SEED)
     on_nonfinite = sim.text("on_nonfinite", "stop", choices=("stop", "continue"))
     on_barrier = sim.text("on_barrier", "record", choices=("record", "stop"))
     stream = sim.raw("stream", "auto")
@@ -121,6 +122,9 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
         if user is not None and "seed" in user[1] and not (
                 isinstance(sim_table, dict) and "seed" in sim_table):
             seed = _config_int(file, user, "seed")
+            if not 0 <= seed <= MAX_SEED:
+                raise ScenarioError(file, "sumo.config", f"{user[0]}: seed = {seed}: SUMO "
+                                    f"takes seeds 0..{MAX_SEED}")
         detectors = _detectors(file, top.raw("detectors", {}))
         insertion = _insertion(file, top.raw("insertion", {}))
         supervisor = _supervisor(file, top.raw("supervisor", {}))

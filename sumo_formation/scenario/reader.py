@@ -48,12 +48,15 @@ class _Reader:
             raise self.fail(name, f"{msg}, got {_show(val)}")
         return out
 
-    def integer(self, name: str, default: Any = ..., *, minimum: int | None = None) -> int:
+    def integer(self, name: str, default: Any = ..., *, minimum: int | None = None,
+                maximum: int | None = None) -> int:
         val = self.raw(name, default)
         if isinstance(val, bool) or not isinstance(val, int):
             raise self.fail(name, f"must be an integer, got {_show(val)}")
         if minimum is not None and val < minimum:
             raise self.fail(name, f"must be >= {minimum}, got {val}")
+        if maximum is not None and val > maximum:
+            raise self.fail(name, f"must be <= {maximum}, got {val}")
         return val
 
     def text(self, name: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:

@@ -11,7 +11,7 @@ from typing import Any
 
 from ..errors import ScenarioError
 from .bounds import (MAX_LANE_DEMAND_VPH, MAX_STATIONS, MAX_STEPS, MAX_SUMO_TIME_S,
-                     MAX_VEHICLES, MIN_SUMO_PERIOD_S)
+                     MAX_FORMATIONS_DUE, MAX_VEHICLES, MIN_SUMO_PERIOD_S)
 from .config import (CAR_FOLLOWING, COLLISION_ACTIONS, FORMATION_CONTROL, FORMATION_LAYOUTS,
                      LANE_CHANGE, DetectorConfig, FormationsConfig, InsertionConfig,
                      RoadConfig, SumoConfig, SupervisorConfig, TrafficConfig)
@@ -200,6 +200,12 @@ def _formations(file: str, table: Any, traffic: TrafficConfig, n_vehicles: int,
     if len(given) > 1:
         raise r.fail("share", "give one of share, rate_vph and at_s (how many formations "
                      f"enter), got {', '.join(given)}")
+    per_hour = rate or share * (traffic.demand_vph + traffic.ramp_demand_vph) / n_vehicles
+    due = max(len(at), per_hour * duration / 3600.0)
+    if due > MAX_FORMATIONS_DUE:
+        key = "at_s" if at else "rate_vph" if rate else "share"
+        raise r.fail(key, f"would bring about {due:.3g} formations over the run's "
+                     f"{duration:g} s; at most {MAX_FORMATIONS_DUE}")
     if any(not 0 <= t <= duration for t in at):
         raise r.fail("at_s", f"every entry time must be in [0, simulation.duration_s = "
                      f"{duration:g}] s, got {list(at)}")

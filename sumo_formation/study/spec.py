@@ -56,6 +56,10 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from ..errors import FormationError, ScenarioError
+from ..scenario.bounds import MAX_SEED
+
+#: Most seeds of a study (a count or a list): each seed is a case per cell and variant.
+MAX_STUDY_SEEDS = 10_000
 
 
 @dataclass(frozen=True)
@@ -315,6 +319,9 @@ def parse_selection(seeds: str | None = None, grid: Iterable[str] = (),
         for item in _split_list("--seeds", seeds, "seeds (integers >= 0)"):
             if not item.isdigit() or not item.isascii():
                 raise _option_error("--seeds", f"{item!r} is not a seed (an integer >= 0)")
+            if len(item) > 10 or int(item) > MAX_SEED:
+                raise _option_error("--seeds", f"{item} is above the largest seed SUMO "
+                                    f"takes ({MAX_SEED})")
             seed_list.append(int(item))
         if len(set(seed_list)) != len(seed_list):
             raise _option_error("--seeds", f"{seeds!r} repeats a seed")
@@ -500,14 +507,17 @@ def load_study(path: str | Path, overrides: Iterable[str] = (),
 
     seeds_raw = raw.get("seeds", [0])
     if isinstance(seeds_raw, int) and not isinstance(seeds_raw, bool):
-        if seeds_raw < 1:
-            raise fail("seeds", f"a count must be >= 1, got {seeds_raw}")
+        if not 1 <= seeds_raw <= MAX_STUDY_SEEDS:
+            raise fail("seeds", f"a count must be in 1..{MAX_STUDY_SEEDS}, got {seeds_raw}")
         seeds = tuple(range(seeds_raw))
     elif (isinstance(seeds_raw, list) and seeds_raw
           and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds_raw)):
         seeds = tuple(seeds_raw)
         if len(set(seeds)) != len(seeds):
             raise fail("seeds", f"must not repeat a seed, got {seeds_raw}")
+        if max(seeds) > MAX_SEED or len(seeds) > MAX_STUDY_SEEDS:
+            raise fail("seeds", f"at most {MAX_STUDY_SEEDS} seeds, each at most {MAX_SEED} "
+                       f"(SUMO's largest), got {len(seeds)} up to {max(seeds)}")
     else:
         raise fail("seeds", f"must be a count or a non-empty array of integers >= 0, "
                    f"got {seeds_raw!r}")
