@@ -364,3 +364,19 @@ def test_plot_on_the_sweep_folder_redraws_its_plots(reduced, tmp_path):
     proc = run("plot", str(out), "--out", str(dest), timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in dest.iterdir()) == sorted(p.name for p in (out / "plots").iterdir())
+
+
+@pytest.mark.parametrize("address", ["foo", "tcp://127.0.0.1", "127.0.0.1:port"])
+def test_a_scheduler_that_is_no_address_is_one_line(tmp_path, address):
+    """--scheduler foo ended in distributed's ValueError traceback after the sweep had
+    made its folder; now one line, exit code 2, nothing written."""
+    out = tmp_path / "out"
+    for command in ("sweep", "explore"):
+        target = BUNDLED if command == "sweep" else ROOT / "scenarios" / "explore-paper.toml"
+        proc = subprocess.run([sys.executable, "-m", "sumo_formation", command, str(target),
+                               "--out", str(out), "--scheduler", address],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2, (command, proc.stderr[-2000:])
+        assert proc.stderr == (f"sumo-formation: error: --scheduler {address}: not a Dask "
+                               "scheduler address (e.g. tcp://127.0.0.1:8786)\n")
+        assert not out.exists()

@@ -4,6 +4,7 @@ the progress bar."""
 from __future__ import annotations
 
 import os
+import re
 import sys
 import time
 
@@ -239,7 +240,16 @@ def pool_settings(args) -> tuple | None:
     if args.workers is not None and args.workers < 1:
         error(f"--workers must be >= 1, got {args.workers}")
         return None
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler is not None and not SCHEDULER_RE.fullmatch(scheduler):
+        error(f"--scheduler {scheduler}: not a Dask scheduler address (e.g. "
+              "tcp://127.0.0.1:8786)")
+        return None
     return out, args.workers or os.cpu_count() or 1
+
+
+#: A Dask scheduler address: ``[protocol://]host:port`` (distributed's own form).
+SCHEDULER_RE = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx|inproc)://)?\[?[\w.:-]+\]?:\d{1,5}")
 
 
 def where_ran(scheduler, workers: int) -> str:

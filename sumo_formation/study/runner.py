@@ -436,7 +436,7 @@ def dask_client(address: Any):
                              "'sumo-formation[dask]'") from None
     try:
         client = Client(address, timeout="30s")
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a bad address
         raise FormationError(f"--scheduler {address}: cannot connect: {exc}") from None
     try:
         yield client, as_completed
