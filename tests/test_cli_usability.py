@@ -279,3 +279,32 @@ def test_drawn_overrides_survive_the_round_trip(tmp_path, capsys, drawn):
     printed = tmp_path / "resolved.toml"
     printed.write_text(validate_out(capsys, STANDALONE, *[a for s in sets for a in ("--set", s)]))
     assert same(load(printed), want)
+
+
+@pytest.mark.parametrize("name", ["../scenarios/paper", "/etc/hostname", "scenarios/paper",
+                                  "..", "paper.toml/../paper"])
+def test_scenarios_copy_takes_bundled_names_only(tmp_path, capsys, name):
+    """A path or '..' as NAME copied that file and everything its extends named."""
+    assert main(["scenarios", "--copy", name, str(tmp_path / "out")]) == 2
+    assert f"no bundled scenario '{name}'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("link", ["scenarios", "scenarios/paper.toml", "networks"])
+def test_scenarios_copy_never_writes_through_a_symlink(tmp_path, capsys, link):
+    """A dangling symlink planted in the target folder was written through."""
+    dest = tmp_path / "dest"
+    planted = dest / link
+    planted.parent.mkdir(parents=True, exist_ok=True)
+    target = tmp_path / "elsewhere"
+    planted.symlink_to(target)
+    assert main(["scenarios", "--copy", "paper", str(dest)]) == 2
+    assert f"{planted}: is a symbolic link; not written through" in capsys.readouterr().err
+    assert not target.exists()
+    # a symlinked DIR itself is the user's own choice of folder
+    real = tmp_path / "real"
+    real.mkdir()
+    (tmp_path / "alias").symlink_to(real)
+    assert main(["scenarios", "--copy", "paper", str(tmp_path / "alias")]) == 0
+    assert (real / "scenarios" / "paper.toml").is_file()
+    assert not list(real.rglob("*.part"))

@@ -50,8 +50,10 @@ def networks_dir() -> Path:
 def bundled_scenario(name: str) -> Path:
     """The bundled scenario (or study) file ``name`` (``paper.toml``; ``paper`` too)."""
     folder = scenarios_dir()
-    path = folder / (name if name.endswith(".toml") else f"{name}.toml")
-    if not path.is_file():
+    file = name if name.endswith(".toml") else f"{name}.toml"
+    bundled = {p.name for p in folder.glob("*.toml")}
+    path = folder / file
+    if file not in bundled:  # a bundled name only: no path, no '..', nothing outside
         import difflib
 
         names = [p.stem for p in sorted(folder.glob("*.toml"))]
@@ -96,7 +98,11 @@ def _needs(path: Path) -> list[Path]:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
         for key in ("extends", "scenario"):
             if isinstance(raw.get(key), str):
-                todo.append((p.parent / raw[key]).resolve())
+                need = (p.parent / raw[key]).resolve()
+                if need.parent != path.parent.resolve():
+                    raise BundledError(f"{p.name}: {key} = {raw[key]!r} is not a bundled "
+                                       "scenario file")
+                todo.append(need)
     return out
 
 
@@ -117,6 +123,12 @@ def copy_out(name: str, dest: str | Path) -> tuple[Path, list[Path], int]:
               if p.is_file() and "__pycache__" not in p.parts]
     todo = []
     for src, dst in pairs:
+        for part in [dst, *dst.parents]:  # a symlink inside DIR writes elsewhere
+            if part == dest:
+                break
+            if part.is_symlink():
+                raise BundledError(f"{part}: is a symbolic link; not written through "
+                                   "(choose another folder)")
         if dst.exists():
             if not dst.is_file() or dst.read_bytes() != src.read_bytes():
                 raise BundledError(f"{dst}: exists and differs from the bundled file; "
@@ -125,5 +137,24 @@ def copy_out(name: str, dest: str | Path) -> tuple[Path, list[Path], int]:
         todo.append((src, dst))
     for src, dst in todo:
         dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, dst)
+        _copy_new(src, dst)
     return dest / "scenarios" / main.name, [dst for _, dst in todo], len(pairs) - len(todo)
+
+
+def _copy_new(src: Path, dst: Path) -> None:
+    """``src`` to ``dst``, whole or not at all: written to a temporary file beside it and
+    linked into place, which fails where anything (a file, a link) has appeared at
+    ``dst`` meanwhile; a full disk leaves no cut copy behind."""
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".part", dir=dst.parent)
+    try:
+        with os.fdopen(fd, "wb") as f, open(src, "rb") as s:
+            shutil.copyfileobj(s, f)
+        try:
+            os.link(tmp, dst)
+        except FileExistsError:
+            raise BundledError(f"{dst}: appeared while copying; not overwritten") from None
+    finally:
+        os.unlink(tmp)
