@@ -1,8 +1,9 @@
 """Networks written by netconvert before SUMO 1.0 (the RiLSA and Braunschweig examples
 and the Spreewaldring track that ship inside the eclipse-sumo wheel, SUMO 0.13 and 0.27,
 EPL-2.0 like SUMO): their lanes, 3.2 m wide by the file, lie 3.3 m apart, where SUMO
-drives them. The road frame takes the lanes where their shapes put them; a formation
-drives SUMO's lane centres."""
+drives them. The road frame takes the lanes where their shapes put them (sidewalks and
+VIP-only lanes included, closed to the formation); a formation drives SUMO's lane
+centres."""
 
 from __future__ import annotations
 
@@ -35,8 +36,19 @@ def test_every_multi_lane_edge_of_an_old_network_is_a_road(name):
     edges = [e for e in net.getEdges() if e.getLaneNumber() >= 2
              and e.getFunction() != "internal" and e.getLength() > 30]
     assert edges
+    from sumo_formation.sumo.netread import load_net
+
+    sub = load_net(path, [e.getID() for e in edges])
+    tried = 0
     for e in edges:
-        frame = RoadFrame.from_net(path, [e.getID()], 0)
+        open_ = [ln.getIndex() for ln in sub.getEdge(e.getID()).getLanes()
+                 if ln.allows("passenger")]
+        if not open_:  # no lane for cars (the racing track's VIP lanes): refused
+            with pytest.raises(ValueError, match="is closed to passenger vehicles"):
+                RoadFrame.from_net(path, [e.getID()], 0)
+            continue
+        tried += 1
+        frame = RoadFrame.from_net(path, [e.getID()], open_[0])
         for lane in e.getLanes():  # each lane's shape on its frame lane's centre
             shape = np.asarray(lane.getShape())
             s, d = (np.asarray(a) for a in frame.to_road(shape[:, 0], shape[:, 1]))
@@ -45,12 +57,14 @@ def test_every_multi_lane_edge_of_an_old_network_is_a_road(name):
             on = (s >= -1e-6) & (s <= e.getLane(0).getLength() + 1e-6)
             centre = frame.lane_centre_d(lane.getIndex())
             assert (np.abs(d[on] - centre) < 0.1).all(), (e.getID(), lane.getID())
+    assert tried or name == "spreewaldring"
 
 
 def test_lanes_spaced_apart_from_their_widths():
-    frame = RoadFrame.from_net(OLD["rilsa1"], ["mw"], 0)
-    widths = [float(l.get("width", 3.2)) for l in ET.parse(OLD["rilsa1"]).getroot().iter("lane")
-              if l.get("id", "").startswith("mw_")]
+    frame = RoadFrame.from_net(OLD["rilsa-example1"], ["wm"], 0)
+    widths = [float(ln.get("width", 3.2))
+              for ln in ET.parse(OLD["rilsa-example1"]).getroot().iter("lane")
+              if ln.get("id", "").startswith("wm_")]
     assert widths == [3.2, 3.2] or not widths  # the file's widths (or SUMO's default)
     np.testing.assert_allclose(frame.lane_centres_d, [0.0, 3.3])
     assert frame.lane_index_at(np.array([1.64, 1.66, 3.3])).tolist() == [0, 1, 1]
@@ -89,8 +103,8 @@ mass_kg = 2000.0
 rbf_v_min = -10.0
 rbf_v_max = 30.0
 [road]
-network = "{OLD['rilsa1']}"
-route = ["mw"]
+network = "{OLD['rilsa-example1']}"
+route = ["wm"]
 reference_lane = 0
 start_m = 0.0
 [sumo]
@@ -110,7 +124,7 @@ capacity = 1
     assert res.status == "finished", res.message
     fcd = det.read_fcd(tmp_path / "out" / "sumo" / "fcd.xml", ids=["F0.0", "F0.1"])
     assert len(fcd) > 50
-    frame = RoadFrame.from_net(OLD["rilsa1"], ["mw"], 0)
+    frame = RoadFrame.from_net(OLD["rilsa-example1"], ["wm"], 0)
     _, d = frame.to_road(fcd.x_m.to_numpy(), fcd.y_m.to_numpy())
-    assert (fcd.lane == "mw_1").all()
+    assert (fcd.lane == "wm_1").all()
     assert np.abs(np.asarray(d) - 3.3).max() < 0.05  # SUMO's lane 1, not a 3.2 m spacing
