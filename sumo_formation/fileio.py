@@ -153,18 +153,36 @@ def csv_round(values, decimals: int | None):
     return x + 0.0  # -0.0 + 0.0 is 0.0
 
 
+#: The first characters by which a spreadsheet takes a cell for a formula (OWASP's CSV
+#: injection list): a text cell that starts with one gets a leading ``'``.
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
 def csv_frame(frame):
     """``frame`` with every float64 column rounded as :func:`csv_round` rounds it for its
-    name (a copy; int, bool, string, object and other float columns as they are)."""
-    import numpy as np
+    name, and every text cell a spreadsheet would run as a formula (one starting with
+    :data:`FORMULA_STARTS`: a vehicle id from a user's route file, ``=cmd|...``) guarded
+    by a leading ``'`` (a copy where anything changed; numbers are never touched)."""
+    import pandas as pd
 
     out = None
     for j, (name, dtype) in enumerate(zip(frame.columns, frame.dtypes)):
-        if dtype.kind != "f" or dtype.itemsize != 8:
+        col = frame.iloc[:, j]
+        if dtype.kind == "f" and dtype.itemsize == 8:
+            new = csv_round(col.to_numpy(), csv_decimals(name))
+        elif dtype.kind == "O" and len(col):
+            # a table's text columns repeat a few values (ids, names): test each once
+            bad = [v for v in pd.unique(col) if isinstance(v, str) and v.startswith(FORMULA_STARTS)]
+            if not bad:
+                continue
+            risky = col.isin(bad).to_numpy()
+            new = col.copy()
+            new[risky] = "'" + col[risky]
+        else:
             continue
         if out is None:
             out = frame.copy()
-        out.isetitem(j, csv_round(frame.iloc[:, j].to_numpy(), csv_decimals(name)))
+        out.isetitem(j, new)
     return frame if out is None else out
 
 

@@ -133,3 +133,27 @@ def test_a_real_runs_files_keep_their_decimals(paper_run, tmp_path):
     for col in ("time_s", "x_m", "vy_mps", "err_x_m", "u_y_mps2"):
         k = csv_decimals(col)
         assert np.allclose(back[col], mem[col], rtol=0, atol=0.5 * 10.0 ** -k + 1e-9)
+
+
+def test_text_a_spreadsheet_would_run_is_guarded():
+    """CSV injection: a vehicle id from a user's route file or a study value that starts
+    with =, +, -, @, a tab or a CR reached trips.csv and cases.csv verbatim, where a
+    spreadsheet runs it. Such text cells get a leading ' (OWASP's guard); numbers,
+    negative ones included, are untouched."""
+    import pandas as pd
+
+    from sumo_formation.fileio import FORMULA_STARTS, csv_text
+
+    cells = ["=cmd|' /C calc'!A0", "+1+1", "-2+3", "@SUM(A1)", "\tx", "bg_0.1", None]
+    frame = pd.DataFrame({"vehicle": cells, "gap_m": [-1.5] * len(cells),
+                          "n": range(len(cells))})
+    text = csv_text(frame)
+    back = pd.read_csv(pd.io.common.StringIO(text), keep_default_na=False)
+    got = back.vehicle.tolist()
+    assert got[:5] == ["'" + c for c in cells[:5]] and got[5:] == ["bg_0.1", ""]
+    assert csv_text(pd.DataFrame({"v": ["\rx"]})) == "v\n'\rx\n"
+    assert (back.gap_m == -1.5).all() and back.n.tolist() == list(range(len(cells)))
+    assert all(not line.startswith(FORMULA_STARTS) for line in text.splitlines())
+    # a table with nothing to guard is written as it is
+    safe = pd.DataFrame({"vehicle": ["AV1", "bg_2"], "x_m": [1.0, 2.0]})
+    assert csv_text(safe) == "vehicle,x_m\nAV1,1.0\nbg_2,2.0\n"
