@@ -110,7 +110,15 @@ def test_a_fault_in_the_warmup_keeps_sumos_record(tmp_path, monkeypatch, capfd, 
     assert f"SUMO time {at:.3f} s" in summary["message"], summary["message"]
     for name in ("fcd.xml", "tripinfo.xml", "e1.xml"):  # SUMO was closed: whole files
         assert ET.parse(out / "sumo" / name).getroot() is not None, name
-    assert not (out / "vehicles.csv").exists()
+    # nothing sampled: every table there with its header and no row
+    from sumo_formation.record.columns import EVENT_COLUMNS, VEHICLE_COLUMNS
+    from sumo_formation.sumo.formations import plan
+
+    tables = ({"formations.csv": plan.FORMATION_COLUMNS, "vehicles.csv": plan.VEHICLE_COLUMNS,
+               "triggers.csv": plan.TRIGGER_COLUMNS} if scenario == "motorway.toml" else
+              {"vehicles.csv": VEHICLE_COLUMNS, "events.csv": EVENT_COLUMNS})
+    for name, columns in tables.items():
+        assert (out / name).read_text() == ",".join(columns) + "\n", name
 
 
 @pytest.mark.sumo

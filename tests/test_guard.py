@@ -135,7 +135,12 @@ def test_interrupt_in_the_warmup_keeps_sumos_outputs_and_a_summary(tmp_path, sig
     root = ET.parse(fcd).getroot()  # SUMO was closed: its outputs are whole
     assert root.tag == "fcd-export" and len(root) > 0
     assert ET.parse(out / "sumo" / "tripinfo.xml").getroot() is not None
-    assert not (out / "vehicles.csv").exists()
+    # nothing sampled: every table there with its header and no row
+    from sumo_formation.record.columns import EVENT_COLUMNS, VEHICLE_COLUMNS
+
+    assert (out / "vehicles.csv").read_text() == ",".join(VEHICLE_COLUMNS) + "\n"
+    assert (out / "events.csv").read_text() == ",".join(EVENT_COLUMNS) + "\n"
+    assert (out / "triggers.csv").read_text().count("\n") == 1
 
 
 @pytest.mark.sumo

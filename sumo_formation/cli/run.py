@@ -334,11 +334,13 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
             else:
                 status, message = exc.status, exc.message
                 fields = {"phase": "warm-up", "sumo_time_s": round(exc.sumo_time_s, 9)}
+            tables = _header_only_tables(out, sc)
             write_stopped_summary(out, sc, status, message, time.perf_counter() - start,
                                   kind=_kind(sc), **fields)
         ints.restore()
         if not args.quiet:
-            print(f"{sc.name}: {status}; {message}; wrote {out}/ (summary.json, sumo/)")
+            print(f"{sc.name}: {status}; {message}; wrote {out}/ "
+                  f"({', '.join([*tables, 'summary.json'])}{', sumo/' if sc.cosim else ''})")
         return EXIT_INTERRUPTED if status == "interrupted" else EXIT_FAILED
     try:
         if beat is not None:
@@ -447,6 +449,31 @@ def _crashed(sc, out: Path, signum: int, beat: guard.Heartbeat) -> int:
                       + ["summary.json"])
     error(f"{message}; the run failed; kept in {out}/: {files}")
     return EXIT_FAILED
+
+
+def _header_only_tables(out: Path, sc) -> list[str]:
+    """The run's tables with their header and no row, for a run stopped before its first
+    sample (SUMO's warm-up interrupted): every reader of a run folder finds its files.
+    Tables already there are left alone; the names written."""
+    from ..fileio import atomic_write
+    from ..record.columns import EVENT_COLUMNS, VEHICLE_COLUMNS
+    from ..record.metrics import TRIGGER_COLUMNS
+
+    if sc.formations is not None:  # formations in the demand: their own books
+        from ..sumo.formations import plan
+
+        tables = {"formations.csv": plan.FORMATION_COLUMNS, "vehicles.csv": plan.VEHICLE_COLUMNS,
+                  "triggers.csv": plan.TRIGGER_COLUMNS}
+    else:
+        tables = {"vehicles.csv": VEHICLE_COLUMNS, "events.csv": EVENT_COLUMNS,
+                  "triggers.csv": TRIGGER_COLUMNS}
+    written = []
+    out.mkdir(parents=True, exist_ok=True)
+    for name, columns in tables.items():
+        if not (out / name).exists():
+            atomic_write(out / name, lambda f, c=columns: f.write(",".join(c) + "\n"))
+            written.append(name)
+    return written
 
 
 def _print_run_headline(result, out: Path) -> None:
