@@ -370,3 +370,31 @@ def test_pytest_runs_with_the_package_importable():
     env = st.child_env()
     assert str(ROOT) in env["PYTHONPATH"].split(os.pathsep)
     assert env["OMP_NUM_THREADS"] == "1"
+
+
+def test_a_sweep_never_replaces_another_studys_folder_or_a_users_files(tmp_path):
+    """Sweeping another study into a sweep folder deleted its finished cases as stale,
+    without a word; a folder of the user's own files was written over. Both refused in
+    one line (exit code 2), before anything is touched."""
+    out = tmp_path / "out"
+    (out / "cases" / "background__demand_vph-800__seed-0").mkdir(parents=True)
+    kept = out / "cases" / "background__demand_vph-800__seed-0" / "case.json"
+    kept.write_text('{"status": "finished"}')
+    (out / "study.json").write_text(json.dumps({"name": "theirs",
+                                                "study_file": "/elsewhere/theirs.toml"}))
+    mine = write_study(tmp_path, "mine")
+    proc = subprocess.run(sweep_cmd(mine, out, "--no-plots"), capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr == (f"sumo-formation: error: --out {out}: holds the sweep of study "
+                           "'theirs' (/elsewhere/theirs.toml); sweeping 'mine' into it would "
+                           "delete its cases: choose another folder\n")
+    assert kept.read_text() == '{"status": "finished"}'
+    users = tmp_path / "users"
+    users.mkdir()
+    (users / "cases.csv").write_text("my own table\n")
+    proc = subprocess.run(sweep_cmd(mine, users, "--no-plots"), capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and "holds files that are not a sweep's" in proc.stderr
+    assert (users / "cases.csv").read_text() == "my own table\n"
+    assert sorted(p.name for p in users.iterdir()) == ["cases.csv"]

@@ -512,6 +512,7 @@ def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = N
     """
     start = time.perf_counter()
     out = Path(out)
+    check_sweep_folder(study, out)
     out.mkdir(parents=True, exist_ok=True)
     (out / CASES_DIR).mkdir(exist_ok=True)
     cases = study.cases()
@@ -550,6 +551,28 @@ def sweep(study: Study, out: str | Path, *, workers: int = 1, scheduler: Any = N
                          wall_time_s=time.perf_counter() - start)
     write_json(out / "study.json", _study_json(study, result))
     return result
+
+
+def check_sweep_folder(study: Study, out: Path) -> None:
+    """Refuse (FormationError, one line) an ``out`` a sweep of this study would damage:
+    a folder that holds another study's sweep (its finished cases would be deleted as
+    stale) or files that no sweep wrote (cases.csv, a report of the user's). An empty or
+    new folder, or this study's own sweep (resumed, or rerun after a change), is taken."""
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    marker = out / "study.json"
+    try:
+        mine = json.loads(marker.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        mine = None
+    if not isinstance(mine, dict) or "name" not in mine:
+        raise FormationError(f"--out {out}: holds files that are not a sweep's (no "
+                             "study.json); a sweep writes into a new or empty folder, or "
+                             "resumes its own")
+    if mine.get("name") != study.name or mine.get("study_file") != str(study.source):
+        raise FormationError(f"--out {out}: holds the sweep of study {mine.get('name')!r} "
+                             f"({mine.get('study_file')}); sweeping {study.name!r} into it "
+                             "would delete its cases: choose another folder")
 
 
 def _study_json(study: Study, result: SweepResult | None) -> dict:
