@@ -76,6 +76,28 @@ ESCAPES = {
     "delay": ("does not slow sumo-gui while the package drives it through TraCI; use "
               "run --gui-delay MS"),
 }
+_FETCH = ("may make SUMO fetch an input file's schema over the network; allowed: never, "
+          "local (SUMO's own schemas)")
+_READS = "changes the format of the outputs the package reads (XML); allowed: xml"
+#: Options allowed with some values only: {long name: (the values allowed, why others
+#: are refused)}, in ``sumo.extra_args`` and in a user's ``.sumocfg`` alike.
+VALUES = {
+    "xml-validation": (("never", "local"), _FETCH),
+    "xml-validation.net": (("never", "local"), _FETCH),
+    "xml-validation.routes": (("never", "local"), _FETCH),
+    "output.format": (("xml",), _READS),
+    "output.compression": (("",), "compresses the outputs the package reads; none allowed"),
+}
+
+
+def value_refusal(name: str, value: str | None) -> str | None:
+    """Why the policy refuses option ``name`` with ``value`` (:data:`VALUES`), or None."""
+    allowed = VALUES.get(name)
+    if allowed is None or value is None or value.strip() in allowed[0]:
+        return None
+    return allowed[1]
+
+
 #: Of :data:`ESCAPES`, those also refused in a user's ``.sumocfg`` (``sumo.config``),
 #: when set there away from their default.
 CONFIG_ESCAPES = tuple(k for k in ESCAPES
@@ -372,6 +394,9 @@ def check(tokens: Sequence[str], base: str | os.PathLike | None = None,
         seen[it.name] = it
         if it.value is None:
             continue
+        why = value_refusal(it.name, it.value)
+        if why is not None:
+            raise OptionError(f"{it.shown} {it.value}: {why}")
         if it.option.is_output:
             for v in _files(it.value) or [it.value]:
                 if _outside(v):
@@ -463,6 +488,9 @@ def check_config(opts: dict[str, str], options: dict[str, Option] | None = None)
         opt = options.get(key)
         if opt is None:
             continue
+        why = value_refusal(opt.name, value)
+        if why is not None:
+            raise OptionError(f"{key} = {value!r} {why}")
         if opt.name not in CONFIG_ESCAPES and opt.section != "traci_server":
             continue
         v = value.strip()

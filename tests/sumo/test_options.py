@@ -247,3 +247,24 @@ def test_relative_output_lands_in_the_runs_sumo_folder(tmp_path):
     assert opts["statistic-output"] == "more/stats.xml"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["scenario"]["sumo"]["extra_args"][:2] == ["--summary-output", "summary.xml"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--xml-validation", "always"], "may make SUMO fetch an input file's schema"),
+    (["-X", "auto"], "may make SUMO fetch"),
+    (["--xml-validation.routes", "always"], "may make SUMO fetch"),
+    (["--output.format", "csv"], "changes the format of the outputs the package reads"),
+    (["--output.compression", "gzip"], "compresses the outputs the package reads"),
+])
+def test_options_allowed_with_some_values_only(args, words):
+    """--output.format csv ran, then the package could not read its own outputs and
+    deleted the folder; --xml-validation always with a schema URL in an input file made
+    SUMO fetch it from the network."""
+    from sumo_formation.sumo import options
+
+    with pytest.raises(options.OptionError, match=words):
+        options.check(args)
+    with pytest.raises(options.OptionError, match=words):
+        options.check_config({args[0].lstrip("-").replace("X", "xml-validation"): args[1]})
+    assert options.check(["--xml-validation", "never"])  # allowed values pass
+    options.check_config({"xml-validation": "local", "output.format": "xml"})
