@@ -329,3 +329,19 @@ def test_comfort_preset_runs_the_same_on_both_backends():
     assert np.array_equal(fast.trigger_counts, ref.trigger_counts)
     np.testing.assert_allclose(fast.x, ref.x, atol=1e-6, rtol=0)
     np.testing.assert_allclose(fast.a, ref.a, atol=1e-9, rtol=0)
+
+
+def test_explore_never_writes_over_a_users_folder(tmp_path, capsys):
+    """explore --out wrote its tables over files of the user's (their own report.md,
+    candidates.csv); a folder no explore made is refused in one line."""
+    from sumo_formation import cli
+
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "report.md").write_text("my notes\n")
+    code = cli.main(["explore", str(ROOT / "scenarios" / "explore-paper.toml"), "--out",
+                     str(out), "--quiet"])
+    assert code == 2
+    assert "holds files that are not an explore's (no explore.json)" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["report.md"]
+    assert (out / "report.md").read_text() == "my notes\n"

@@ -358,7 +358,16 @@ def test_cli_report_of_a_finished_sweep(mini, tmp_path, capsys):
     doc.write_text(f"before\n{st.REPORT_BEGIN}\nold\n{st.REPORT_END}\nafter\n")
     md = tmp_path / "rep" / "report.md"
     assert cli.main(["report", str(out), "--out", str(md), "--write", str(doc)]) == 0
-    assert md.read_text() == text + "\n"
+    from sumo_formation.cli.report import REPORT_MARK
+
+    assert md.read_text() == text + "\n" + REPORT_MARK + "\n"
+    assert cli.main(["report", str(out), "--out", str(md)]) == 0  # its own: replaced
+    mine = tmp_path / "mine.md"
+    mine.write_text("my notes\n")
+    capsys.readouterr()
+    assert cli.main(["report", str(out), "--out", str(mine)]) == 2  # the user's: kept
+    assert "exists and is not a report this command wrote" in capsys.readouterr().err
+    assert mine.read_text() == "my notes\n"
     assert doc.read_text() == f"before\n{st.REPORT_BEGIN}\n{text}\n{st.REPORT_END}\nafter\n"
     capsys.readouterr()
     assert cli.main(["report", str(tmp_path)]) == 2  # not a sweep's folder

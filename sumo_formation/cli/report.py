@@ -93,6 +93,22 @@ def _where(args: argparse.Namespace) -> tuple[Path, str | None, Path | None] | N
     return args.out, str(given), args.markdown
 
 
+#: The last line of a report file this command writes: what it may write over again.
+REPORT_MARK = "<!-- written by sumo-formation report; rerunning it replaces this file -->"
+
+
+def _made_here(path: Path) -> bool:
+    """Whether ``path`` is a report file this command wrote (its last line the mark)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(f.tell() - 4096, 0))
+            tail = f.read().decode("utf-8", "replace")
+    except OSError:
+        return False
+    return tail.rstrip().endswith(REPORT_MARK)
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     """Exit 0, or 2 when the folder is not a sweep's folder, the study file is not the
     one it ran, or FILE has no block."""
@@ -117,8 +133,14 @@ def cmd_report(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     text = report_markdown(study, sweep_dir)
     if md is not None:
+        if md.exists() and not _made_here(md):
+            error(f"--out {md}: exists and is not a report this command wrote; not "
+                  "overwritten (name a new file)")
+            return EXIT_USAGE
+        from ..fileio import atomic_write
+
         md.parent.mkdir(parents=True, exist_ok=True)
-        md.write_text(text + "\n", encoding="utf-8")
+        atomic_write(md, lambda f: f.write(text + "\n" + REPORT_MARK + "\n"))
         print(f"wrote {md}", file=sys.stderr)
     else:
         print(text)

@@ -130,6 +130,11 @@ def explore(spec: ExploreSpec, out: str | Path, *, workers: int = 1, scheduler: 
 
     start = time.perf_counter()
     out = Path(out)
+    if (out.is_dir() and not {p.name for p in out.iterdir()} <= {RESULTS_DIR, ".sweep.lock"}
+            and not (out / "explore.json").is_file()):
+        raise FormationError(f"--out {out}: holds files that are not an explore's (no "
+                             "explore.json); explore writes into a new or empty folder, or "
+                             "resumes its own")
     out.mkdir(parents=True, exist_ok=True)
     (out / RESULTS_DIR).mkdir(exist_ok=True)
     cands = spec.markers() + spec.candidates()

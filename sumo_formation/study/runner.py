@@ -558,8 +558,8 @@ def check_sweep_folder(study: Study, out: Path) -> None:
     a folder that holds another study's sweep (its finished cases would be deleted as
     stale) or files that no sweep wrote (cases.csv, a report of the user's). An empty or
     new folder, or this study's own sweep (resumed, or rerun after a change), is taken."""
-    if not out.is_dir() or not any(out.iterdir()):
-        return
+    if not out.is_dir() or {p.name for p in out.iterdir()} <= {CASES_DIR, ".sweep.lock"}:
+        return  # new, empty, or a sweep stopped before its study.json
     marker = out / "study.json"
     try:
         mine = json.loads(marker.read_text(encoding="utf-8"))
