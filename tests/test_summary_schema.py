@@ -97,3 +97,4 @@ def test_a_failed_run(tmp_path, monkeypatch):
     assert (doc["kind"], doc["status"]) == ("formation", "failed")
     assert "AV3" in doc["message"]
     assert json.loads((tmp_path / "summary.json").read_text())["sumo"]["collisions"] is not None
+

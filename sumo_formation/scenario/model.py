@@ -62,7 +62,11 @@ class Scenario:
         """Whether a run streams its record to its output folder (memory flat however
         long the run): ``simulation.stream = true``, or ``"auto"`` and more than
         STREAM_AUTO_SAMPLES vehicle samples (vehicles x recorded samples) to record, or a
-        record in memory that would not fit in this machine's memory (memory_needs)."""
+        record in memory that would not fit in this machine's memory (memory_needs).
+        Formations in the demand keep their books in memory: never (``stream = true`` is
+        refused for them when the scenario is loaded)."""
+        if self.formations is not None:
+            return False
         if self.stream == "auto":
             n = len(self.vehicles) * self.fleet.copies
             if n * (self.n_steps // self.record_every + 1) > STREAM_AUTO_SAMPLES:

@@ -880,3 +880,15 @@ cruise_mps = 25.0
     ok = subprocess.run([sys.executable, "-m", "sumo_formation", "validate", str(path),
                          "--set", "formations.ramp_share=0.0"], capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
+
+
+def test_formations_in_the_demand_never_stream_in_silence():
+    """simulation.stream = true was ignored in silence by a run with formations in the
+    demand (a crash then lost every table): refused, naming the key; "auto" never asks a
+    demand run to stream (its books are in memory)."""
+    from sumo_formation import load
+    from sumo_formation.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="simulation.stream: formations in the demand"):
+        load(MOTORWAY, ["simulation.stream=true"])
+    assert load(MOTORWAY, ["simulation.duration_s=36000.0"]).streams is False
