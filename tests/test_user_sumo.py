@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import warnings
@@ -175,12 +176,45 @@ def test_bad_config_is_one_line(tmp_path, case, problem):
     assert not out.exists()
 
 
-def test_own_traffic_with_a_config_is_refused(tmp_path):
+def test_own_traffic_with_a_config_only_by_the_file_being_run(tmp_path):
+    """traffic.enabled = true inherited from paper.toml was refused beside a config the
+    user named, though the user never wrote it: the config's background, the package's
+    traffic off. Written in the file being run, it is refused as before."""
     cfg = user_setup(tmp_path)
     path = scenario_file(tmp_path, f'[sumo]\nconfig = "{cfg.name}"\n')  # paper: enabled
+    assert load(path).traffic.enabled is False
+    path = scenario_file(tmp_path, f'[sumo]\nconfig = "{cfg.name}"\n[traffic]\n'
+                                   'enabled = true\n')
     with pytest.raises(ScenarioError) as err:
         load(path)
     assert err.value.key == "traffic.enabled" and "sumo.config" in str(err.value)
+
+
+def test_set_paths_are_relative_to_the_working_folder(tmp_path, monkeypatch):
+    """--set road.network resolved against the scenario's folder while --set sumo.config
+    resolved against the working folder; now every path --set gives is relative to the
+    working folder, every path a file gives relative to that file."""
+    cfg = user_setup(tmp_path / "cfg")
+    monkeypatch.chdir(tmp_path)
+    sc = load(PAPER, ["sumo.config=\"cfg/their.sumocfg\"",
+                      f'road.network="{os.path.relpath(NET, tmp_path)}"',
+                      "detectors.stations_m=[100.0]"])
+    assert Path(sc.sumo.config) == cfg.resolve()
+    assert Path(sc.road.network) == Path(NET).resolve()
+    # the config's own network named by --set, relative to the working folder: accepted
+    assert sc.traffic.enabled is False  # paper.toml's own traffic gives way to the config
+
+
+def test_a_study_files_paths_are_relative_to_it(tmp_path):
+    from sumo_formation import study as st
+
+    cfg = user_setup(tmp_path / "data")
+    path = tmp_path / "s.toml"
+    path.write_text(f'name = "s"\nscenario = "{PAPER}"\nset = ["sumo.config=\\"data/'
+                    f'{cfg.name}\\"", "detectors.stations_m=[100.0]"]\n'
+                    'variants = ["background"]\n[grid]\n"traffic.demand_vph" = [800.0]\n')
+    study = st.load_study(path)
+    assert f'sumo.config="{cfg.resolve()}"' in study.overrides
 
 
 def test_missing_route_file_is_refused(tmp_path):

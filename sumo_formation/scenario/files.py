@@ -110,10 +110,28 @@ def _read_toml(path: Path, chain: tuple[Path, ...], key: str = "(file)",
     if base_path in chain or base_path == path.resolve():
         raise ScenarioError(file, "extends", f"{base} extends itself")
     merged = _read_toml(base_path, chain + (path.resolve(),), "extends", file)
-    if _names(raw, "sumo", "config") and not _names(raw, "road", "network"):
-        _forget_network(merged)  # this file's config brings its network (README)
+    if _names(raw, "sumo", "config"):
+        if not _names(raw, "road", "network"):
+            _forget_network(merged)  # this file's config brings its network (README)
+        if not _sets(raw, "traffic", "enabled"):
+            _forget_traffic(merged)  # and its traffic: the package's is off by default
     _deep_merge(merged, raw)
     return merged
+
+
+def _sets(raw: dict, section: str, key: str) -> bool:
+    """Whether the raw data sets ``section.key`` itself, to any value."""
+    table = raw.get(section)
+    return isinstance(table, dict) and key in table
+
+
+def _forget_traffic(raw: dict) -> None:
+    """Drop an inherited ``traffic.enabled``: with a ``sumo.config`` named after it the
+    background is the config's, and the package's own traffic stays off unless the file
+    being run (or ``--set``) turns it on."""
+    traffic = raw.get("traffic")
+    if isinstance(traffic, dict):
+        traffic.pop("enabled", None)
 
 
 def _names(raw: dict, section: str, key: str) -> bool:
@@ -131,7 +149,8 @@ def _forget_network(raw: dict) -> None:
         road.pop("network", None)
 
 
-#: Keys holding file names; a relative one is relative to the file that sets it.
+#: Keys holding file names; a relative one is relative to the file that sets it, or to
+#: the working folder when ``--set`` sets it.
 PATH_KEYS = (("road", "network"), ("sumo", "config"), ("sumo", "route_files"),
              ("sumo", "additional_files"))
 

@@ -13,7 +13,7 @@ from .checks import _check_ids, _check_sizes, check_footprints
 from .config import FormationStep, LeaderSegment
 from .core_sections import (_controller, _fleet, _formation, _leader, _metrics, _plant,
                             _trigger, _vehicles)
-from .files import _forget_network, _names, _read_toml
+from .files import PATH_KEYS, _forget_network, _forget_traffic, _names, _read_toml, _resolve_paths
 from .memory import _check_memory
 from .model import Scenario
 from .overrides import apply_override
@@ -50,9 +50,12 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
     keys = set()
     for item in overrides:
         keys.add(apply_override(raw, item, file))
-    if "sumo.config" in keys and _names(raw, "sumo", "config") and not keys & {
-            "road.network", "road"}:
-        _forget_network(raw)  # the file's: a config set by --set brings its network
+    _resolve_set_paths(raw, keys)
+    if "sumo.config" in keys and _names(raw, "sumo", "config"):
+        if not keys & {"road.network", "road"}:
+            _forget_network(raw)  # the file's: a config set by --set brings its network
+        if not keys & {"traffic.enabled", "traffic"}:
+            _forget_traffic(raw)
     try:
         sc = from_dict(raw, file)
         for check in checks:
@@ -64,6 +67,20 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
                                any(k.startswith(f"{exc.key}.") for k in keys)):
             raise ScenarioError(exc.file, exc.key, f"{exc.problem} (from --set)") from None
         raise
+
+
+def _resolve_set_paths(raw: dict, keys: set[str]) -> None:
+    """The file names ``--set`` gave (PATH_KEYS), relative ones against the working
+    folder, as a shell resolves them (those of a file: against that file, when read)."""
+    for section, key in PATH_KEYS:
+        dotted = f"{section}.{key}"
+        if not any(k in (section, dotted) or k.startswith(f"{dotted}.") for k in keys):
+            continue
+        table = raw.get(section)
+        if isinstance(table, dict) and key in table:
+            one = {section: {key: table[key]}}
+            _resolve_paths(one, Path.cwd(), "--set")
+            table[key] = one[section][key]
 
 
 def from_dict(raw: dict, file: str = "<dict>") -> Scenario:

@@ -160,6 +160,24 @@ class Study:
 _FINGERPRINTS: dict[tuple, str] = {}
 
 
+def _anchored(item: str, folder: Path) -> str:
+    """A study file's ``key=value`` with a relative file name (the scenario's path keys)
+    made absolute against the study file's ``folder``; other items as they are."""
+    from ..scenario import parse_override
+    from ..scenario.files import PATH_KEYS
+
+    key, value = parse_override(item)
+    if tuple(key.split(".")) not in PATH_KEYS:
+        return item
+
+    def fix(v: Any) -> Any:
+        return str((folder / v).resolve()) if isinstance(v, str) and v and \
+            not Path(v).is_absolute() else v
+
+    value = [fix(v) for v in value] if isinstance(value, list) else fix(value)
+    return f"{key}={toml_value(value)}"
+
+
 def toml_value(value: Any) -> str:
     """A Python value as TOML text (for a ``key=value`` override)."""
     if isinstance(value, bool):
@@ -503,7 +521,10 @@ def load_study(path: str | Path, overrides: Iterable[str] = (),
                 raise fail(key, f"{item!r}: {exc.problem}") from None
         return tuple(val)
 
-    fixed = str_list("set", raw.get("set", [])) + tuple(overrides)
+    # the study file's own file names are relative to it; those of --set to the working
+    # folder (scenario.load resolves them)
+    fixed = tuple(_anchored(item, path.parent) for item in str_list("set", raw.get("set", []))
+                  ) + tuple(overrides)
 
     seeds_raw = raw.get("seeds", [0])
     if isinstance(seeds_raw, int) and not isinstance(seeds_raw, bool):
