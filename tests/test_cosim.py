@@ -152,7 +152,8 @@ def test_coupling_does_not_change_the_controller(tmp_path):
 def test_curved_road_tracks_as_the_straight_one(tmp_path):
     errs = {}
     for net in ("straight", "curved"):
-        sc = load(COSIM, ["traffic.enabled=false", f'road.network="../networks/{net}.net.xml"',
+        path = ROOT / "networks" / f"{net}.net.xml"
+        sc = load(COSIM, ["traffic.enabled=false", f'road.network="{path}"',
                           "simulation.duration_s=35.0"])
         res = run_cosim(sc, tmp_path / net)
         res.write(tmp_path / net)

@@ -57,6 +57,37 @@ def test_sumo_removes_a_formation_vehicle(tmp_path, monkeypatch):
 
 
 @pytest.mark.sumo
+def test_a_position_on_no_lane_never_reaches_sumo(tmp_path, monkeypatch):
+    """A formation vehicle's state 40 m to the side of the road (as a ramp member was put
+    on a real interchange, where SUMO died of signal 11): the run stops before SUMO is
+    asked, naming the vehicle and where, with its record; no moveToXY was sent for it."""
+    from sumo_formation.simulation import Simulation
+
+    original = Simulation.advance
+    sent = []
+    place = act.FormationActuator.place
+
+    def advance(self, n_steps, prefetch=False):
+        out = original(self, n_steps, prefetch=prefetch)
+        if self.k >= 2_000:
+            self.ps.x[1, 1] += 40.0  # AV2 far off the road's left edge
+        return out
+
+    def spy(self, x, y, *a):
+        sent.append(float(y[1]))
+        return place(self, x, y, *a)
+
+    monkeypatch.setattr(Simulation, "advance", advance)
+    monkeypatch.setattr(act.FormationActuator, "place", spy)
+    res = run_cosim(load(COSIM, SHORT), tmp_path)
+    res.write(tmp_path)
+    assert_complete(tmp_path, "failed", ["AV2 would be placed at route position",
+                                         "more than 1 m beyond every lane open to it",
+                                         "before SUMO is asked"])
+    assert len(sent) == 19  # the places before the 20th SUMO step's, none after
+
+
+@pytest.mark.sumo
 def test_move_to_xy_failure(tmp_path, monkeypatch):
     original = act.FormationActuator.place
     calls = {"n": 0}

@@ -155,16 +155,33 @@ def to_network(sc: Scenario, frame: RoadFrame) -> Scenario:
     return replace(sc, leader=leader, formation=formation, vehicles=vehicles, road=road)
 
 
+#: How far beyond the lanes open to it a formation vehicle may be commanded before the
+#: run stops instead of asking SUMO (:func:`off_lanes`) [m]: a slot at a lane's edge
+#: plus a tracking error stays well inside it; SUMO cannot place a vehicle on no lane.
+PLACE_MARGIN_M = 1.0
+
+
+def off_lanes(frame: RoadFrame, s, d, margin_m: float = PLACE_MARGIN_M) -> np.ndarray:
+    """Where route coordinates (s, d) [m] lie off the route or more than ``margin_m``
+    beyond every lane open to the formation's vehicles (bool, shape of s): what must
+    not go to SUMO as a vehicle's position."""
+    s = np.asarray(s, dtype=float)
+    return _off_road(frame, s, np.asarray(d, dtype=float), frame.s_min - margin_m,
+                     frame.s_max + margin_m, margin_m)
+
+
 def _off_road(frame: RoadFrame, s: np.ndarray, d: np.ndarray, lo_s: float,
-              hi_s: float) -> np.ndarray:
+              hi_s: float, margin_m: float = 0.0) -> np.ndarray:
     """Where (s, d) [m] is off the route, or on no lane of the edge there that is open to
-    the formation's vehicles (road.FORMATION_VCLASS), bool, shape of s."""
+    the formation's vehicles (road.FORMATION_VCLASS), bool, shape of s; ``margin_m``
+    widens every lane by that much on both sides."""
     bad = (s < lo_s) | (s > hi_s)
     edge = frame.edge_index_at(s)
     for k, lanes in enumerate(frame.edge_lanes):
         here = edge == k
         if here.any():
             lo, hi = lanes.bounds
+            lo, hi = lo - margin_m, hi + margin_m
             open_ = np.ones(len(lo), dtype=bool)
             open_[[i for i, _ in lanes.closed]] = False
             dd = d[here][..., None]

@@ -245,8 +245,23 @@ class PlacedFormation:
         sim.advance(self.per_step, prefetch=True)
         if sim.k >= sim.n_steps:
             sim.finish()
+        self._check_on_lanes()
         self.actuator.place(*self.pose())
         return True
+
+    def _check_on_lanes(self) -> None:
+        """SumoStepError, naming the vehicle and where, before a position on no lane open
+        to it would go to SUMO (lanes.off_lanes: SUMO cannot place a vehicle there, and
+        has died trying): the run stops with its record."""
+        x = self.sim.ps.x + self.sim.origin
+        bad = lanes.off_lanes(self.road, x[:, 0], x[:, 1])
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise SumoStepError(
+                f"{self.ids[i]} would be placed at route position "
+                f"{x[i, 0] + self.scenario.road.start_m:.1f} m, lateral {x[i, 1]:.2f} m: more "
+                f"than {lanes.PLACE_MARGIN_M:g} m beyond every lane open to it; the run "
+                f"stops before SUMO is asked (t = {self.t:.3f} s)")
 
     def _supervise(self, snap: dict) -> None:
         """Let the supervisor decide the slots and the governed leader of the coming step."""
