@@ -18,7 +18,7 @@ def test_a_formation_stopped_in_a_jam_never_reverses(tmp_path):
     from sumo_formation.sumo.cosim import run_cosim
 
     sc = load(ROOT / "scenarios" / "motorway.toml",
-              ["simulation.seed=3", "simulation.duration_s=30.0", "sumo.warmup_s=60.0"])
+              ["simulation.seed=3", "simulation.duration_s=35.0"])
     res = run_cosim(sc, tmp_path)
     res.write(tmp_path)
     assert res.status == "finished", res.message

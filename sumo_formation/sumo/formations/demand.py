@@ -653,6 +653,7 @@ class Demand:
         counts = self.sim.result.trigger_counts[rows]
         f.counts = counts - f.counts0
         f.triggers = int(f.counts.sum())
+        f.held = int(self.sim.result.standstill_counts[rows].sum()) - f.held0
         if self.cfg.end == "release":
             f.actuator.release()
         else:
@@ -802,6 +803,7 @@ class Demand:
         sim.ctrl.u[rows] = hold
         sim.delay.buffer[:, rows] = hold
         f.counts0 = sim.result.trigger_counts[rows].copy()
+        f.held0 = int(sim.result.standstill_counts[rows].sum())
         act = FormationActuator(conn, f.ids, "formation", route)
         act.insert(X, Y, ang, spd, lane=np.asarray(lanes))
         f.actuator = act
@@ -866,7 +868,8 @@ class Demand:
             traffic_table(sumo_dir, t0),
             shifted(det.read_collisions(sumo_dir / "collisions.xml"), t0, ("time_s",)),
             sumo_dir, time.perf_counter() - start, timing, self.sumo_end_s, t0,
-            steps=self.sim.k, standstill_steps=int(self.sim.result.standstill_counts.sum()))
+            # the members' holds only (an idle slot's state rests at the origin)
+            steps=self.sim.k, standstill_steps=sum(f.held for f in self.formations))
 
     def finish(self, t: float) -> None:
         for f in self.formations:
@@ -874,5 +877,6 @@ class Demand:
                 rows = slice(f.slot * self.size, (f.slot + 1) * self.size)
                 f.counts = self.sim.result.trigger_counts[rows] - f.counts0
                 f.triggers = int(f.counts.sum())
+                f.held = int(self.sim.result.standstill_counts[rows].sum()) - f.held0
             elif f.status == "waiting":
                 f.status = "not entered"

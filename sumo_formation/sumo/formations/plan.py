@@ -148,6 +148,8 @@ class Formation:
     time_loss_s: float = 0.0
     counts0: np.ndarray | None = None  # trigger counts of its slot at entry
     counts: np.ndarray | None = None  # its own, per member and axis, once it left
+    held0: int = 0  # standstill holds of its slot at entry (plant.advance)
+    held: int = 0  # its own members' control steps held at standstill, once it left
     actuator: Any = None
     # comfort: per member
     last_acc: np.ndarray | None = None
