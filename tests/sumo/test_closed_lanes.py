@@ -123,3 +123,6 @@ capacity = 1
     fcd = ET.parse(tmp_path / "out" / "sumo" / "fcd.xml").getroot()
     on = {v.get("lane") for v in fcd.iter("vehicle") if v.get("id", "").startswith("F")}
     assert on and not any(lane.endswith("_0") for lane in on), on
+    from conftest import backward_steps
+
+    assert backward_steps(tmp_path / "out" / "sumo" / "fcd.xml", ("F",)) == []

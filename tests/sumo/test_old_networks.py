@@ -127,4 +127,7 @@ capacity = 1
     frame = RoadFrame.from_net(OLD["rilsa-example1"], ["wm"], 0)
     _, d = frame.to_road(fcd.x_m.to_numpy(), fcd.y_m.to_numpy())
     assert (fcd.lane == "wm_1").all()
+    from conftest import backward_steps
+
+    assert backward_steps(tmp_path / "out" / "sumo" / "fcd.xml", ("F",)) == []
     assert np.abs(np.asarray(d) - 3.3).max() < 0.05  # SUMO's lane 1, not a 3.2 m spacing
