@@ -573,16 +573,22 @@ def road_lines(summary: dict | None, straighten: bool = True) -> RoadLines:
     A boundary whose y stays within :data:`STRAIGHT_TOL_M` of its mean over the whole
     route is taken as straight, at that mean rounded to 0.1 mm (the bundled networks:
     their lanes are exactly the paper's, so their figures are the paper road's);
-    ``straighten=False`` keeps the lines as mapped."""
+    ``straighten=False`` keeps the lines as mapped. Lanes closed to the formation's
+    vehicles (a sidewalk, a bike or rail lane: road.FORMATION_VCLASS) are not drawn as
+    road."""
     if not summary or not (summary.get("scenario") or {}).get("road"):
         return paper_road()
     from ..sumo.netread import load_net
+    from ..sumo.road import FORMATION_VCLASS
 
     frame = road_frame(summary)
     net = load_net(frame.net_file, frame.route_edges)
     borders, lane_lines, surfaces = [], [], []
     for eid in frame.route_edges:
-        lanes = sorted(net.getEdge(eid).getLanes(), key=lambda ln: ln.getIndex())
+        lanes = sorted((ln for ln in net.getEdge(eid).getLanes()
+                        if ln.allows(FORMATION_VCLASS)), key=lambda ln: ln.getIndex())
+        if not lanes:
+            continue
         bounds = []
         for ln in lanes:
             shape = np.asarray(ln.getShape(), dtype=float)
@@ -594,7 +600,9 @@ def road_lines(summary: dict | None, straighten: bool = True) -> RoadLines:
             surfaces.append(np.concatenate([right, left[::-1]]))
         borders += [bounds[0][0], bounds[-1][1]]
         lane_lines += [left for (_, left) in bounds[:-1]]
-    centres = tuple(float(c) for c in frame.lane_centres_d[::-1])
+    closed = {i for i, _ in frame.edge_lanes[0].closed}
+    centres = tuple(float(c) for k, c in enumerate(frame.lane_centres_d) if k not in closed
+                    )[::-1]
     road = RoadLines(tuple(borders), tuple(lane_lines), tuple(surfaces), centres)
     lines = road.borders + road.lane_lines
     if straighten and all(np.ptp(b[:, 1]) < 2 * STRAIGHT_TOL_M for b in lines):
@@ -605,7 +613,8 @@ def road_lines(summary: dict | None, straighten: bool = True) -> RoadLines:
             and np.max([b[-1, 0] for b in lines
                         if abs(round(float(np.mean(b[:, 1])), 4) - y) < 1e-9])
             >= frame.s_max - STRAIGHT_TOL_M for y in levels)
-        if covered and len(levels) == frame.n_lanes + 1:
+        open_lanes = frame.n_lanes - len(frame.edge_lanes[0].closed)
+        if covered and len(levels) == open_lanes + 1:
             return RoadLines.horizontal(levels, centres)
     return road
 

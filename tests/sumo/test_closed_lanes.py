@@ -126,3 +126,18 @@ capacity = 1
     from conftest import backward_steps
 
     assert backward_steps(tmp_path / "out" / "sumo" / "fcd.xml", ("F",)) == []
+
+
+def test_the_figures_draw_no_sidewalk_as_road(sidewalk_net):
+    """The plots drew the sidewalk as a road lane: the road's lines and surfaces now
+    cover the lanes open to cars only."""
+    from sumo_formation.plots.readers import road_lines
+
+    summary = {"scenario": {"road": {"network": str(sidewalk_net), "route": ["a", "b"],
+                                     "reference_lane": 1, "start_m": 0.0}}}
+    road = road_lines(summary)
+    frame = RoadFrame.from_net(sidewalk_net, ["a", "b"], 1)
+    sidewalk_right = frame.lane_centres_d[0] - 1.0  # its outer edge, 2 m wide
+    assert road.bottom > sidewalk_right + 1.9  # the road's right edge: lane 1's
+    assert road.bottom == pytest.approx(frame.lane_centres_d[1] - 1.75, abs=1e-6)
+    assert len(road.centres) == 3
