@@ -345,3 +345,19 @@ def test_explore_never_writes_over_a_users_folder(tmp_path, capsys):
     assert "holds files that are not an explore's (no explore.json)" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["report.md"]
     assert (out / "report.md").read_text() == "my notes\n"
+
+
+@pytest.mark.parametrize("keys, words", [
+    ('"trigger.phi" = {min = 0.2, max = 3.0, steps = 1000000000}', "steps = 1000000000 gives"),
+    ('"trigger.phi" = {min = 0.2, max = 3.0, steps = 1000}\n'
+     '"trigger.rho" = {min = 0.005, max = 0.05, steps = 1000}', "the grid has 1000000"),
+])
+def test_a_grid_is_counted_before_it_is_built(tmp_path, keys, words):
+    """steps = 1e9 listed every value before the 200,000 bound (MemoryError)."""
+    from sumo_formation.errors import ScenarioError
+    from sumo_formation.explore.spec import load_explore
+
+    path = tmp_path / "e.toml"
+    path.write_text(f'name = "e"\nscenario = "{PAPER}"\nmethod = "grid"\n[keys]\n{keys}\n')
+    with pytest.raises(ScenarioError, match=words):
+        load_explore(path)

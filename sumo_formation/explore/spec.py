@@ -295,8 +295,9 @@ def load_explore(path: str | Path, overrides: Iterable[str] = ()) -> ExploreSpec
     for k, v in _flatten_keys(keys_raw):
         before[k] = _key_range(file, k, v, method, before)
     keys = list(before.values())
-    total = (math.prod(len(k.grid()) for k in keys) if method == "grid" else
-             sum(len(k.grid()) for k in keys) if method == "oat" else samples)
+    sizes = [len(k.values) if k.values is not None else k.steps or 0 for k in keys]
+    total = (math.prod(sizes) if method == "grid" else
+             sum(sizes) if method == "oat" else samples)
     if total > MAX_CANDIDATES:
         raise fail("keys", f"the grid has {total} candidates, more than {MAX_CANDIDATES}")
 
@@ -382,6 +383,8 @@ def _key_range(file: str, key: str, table: Any, method: str,
     if method in ("grid", "oat"):
         if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
             raise fail(f"a {method} range needs steps = an integer >= 1, got {steps!r}")
+        if steps > MAX_CANDIDATES:  # before its values are listed (MemoryError at 1e9)
+            raise fail(f"steps = {steps} gives more than {MAX_CANDIDATES} candidates")
     elif steps is not None:
         raise fail(f"steps is for method = \"grid\" or \"oat\" (method is {method!r})")
     if integer and math.ceil(lo) > math.floor(hi):
