@@ -38,25 +38,33 @@ def check_formations(sc: Scenario, frame: RoadFrame) -> None:
         raise ScenarioError(file, "formations.lane", f"layout {fm.layout!r} from lane "
                             f"{fm.lane} needs lane {top}; the route's first edge has lanes "
                             f"0..{n - 1}")
-    if tr.ramp_route:
+    if tr.ramp_route and fm.ramp_share > 0:  # formations enter from the ramp
         from .netread import load_net
 
-        net = load_net(sc.road.network, list(tr.ramp_route))
-        missing = [e for e in tr.ramp_route if not net.hasEdge(e)]
-        if missing:
-            raise ScenarioError(file, "traffic.ramp_route", f"edges not in the network: "
-                                f"{missing}")
-        joined = [e for e in tr.ramp_route if e in frame.route_edges]
-        if not joined or tr.ramp_route[0] in frame.route_edges:
-            raise ScenarioError(file, "traffic.ramp_route", "must start off road.route and "
-                                f"join it; road.route is {list(frame.route_edges)}")
-        for a, b in zip(tr.ramp_route, tr.ramp_route[1:]):
-            if not any(c.getTo() is net.getEdge(b) for ln in net.getEdge(a).getLanes()
-                       for c in ln.getOutgoing()):
-                raise ScenarioError(file, "traffic.ramp_route", f"edge {b!r} does not follow "
-                                    f"{a!r}: route edges must be consecutive")
-        if fm.ramp_share > 0:  # formations enter from the ramp
-            check_ramp_entry(sc, frame, net)
+        check_ramp_entry(sc, frame, load_net(sc.road.network, list(tr.ramp_route)))
+
+
+def check_ramp_route(sc: Scenario, frame: RoadFrame) -> None:
+    """``traffic.ramp_route`` against the network, whatever else the scenario holds: its
+    edges exist, it starts off ``road.route``, joins it, and each edge follows the one
+    before it."""
+    from .netread import load_net
+
+    file, tr = sc.source, sc.traffic
+    net = load_net(sc.road.network, list(tr.ramp_route))
+    missing = [e for e in tr.ramp_route if not net.hasEdge(e)]
+    if missing:
+        raise ScenarioError(file, "traffic.ramp_route", f"edges not in the network: "
+                            f"{missing}")
+    joined = [e for e in tr.ramp_route if e in frame.route_edges]
+    if not joined or tr.ramp_route[0] in frame.route_edges:
+        raise ScenarioError(file, "traffic.ramp_route", "must start off road.route and "
+                            f"join it; road.route is {list(frame.route_edges)}")
+    for a, b in zip(tr.ramp_route, tr.ramp_route[1:]):
+        if not any(c.getTo() is net.getEdge(b) for ln in net.getEdge(a).getLanes()
+                   for c in ln.getOutgoing()):
+            raise ScenarioError(file, "traffic.ramp_route", f"edge {b!r} does not follow "
+                                f"{a!r}: route edges must be consecutive")
 
 
 #: How far the lane a ramp formation enters on may lie from where the road frame puts it
@@ -122,6 +130,8 @@ def check_network(sc: Scenario) -> None:
             raise ScenarioError(file, "detectors.stations_m", f"every station must lie on the "
                                 f"route (0 .. {length:.0f} m), got {x}")
     check_demand(sc, frame.n_lanes)
+    if traffic.ramp_route:
+        check_ramp_route(sc, frame)
     if traffic.lane_demand_vph and len(traffic.lane_demand_vph) != frame.n_lanes:
         raise ScenarioError(file, "traffic.lane_demand_vph", f"must give one demand per lane "
                             f"({frame.n_lanes}), got {len(traffic.lane_demand_vph)}")

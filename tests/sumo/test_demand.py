@@ -892,3 +892,17 @@ def test_formations_in_the_demand_never_stream_in_silence():
     with pytest.raises(ScenarioError, match="simulation.stream: formations in the demand"):
         load(MOTORWAY, ["simulation.stream=true"])
     assert load(MOTORWAY, ["simulation.duration_s=36000.0"]).streams is False
+
+
+@pytest.mark.parametrize("ramp, words", [
+    ('["nope", "e1"]', r"edges not in the network: \['nope'\]"),
+    ('["e1", "e2"]', "must start off road.route and join it"),
+])
+def test_a_ramp_route_is_checked_without_formations_too(ramp, words):
+    """traffic.ramp_route was checked only with [formations]: a bad one in a run of one
+    formation validated and failed in SUMO."""
+    from sumo_formation.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=words) as info:
+        load(ROOT / "scenarios" / "paper.toml", [f"traffic.ramp_route={ramp}"])
+    assert info.value.key == "traffic.ramp_route"
