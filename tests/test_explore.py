@@ -361,3 +361,28 @@ def test_a_grid_is_counted_before_it_is_built(tmp_path, keys, words):
     path.write_text(f'name = "e"\nscenario = "{PAPER}"\nmethod = "grid"\n[keys]\n{keys}\n')
     with pytest.raises(ScenarioError, match=words):
         load_explore(path)
+
+
+def test_ctrl_c_during_explore_is_an_interrupt(tmp_path):
+    """Ctrl-C while the candidates ran ended in an AttributeError traceback and exit
+    code 1 (the pool's workers read after its shutdown had forgotten them): now exit code
+    130, one line, the done candidates kept for a resume."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "explore",
+                             str(ROOT / "scenarios" / "explore-paper.toml"), "--out", str(out),
+                             "--workers", "2", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "explore.json").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    time.sleep(2.0)  # the workers start and run their first batches
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "interrupted; rerun the same command" in err

@@ -94,8 +94,10 @@ def _run_local(tasks, workers: int, done: Callable[[list[dict]], None]) -> None:
             for fut in finished:
                 done(fut.result())
     except BaseException:
+        # the workers, taken before shutdown() forgets them (its _processes is then None)
+        procs = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list(getattr(pool, "_processes", {}).values()):  # stop what runs now
+        for proc in procs:  # stop what runs now
             with contextlib.suppress(Exception):
                 proc.terminate()
         raise
