@@ -9,7 +9,7 @@ import sys
 import pandas as pd
 import pytest
 
-from conftest import PAPER
+from conftest import PAPER, ROOT
 from sumo_formation.cli import main
 from sumo_formation.record import TRIGGER_COLUMNS, VEHICLE_COLUMNS
 
@@ -125,3 +125,24 @@ def test_headline_rate_never_nan():
 
     assert _pct(float("nan")) == "n/a" and _pct(None) == "n/a"
     assert _pct(95.154) == "95.15 %"
+
+
+@pytest.mark.parametrize("name", ["sumo", "vehicles.csv", "figures"])
+def test_overwrite_never_follows_a_symlink(tmp_path, capsys, name):
+    """--overwrite removed a run's outputs through a symlink planted in --out (rmtree of
+    the folder it pointed to, or a traceback): a symlink is refused, what it points to
+    kept."""
+    from sumo_formation import cli
+
+    out = tmp_path / "out"
+    out.mkdir()
+    target = tmp_path / "precious"
+    target.mkdir()
+    (target / "keep.txt").write_text("mine\n")
+    (out / "summary.json").write_text("{}")
+    (out / name).symlink_to(target)
+    code = cli.main(["run", str(ROOT / "scenarios" / "paper-standalone.toml"), "--out",
+                     str(out), "--overwrite", "--quiet", "--set", "simulation.duration_s=0.1"])
+    assert code == 2
+    assert f"holds '{name}', which no run of sumo-formation wrote" in capsys.readouterr().err
+    assert (target / "keep.txt").read_text() == "mine\n" and (out / name).is_symlink()

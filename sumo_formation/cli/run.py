@@ -126,10 +126,14 @@ def folder_name(name: str) -> str:
 
 def foreign_entry(out: Path) -> str | None:
     """What in ``out`` a run of this package did not write, None when it holds nothing
-    else: an entry of another name, a ``sumo/`` folder without the inputs a co-simulation
-    writes first, a ``figures/`` folder holding anything but figures and tables."""
+    else: an entry of another name, a symbolic link (followed, ``--overwrite`` would
+    remove or write into what it points to), a ``sumo/`` folder without the inputs a
+    co-simulation writes first, a ``figures/`` folder holding anything but figures and
+    tables."""
     for p in sorted(out.iterdir()):
         if p.name not in OUTPUT_NAMES and not (p.name.startswith(".") and p.name.endswith(".tmp")):
+            return p.name
+        if p.is_symlink():  # a run writes files and folders, never links: not followed
             return p.name
     sumo = out / "sumo"
     if sumo.exists() and not (sumo.is_dir() and any((sumo / n).is_file() for n in
