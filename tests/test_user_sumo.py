@@ -400,3 +400,24 @@ def test_attach_with_sublane_model_does_not_warn(tmp_path):
             libsumo.simulationStep()
     finally:
         libsumo.close()
+
+
+def test_an_id_clash_behind_an_include_is_found(tmp_path):
+    """<include href> in a route file slipped past the formation-id check (the run failed
+    late, in SUMO): the included files are read too, relative to the file that names
+    them, element by element (a gzipped file's elements dropped as read)."""
+    import gzip
+
+    from sumo_formation.sumo.cosim import _first_clash
+
+    (tmp_path / "sub").mkdir()
+    with gzip.open(tmp_path / "sub" / "more.rou.xml.gz", "wt") as f:
+        f.write('<routes>' + "".join(f'<vehicle id="bg{k}" depart="0"/>' for k in range(5000))
+                + '<vehicle id="AV1" depart="1"/></routes>')
+    (tmp_path / "main.rou.xml").write_text(
+        '<routes><vType id="userCar"/><include href="sub/more.rou.xml.gz"/></routes>')
+    assert _first_clash(tmp_path / "main.rou.xml", {"AV1", "formation"}) == "AV1"
+    assert _first_clash(tmp_path / "main.rou.xml", {"nobody"}) is None
+    (tmp_path / "loop.rou.xml").write_text('<routes><include href="loop.rou.xml"/></routes>')
+    with pytest.raises(ValueError, match="nested deeper than"):
+        _first_clash(tmp_path / "loop.rou.xml", {"AV1"})

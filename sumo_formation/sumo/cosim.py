@@ -99,17 +99,43 @@ def _ids(path: Path) -> set[str]:
         return {el.get("id") for _, el in ET.iterparse(f) if el.get("id")}
 
 
+#: How deep a user's input file may nest ``<include href>`` (SUMO follows them).
+MAX_INCLUDE_DEPTH = 8
+
+
+def _first_clash(path: Path, own: set[str], depth: int = 0) -> str | None:
+    """The first id of ``own`` that ``path`` defines, streamed element by element (each
+    dropped once read: memory stays flat however large the file, or what its gzip
+    unpacks to), in the files its ``<include href="...">`` elements name too (relative to
+    it, as SUMO resolves them); None when it defines none."""
+    from .netread import open_net
+
+    if depth > MAX_INCLUDE_DEPTH:
+        raise ValueError(f"<include> nested deeper than {MAX_INCLUDE_DEPTH}")
+    with open_net(path) as f:
+        for _, el in ET.iterparse(f):
+            vid = el.get("id")
+            if vid is not None and vid in own:
+                return vid
+            if el.tag == "include" and el.get("href"):
+                inner = _first_clash((path.parent / el.get("href")).resolve(), own, depth + 1)
+                if inner is not None:
+                    return inner
+            el.clear()
+    return None
+
+
 def check_user_ids(sc: Scenario, ours: list[Path], theirs: list[Path]) -> None:
     """A user's file must not define an id of the package's own inputs (vType, route,
     detector) nor of a formation vehicle: SUMO would refuse the run, or mix the two."""
     own = set().union(*(_ids(p) for p in ours)) | {v.id for v in sc.expanded().vehicles}
     for p in theirs:
         try:
-            clash = sorted(_ids(p) & own)
+            clash = _first_clash(Path(p), own)
         except (OSError, ET.ParseError, EOFError, ValueError) as exc:
             raise ScenarioError(sc.source, _key_of(sc, p), f"{p}: cannot be read: {exc}") from None
-        if clash:
-            raise ScenarioError(sc.source, _key_of(sc, p), f"{p}: id {clash[0]!r} is one of the "
+        if clash is not None:
+            raise ScenarioError(sc.source, _key_of(sc, p), f"{p}: id {clash!r} is one of the "
                                 "formation's own (its vehicles, vType, route, detectors); "
                                 "rename it")
 
