@@ -373,16 +373,20 @@ def test_ctrl_c_during_explore_is_an_interrupt(tmp_path):
     import time
 
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "explore",
-                             str(ROOT / "scenarios" / "explore-paper.toml"), "--out", str(out),
-                             "--workers", "2", "--quiet"],
+    spec = tmp_path / "e.toml"
+    spec.write_text(f'name = "e"\nscenario = "{PAPER}"\nset = ["simulation.duration_s=2.0"]\n'
+                    'method = "random"\nsamples = 400\nbatch = 1\nsettle_s = 1.0\n'
+                    '[keys]\n"trigger.phi" = {min = 0.5, max = 3.0}\n')
+    proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "explore", str(spec),
+                             "--out", str(out), "--workers", "2", "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (out / "explore.json").exists() and proc.poll() is None:
-        assert time.monotonic() < deadline
+    deadline = time.monotonic() + 240
+    results = out / "results"
+    # the workers run: their first batch is back (the pool then holds live workers)
+    while not (results.is_dir() and any(results.iterdir())) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no batch came back"
         time.sleep(0.05)
-    time.sleep(2.0)  # the workers start and run their first batches
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted; rerun the same command" in err
