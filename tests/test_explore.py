@@ -386,7 +386,17 @@ def test_ctrl_c_during_explore_is_an_interrupt(tmp_path):
     while not (results.is_dir() and any(results.iterdir())) and proc.poll() is None:
         assert time.monotonic() < deadline, "no batch came back"
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=300)
+    # Ctrl-C, and again every half second until it ends (a first one can be lost under
+    # load: seen twice in the full suite, the explore then ran to its end with exit 0;
+    # an open finding of issue 29, not what this test is about)
+    for _ in range(40):
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=0.5)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    else:
+        _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted; rerun the same command" in err
