@@ -377,26 +377,20 @@ def test_ctrl_c_during_explore_is_an_interrupt(tmp_path):
     spec.write_text(f'name = "e"\nscenario = "{PAPER}"\nset = ["simulation.duration_s=2.0"]\n'
                     'method = "random"\nsamples = 400\nbatch = 1\nsettle_s = 1.0\n'
                     '[keys]\n"trigger.phi" = {min = 0.5, max = 3.0}\n')
+    # a terminal's Ctrl-C reaches a process whose SIGINT is at its default: a pytest-xdist
+    # worker ignores SIGINT, and a child inherits an ignored signal (Python then installs
+    # no KeyboardInterrupt for it)
     proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "explore", str(spec),
                              "--out", str(out), "--workers", "2", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 240
     results = out / "results"
     # the workers run: their first batch is back (the pool then holds live workers)
     while not (results.is_dir() and any(results.iterdir())) and proc.poll() is None:
         assert time.monotonic() < deadline, "no batch came back"
         time.sleep(0.05)
-    # Ctrl-C, and again every half second until it ends (a first one can be lost under
-    # load: seen twice in the full suite, the explore then ran to its end with exit 0;
-    # an open finding of issue 29, not what this test is about)
-    for _ in range(40):
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=0.5)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    else:
-        _, err = proc.communicate(timeout=300)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted; rerun the same command" in err
