@@ -160,22 +160,20 @@ class Study:
 _FINGERPRINTS: dict[tuple, str] = {}
 
 
-def _anchored(item: str, folder: Path) -> str:
+def _anchored(item: str, folder: Path, file: str) -> str:
     """A study file's ``key=value`` with a relative file name (the scenario's path keys)
-    made absolute against the study file's ``folder``; other items as they are."""
+    made absolute against the study file's ``folder``, as a scenario file's are
+    (scenario.files._resolve_paths); other items as they are."""
     from ..scenario import parse_override
-    from ..scenario.files import PATH_KEYS
+    from ..scenario.files import PATH_KEYS, _resolve_paths
 
     key, value = parse_override(item)
-    if tuple(key.split(".")) not in PATH_KEYS:
+    section, _, name = key.partition(".")
+    if (section, name) not in PATH_KEYS:
         return item
-
-    def fix(v: Any) -> Any:
-        return str((folder / v).resolve()) if isinstance(v, str) and v and \
-            not Path(v).is_absolute() else v
-
-    value = [fix(v) for v in value] if isinstance(value, list) else fix(value)
-    return f"{key}={toml_value(value)}"
+    raw = {section: {name: value}}
+    _resolve_paths(raw, folder, file)
+    return f"{key}={toml_value(raw[section][name])}"
 
 
 def toml_value(value: Any) -> str:
@@ -523,8 +521,8 @@ def load_study(path: str | Path, overrides: Iterable[str] = (),
 
     # the study file's own file names are relative to it; those of --set to the working
     # folder (scenario.load resolves them)
-    fixed = tuple(_anchored(item, path.parent) for item in str_list("set", raw.get("set", []))
-                  ) + tuple(overrides)
+    fixed = tuple(_anchored(item, path.parent, file)
+                  for item in str_list("set", raw.get("set", []))) + tuple(overrides)
 
     seeds_raw = raw.get("seeds", [0])
     if isinstance(seeds_raw, int) and not isinstance(seeds_raw, bool):
