@@ -72,17 +72,36 @@ def check_ramp_route(sc: Scenario, frame: RoadFrame) -> None:
 RAMP_ENTRY_TOL_M = 0.5
 
 
+def ramp_formation_route(sc: Scenario, road: RoadFrame) -> tuple[str, ...]:
+    """The ramp formations' route: ``traffic.ramp_route`` from its last edge before it
+    joins ``road.route`` (the edge formations enter on) to its end."""
+    ramp = list(sc.traffic.ramp_route)
+    k = next((i for i, e in enumerate(ramp) if e in road.route_edges), None)
+    if k is None:
+        raise ScenarioError(sc.source, "traffic.ramp_route",
+                            f"shares no edge with road.route {list(road.route_edges)}")
+    if k == 0:
+        raise ScenarioError(sc.source, "traffic.ramp_route",
+                            "must start before it joins road.route")
+    return tuple(ramp[k - 1:])
+
+
+def ramp_join(sc: Scenario, frame: RoadFrame) -> tuple[str, str, float, float]:
+    """Where ramp formations join ``road.route``: the ramp edge they enter on (the last
+    before road.route), the first ramp edge on it, where that edge starts on the route
+    [m] and the ``d`` of its rightmost lane (the acceleration lane) there [m]."""
+    entry, merge = ramp_formation_route(sc, frame)[:2]
+    s_merge = frame.edge_start_s(merge)
+    return entry, merge, s_merge, float(frame.lanes_at(s_merge + 1.0).centres_d[0])
+
+
 def check_ramp_entry(sc: Scenario, frame: RoadFrame, net) -> None:
     """Ramp formations are placed in the main road's frame, on the acceleration lane's
     ``d``, over the ramp edge before it joins ``road.route``: that edge must run beside
     the main carriageway there. A ramp that meets the road at an angle (a real
     interchange's) is refused before SUMO starts, naming the edge: its members would be
     put tens of metres off any lane, where SUMO cannot place them."""
-    ramp = list(sc.traffic.ramp_route)  # (its edges checked above: consecutive, joining)
-    k = next(i for i, e in enumerate(ramp) if e in frame.route_edges)
-    entry, merge = ramp[k - 1], ramp[k]
-    s_merge = frame.edge_start_s(merge)
-    d_ramp = float(frame.lanes_at(s_merge + 1.0).centres_d[0])
+    entry, merge, _, d_ramp = ramp_join(sc, frame)
     lane = net.getEdge(entry).getLanes()[0]
     shape = np.asarray(lane.getShape(), dtype=float)
     # the shape every 5 m, so that a bend between two vertices counts

@@ -50,6 +50,7 @@ from ...scenario import FormationStep, LeaderSegment, Scenario, Vehicle
 from ...supervisor import Traffic, allowed_speed, refusing_vehicle, required_gap
 from .. import SumoStepError
 from ..actuator import KEEP_ROUTE_ON_ROUTE, FormationActuator, NativeActuator, place_many
+from ..checks import ramp_join
 from ..road import RoadFrame
 from .frame import HEADING_MIN_SPEED_MPS, roadjit, to_road
 from .governor import _HOLD_CONSTS, _speed_and_hold_back
@@ -57,7 +58,7 @@ from .plan import (CONTEXT_PAD_STEP_M, CONTEXT_RANGE_M, DECEL_SHARE_OF_QSTAR, EN
                    GUARD_HORIZON_S, GUARD_LAT_M, GUARD_LONG_M, GUARD_LOOKAHEAD_S,
                    LANE_CHANGE_HEADWAY_SHARE, MAX_HEADING_DEG, MAX_WARP, WARP_SLEW_S,
                    _OFF_ROAD, Formation, _context_pad, _edge_speeds, entry_times,
-                   layout_offsets, ramp_formation_route, sumo_inputs)
+                   layout_offsets, sumo_inputs)
 from .references import _quintic_q, _reference_block
 
 if TYPE_CHECKING:
@@ -155,11 +156,7 @@ class Demand:
         """Where the on-ramp joins the frame: the first ramp edge on road.route (its
         acceleration lane: index 0 there), the ramp edge before it, the lane's d."""
         road = self.road
-        route = ramp_formation_route(self.sc, road)
-        entry_edge, merge = route[0], route[1]
-        s_merge = road.edge_start_s(merge)
-        lanes = road.lanes_at(s_merge + 1.0)
-        d_ramp = float(lanes.centres_d[0])
+        entry_edge, merge, s_merge, d_ramp = ramp_join(self.sc, road)
         from ..netread import load_net
 
         net = load_net(road.net_file, [entry_edge, merge])

@@ -11,9 +11,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ...errors import ScenarioError
 from ...scenario import Scenario
 from .. import traffic as trf
+from ..checks import ramp_formation_route
 from ..road import RoadFrame
 
 #: What a formation sees: every vehicle within this distance of one of its members [m]
@@ -177,20 +177,6 @@ class Formation:
         """Whether a member's lane-change clock runs off its full rate over the coming
         step (a pause, a re-timing): the references then follow the warped clock."""
         return not ((self.w == 1.0).all() and (self.w_next == 1.0).all())
-
-
-def ramp_formation_route(sc: Scenario, road: RoadFrame) -> tuple[str, ...]:
-    """The ramp formations' route: ``traffic.ramp_route`` from its last edge before it
-    joins ``road.route`` (the edge formations enter on) to its end."""
-    ramp = list(sc.traffic.ramp_route)
-    k = next((i for i, e in enumerate(ramp) if e in road.route_edges), None)
-    if k is None:
-        raise ScenarioError(sc.source, "traffic.ramp_route",
-                            f"shares no edge with road.route {list(road.route_edges)}")
-    if k == 0:
-        raise ScenarioError(sc.source, "traffic.ramp_route",
-                            "must start before it joins road.route")
-    return tuple(ramp[k - 1:])
 
 
 def sumo_inputs(sc: Scenario, road: RoadFrame) -> dict:
