@@ -13,6 +13,7 @@ but only two edges ``e0`` (x 0..1000 m) and ``e1`` (x 1000..2000 m).
 
 from __future__ import annotations
 
+import json
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,3 +71,45 @@ def build_straight_net(directory: Path) -> StraightNet:
 def straight_net(tmp_path_factory) -> StraightNet:
     """The test network, built once per test module that imports this fixture."""
     return build_straight_net(tmp_path_factory.mktemp("net"))
+
+
+def pair_in_demand(path: Path, network, route, *, reference_lane: int = 0,
+                   duration_s: float = 20.0, record_interval_s: float = 1.0,
+                   sumo: str = "warmup_s = 30.0", traffic: str = "enabled = false",
+                   stations_m=(50.0, 600.0), lane: int = 1, cruise_mps: float = 13.0,
+                   at_s: float = 1.0) -> Path:
+    """A scenario file at ``path``: one formation of two cars in the demand
+    (``[formations]``, column layout, 15 m apart) on ``network``'s ``route``, entering at
+    ``at_s`` on ``lane``; ``sumo`` and ``traffic`` the bodies of those sections."""
+    path.write_text(f"""[simulation]
+dt_s = 0.01
+duration_s = {duration_s}
+record_interval_s = {record_interval_s}
+[[vehicles]]
+id = "A"
+mass_kg = 2000.0
+[[vehicles]]
+id = "B"
+mass_kg = 2000.0
+[controller]
+rbf_v_min = -10.0
+rbf_v_max = 30.0
+[road]
+network = "{network}"
+route = {json.dumps(list(route))}
+reference_lane = {reference_lane}
+start_m = 0.0
+[sumo]
+{sumo}
+[traffic]
+{traffic}
+[detectors]
+stations_m = {json.dumps(list(stations_m))}
+[formations]
+at_s = [{at_s}]
+lane = {lane}
+spacing_m = 15.0
+cruise_mps = {cruise_mps}
+capacity = 1
+""")
+    return path

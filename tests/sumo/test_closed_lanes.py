@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
+from sumo_testnet import pair_in_demand
 from sumo_formation import load
 from sumo_formation.errors import ScenarioError
 from sumo_formation.sumo.road import RoadFrame
@@ -74,47 +75,17 @@ def test_a_slot_on_the_sidewalk_is_refused_naming_vehicle_and_lane(tmp_path, sid
 def test_the_sidewalk_as_reference_lane_is_refused(tmp_path, sidewalk_net):
     path = scenario(tmp_path, sidewalk_net, PAPER_ON_IT.replace("reference_lane = 2",
                                                                 "reference_lane = 0"))
-    with pytest.raises(ScenarioError, match=r"road.reference_lane: reference lane 0 \(a_0\) is closed to passenger "
-                       r"vehicles \(allow=\"pedestrian\"\)"):
+    with pytest.raises(ScenarioError, match=r"road.reference_lane: reference lane 0 \(a_0\) "
+                       r"is closed to passenger vehicles \(allow=\"pedestrian\"\)"):
         load(path)
 
 
 def test_formations_and_the_packages_traffic_keep_off_the_sidewalk(tmp_path, sidewalk_net):
     from sumo_formation.sumo.cosim import run_cosim
 
-    path = scenario(tmp_path, sidewalk_net, """
-[simulation]
-dt_s = 0.01
-duration_s = 20.0
-record_interval_s = 0.5
-[[vehicles]]
-id = "A"
-mass_kg = 2000.0
-[[vehicles]]
-id = "B"
-mass_kg = 2000.0
-[controller]
-rbf_v_min = -10.0
-rbf_v_max = 30.0
-[road]
-network = "NET"
-route = ["a", "b"]
-reference_lane = 1
-start_m = 0.0
-[sumo]
-warmup_s = 30.0
-[traffic]
-enabled = true
-demand_vph = 1500.0
-[detectors]
-stations_m = [100.0, 1000.0]
-[formations]
-at_s = [1.0]
-lane = 1
-spacing_m = 15.0
-cruise_mps = 12.0
-capacity = 1
-""")
+    path = pair_in_demand(tmp_path / "mine.toml", sidewalk_net, ["a", "b"], reference_lane=1,
+                          record_interval_s=0.5, traffic="enabled = true\ndemand_vph = 1500.0",
+                          stations_m=(100.0, 1000.0), cruise_mps=12.0)
     res = run_cosim(load(path), tmp_path / "out")
     assert res.status == "finished", res.message
     trips = ET.parse(tmp_path / "out" / "sumo" / "tripinfo.xml").getroot()

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sumo_testnet import pair_in_demand
 from sumo_formation import load
 from sumo_formation.leader import ramp
 from sumo_formation.sumo import cosim, tables
@@ -725,40 +726,8 @@ def test_formations_on_a_users_sumocfg(tmp_path):
     from sumo_formation.sumo.cosim import run_cosim
 
     nets = ROOT / "networks" / "tavf-hamburg"
-    scen = tmp_path / "hh.toml"
-    scen.write_text(f"""
-[simulation]
-dt_s = 0.01
-duration_s = 20.0
-record_interval_s = 1.0
-[[vehicles]]
-id = "A"
-mass_kg = 2000.0
-[[vehicles]]
-id = "B"
-mass_kg = 2000.0
-[controller]
-rbf_v_min = -10.0
-rbf_v_max = 30.0
-[road]
-network = "{nets / 'network.net.xml.gz'}"
-route = ["538341579#0"]
-reference_lane = 0
-start_m = 0.0
-[sumo]
-config = "{nets / 'run_simulation.sumocfg'}"
-warmup_s = 60.0
-[traffic]
-enabled = false
-[detectors]
-stations_m = [50.0, 600.0]
-[formations]
-at_s = [1.0]
-lane = 1
-spacing_m = 15.0
-cruise_mps = 13.0
-capacity = 1
-""")
+    scen = pair_in_demand(tmp_path / "hh.toml", nets / "network.net.xml.gz", ["538341579#0"],
+                          sumo=f'config = "{nets / "run_simulation.sumocfg"}"\nwarmup_s = 60.0')
     res = run_cosim(load(scen), tmp_path / "out")
     assert res.status == "finished"
     classes = set(res.trips["class"])

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sumo_testnet import pair_in_demand
 from sumo_formation.sumo.road import RoadFrame
 from sumo_formation.sumo.session import sumo_binary
 
@@ -87,39 +88,9 @@ def test_a_formation_drives_the_old_lanes_centres(tmp_path):
     from sumo_formation.sumo import detectors as det
     from sumo_formation.sumo.cosim import run_cosim
 
-    scen = tmp_path / "old.toml"
-    scen.write_text(f"""
-[simulation]
-dt_s = 0.01
-duration_s = 12.0
-record_interval_s = 0.5
-[[vehicles]]
-id = "A"
-mass_kg = 2000.0
-[[vehicles]]
-id = "B"
-mass_kg = 2000.0
-[controller]
-rbf_v_min = -10.0
-rbf_v_max = 30.0
-[road]
-network = "{OLD['rilsa-example1']}"
-route = ["wm"]
-reference_lane = 0
-start_m = 0.0
-[sumo]
-warmup_s = 2.0
-[traffic]
-enabled = false
-[detectors]
-stations_m = [50.0, 300.0]
-[formations]
-at_s = [0.5]
-lane = 1
-spacing_m = 15.0
-cruise_mps = 10.0
-capacity = 1
-""")
+    scen = pair_in_demand(tmp_path / "old.toml", OLD["rilsa-example1"], ["wm"],
+                          duration_s=12.0, record_interval_s=0.5, sumo="warmup_s = 2.0",
+                          stations_m=(50.0, 300.0), cruise_mps=10.0, at_s=0.5)
     res = run_cosim(load(scen), tmp_path / "out")
     assert res.status == "finished", res.message
     fcd = det.read_fcd(tmp_path / "out" / "sumo" / "fcd.xml", ids=["F0.0", "F0.1"])
