@@ -113,3 +113,20 @@ cruise_mps = {cruise_mps}
 capacity = 1
 """)
     return path
+
+
+def netconvert(folder: Path, name: str, nodes: str, edges: str, *options: str) -> Path:
+    """``folder/<name>.net.xml`` built by netconvert from plain-XML ``nodes`` and ``edges``
+    (the files' text), with ``--no-turnarounds`` and any further ``options``; the
+    network's path (netconvert's errors fail the test)."""
+    folder = Path(folder)
+    (folder / f"{name}.nod.xml").write_text(nodes)
+    (folder / f"{name}.edg.xml").write_text(edges)
+    net = folder / f"{name}.net.xml"
+    proc = subprocess.run([str(sumo_binary("netconvert")), "--node-files",
+                           str(folder / f"{name}.nod.xml"), "--edge-files",
+                           str(folder / f"{name}.edg.xml"), "-o", str(net),
+                           "--no-turnarounds", "true", *options],
+                          capture_output=True, text=True, env=sumo_env())
+    assert proc.returncode == 0, proc.stderr
+    return net

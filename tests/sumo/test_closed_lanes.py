@@ -13,31 +13,24 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from sumo_testnet import pair_in_demand
+from sumo_testnet import netconvert, pair_in_demand
 from sumo_formation import load
 from sumo_formation.errors import ScenarioError
 from sumo_formation.sumo.road import RoadFrame
-from sumo_formation.sumo.session import sumo_binary, sumo_env
 
 pytestmark = pytest.mark.sumo
 
 
 @pytest.fixture(scope="module")
 def sidewalk_net(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("sidewalk")
-    (d / "sw.nod.xml").write_text(
+    return netconvert(
+        tmp_path_factory.mktemp("sidewalk"), "sw",
         '<nodes><node id="n0" x="0" y="0" type="priority"/>'
         '<node id="n1" x="1500" y="0" type="priority"/>'
-        '<node id="n2" x="3000" y="0" type="priority"/></nodes>')
-    (d / "sw.edg.xml").write_text(
+        '<node id="n2" x="3000" y="0" type="priority"/></nodes>',
         '<edges><edge id="a" from="n0" to="n1" numLanes="3" speed="13.89" width="3.5" '
         'sidewalkWidth="2.0"/><edge id="b" from="n1" to="n2" numLanes="3" speed="13.89" '
         'width="3.5" sidewalkWidth="2.0"/></edges>')
-    net = d / "sw.net.xml"
-    subprocess.run([str(sumo_binary("netconvert")), "--node-files", str(d / "sw.nod.xml"),
-                    "--edge-files", str(d / "sw.edg.xml"), "-o", str(net),
-                    "--no-turnarounds"], check=True, capture_output=True, env=sumo_env())
-    return net
 
 
 def scenario(folder: Path, net: Path, body: str) -> Path:

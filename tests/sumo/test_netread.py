@@ -5,7 +5,6 @@ from __future__ import annotations
 import gzip
 import os
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ from sumo_formation.errors import ScenarioError
 from sumo_formation.sumo import netread
 from sumo_formation.sumo.detectors import read_route_lanes
 from sumo_formation.sumo.road import RoadFrame
-from sumo_formation.sumo.session import sumo_binary, sumo_env
+from sumo_testnet import netconvert
 
 ROOT = Path(__file__).resolve().parents[2]
 NETS = ROOT / "networks"
@@ -27,20 +26,13 @@ HAMBURG = Path("/work/shared/real/tavf-hamburg/network.net.xml.gz")
 @pytest.fixture(scope="module")
 def junction_net(tmp_path_factory) -> Path:
     """Three lanes of 3.2 m through a junction that bends 11 deg, with internal lanes."""
-    d = tmp_path_factory.mktemp("junction")
-    (d / "j.nod.xml").write_text(
+    net = netconvert(
+        tmp_path_factory.mktemp("junction"), "j",
         '<nodes><node id="a" x="0" y="0" type="priority"/>'
         '<node id="b" x="300" y="0" type="priority"/>'
-        '<node id="c" x="600" y="60" type="priority"/></nodes>')
-    (d / "j.edg.xml").write_text(
+        '<node id="c" x="600" y="60" type="priority"/></nodes>',
         '<edges><edge id="e0" from="a" to="b" numLanes="3" speed="30" width="3.2"/>'
         '<edge id="e1" from="b" to="c" numLanes="3" speed="30" width="3.2"/></edges>')
-    net = d / "j.net.xml"
-    proc = subprocess.run([str(sumo_binary("netconvert")), "--node-files", str(d / "j.nod.xml"),
-                           "--edge-files", str(d / "j.edg.xml"), "-o", str(net),
-                           "--no-turnarounds", "true"],
-                          capture_output=True, text=True, env=sumo_env())
-    assert proc.returncode == 0, proc.stderr
     assert ':b_' in net.read_text()  # internal lanes
     return net
 
