@@ -38,15 +38,32 @@ def governed_reference(sim: "simulation.Simulation", src: "leader.ReferenceSourc
                         np.ascontiguousarray(held, dtype=np.bool_),
                         np.ascontiguousarray(held_rel, dtype=np.float64), ref_x, ref_v)
         return ref_x, ref_v
+    return nominal_reference(sim, k0, n_steps, src)
+
+
+def nominal_reference(sim: "simulation.Simulation", k0: int, n_steps: int,
+                      src: "leader.ReferenceSource | None" = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """``Simulation.reference`` at steps ``k0 .. k0 + n_steps - 1`` ((K, n, 2) each): the
+    leader and the schedule evaluated for the whole block (``Leader.block``: the same
+    operations as ``Leader.at`` / ``Schedule.at``, so the same bits), then a source's
+    ``adjust`` per step where one is given."""
+    lead = sim.leader
+    n = sim.n
+    ref_x = np.empty((n_steps, n, 2))
+    ref_v = np.empty((n_steps, n, 2))
     ts = (k0 + np.arange(n_steps)) * sim.dt
     pos, vel = lead.block(ts)
     offsets, rates, _ = sim.schedule.block(ts)  # (K, n, 2)
     moving = np.zeros(n_steps, dtype=bool)
     if sim.schedule.smooth:
         moving = np.array([sim.schedule.rate(float(t)) is not None for t in ts])
-    held = src.held
+    held = src.held if src is not None else None
     for s in range(n_steps):
-        p, v, o = src.adjust(float(ts[s]), pos[s], vel[s], offsets[s])
+        if src is not None:
+            p, v, o = src.adjust(float(ts[s]), pos[s], vel[s], offsets[s])
+        else:
+            p, v, o = pos[s], vel[s], offsets[s]
         ref_x[s] = p + o
         if moving[s]:  # as Simulation.reference
             r = rates[s]

@@ -50,7 +50,7 @@ from . import _jit, controller, leader, plant, triggers
 numba = _jit.numba()  # the compiled layer: numba imported, the blocks' entries registered
 from numba import prange  # noqa: E402
 
-from .governed import governed_reference  # noqa: E402 - after numba's set-up
+from .governed import governed_reference, nominal_reference  # noqa: E402 - after numba's set-up
 
 HAVE_NUMBA = True
 #: Fleets at least this large run the kernel on every core (numba ``parallel=True``)
@@ -192,13 +192,17 @@ def _einsum_order_matches() -> bool:
 EINSUM_PAIRS = _einsum_order_matches()
 
 
-def _build(vehicle_range, fire, fp):
+def _build(vehicle_range, fire, fp, channel=False):
     """The kernel's Python function over the blocks' compiled entries, looping over
     vehicles with ``vehicle_range`` (``prange`` or ``range``) and triggering with the rule's
     ``fire``. A closure: numba's cache keys it on the closure's contents, so that the
     parallel and the serial build and every rule keep their own compiled code, and on
     ``fp`` (:func:`sumo_formation._jit.fingerprint` of the entries), so that a changed
-    entry compiles the kernel again (numba's cache watches the caller's file only)."""
+    entry compiles the kernel again (numba's cache watches the caller's file only).
+    ``channel``: the channel build (sumo_formation/channel: released inputs travel over
+    the input link to the actuator, which the plant follows; the controller's own delay
+    line holds what it sent); a constant of the closure, so that the ideal build's code
+    holds no branch of it."""
 
     def advance_block(k0, n_steps, law_k, literal, trig_p, q_star, eps, dt, delay_steps,
                       every, rec_first, lead_starts, lead_coeffs, lead_dcoeffs, sched_times,
@@ -208,7 +212,8 @@ def _build(vehicle_range, fire, fp):
                       x, v, psi1, psi2, xs, vs, eta1, eta2, h_hat, w_hat, u, buf, head,
                       trigger_counts, update_counts, max_abs_a, max_abs_w, barrier_counts,
                       prev_violated, flags, values, rec_t, rec_x, rec_v, rec_ref, rec_err,
-                      rec_w, rec_u, rec_a):
+                      rec_w, rec_u, rec_a, in_period, in_lost, in_lat, q_send, q_u, act_send,
+                      act_u, buf_act, in_sent, in_delivered, true_ref):
         """Advance all vehicles from global step ``k0`` by ``n_steps`` control steps.
 
         Every per-vehicle array comes flattened, (vehicle, axis) -> 2 i + j: the state
@@ -225,6 +230,14 @@ def _build(vehicle_range, fire, fp):
         each, as ``Simulation.reference`` gives it) instead of the leader's polynomial plus
         the schedule's offsets (blended along ``leader.ramp`` while a phase's transition
         runs, their rate added to the leader's velocity). Returns the delay line's new head.
+        The channel build's input link: ``in_lost``, ``in_lat`` (n_steps, n) its draws,
+        ``q_send`` (C, n) / ``q_u`` (C, 2n) the inputs in flight, ``act_send`` (n,) /
+        ``act_u`` (2n,) the actuator's newest, ``buf_act`` its delay line (as ``buf``),
+        ``in_sent`` / ``in_delivered`` (n,) the counts; ``in_period`` > 0 releases every
+        that many steps instead of the trigger rule (channel.input.generation =
+        "periodic"); ``true_ref`` (n_steps, 2n) the slots' own references, recorded
+        (``ref_x`` then holds what the followers know of them). The ideal build ignores
+        them.
         """
         n = x.shape[0] // 2
         m = centres.shape[0]
@@ -313,6 +326,7 @@ def _build(vehicle_range, fire, fp):
             l0 = np.empty(E)
             l1 = np.empty(E)
             trig_ = np.empty(E, dtype=np.bool_)
+            w_ = np.empty(E)
             h = head
             for s in range(n_steps):
                 k = k0 + s
@@ -406,10 +420,99 @@ def _build(vehicle_range, fire, fp):
                         gi = g0 + e
                         rec_x[r, gi] = x[gi] + origin[gi]
                         rec_v[r, gi] = v[gi]
-                        rec_ref[r, gi] = x_r_[e] + origin[gi]
-                        rec_err[r, gi] = x[gi] - x_r_[e]
+                        # the record's reference is the slot's own (with a channel the
+                        # controller tracks what it knows of it)
+                        xt = true_ref[s, gi] if channel else x_r_[e]
+                        rec_ref[r, gi] = xt + origin[gi]
+                        rec_err[r, gi] = x[gi] - xt
                 # -- phase 3: the law, trigger, delay line, integration, plant -----------
-                for e in range(E):
+                if channel:
+                    # the command and the trigger of every entry first: a vehicle's two
+                    # axes' inputs travel in one message
+                    for e in range(E):
+                        gi = g0 + e
+                        w = controller.command_entry(law_k, U_[e], th_out[2 * e],
+                                                     th_out[2 * e + 1])
+                        ui = u[gi]
+                        if in_period > 0:
+                            trig = first or k % in_period == 0
+                        else:
+                            trig = first or fire(w, ui, trig_p)
+                        trig_[e] = trig
+                        u[gi] = w if trig else ui
+                        w_[e] = w
+                        values[s, gi] = w
+                        trigger_counts[gi] += 1 if trig else 0
+                    # the input link: a released input sent, the actuator's newest taken
+                    C_in = q_send.shape[0]
+                    slot = k % C_in
+                    for b in range(nb):
+                        i = i0 + b
+                        if trig_[2 * b] or trig_[2 * b + 1]:
+                            update_counts[i] += 1
+                            in_sent[i] += 1
+                            L = in_lat[s, i]
+                            if not in_lost[s, i] and L < C_in:
+                                in_delivered[i] += 1
+                                at = (k + L) % C_in
+                                q_send[at, i] = k
+                                q_u[at, 2 * i] = u[2 * i]
+                                q_u[at, 2 * i + 1] = u[2 * i + 1]
+                        if q_send[slot, i] >= 0:
+                            if q_send[slot, i] > act_send[i]:  # else overtaken: dropped
+                                act_send[i] = q_send[slot, i]
+                                act_u[2 * i] = q_u[slot, 2 * i]
+                                act_u[2 * i + 1] = q_u[slot, 2 * i + 1]
+                            q_send[slot, i] = -1
+                    for e in range(E):
+                        gi = g0 + e
+                        xi = x[gi]
+                        vi = v[gi]
+                        w = w_[e]
+                        ui = u[gi]
+                        trig = trig_[e]
+                        # the controller's delay line (what it sent) and the actuator's
+                        if delay_steps == 0:
+                            own = ui
+                            delayed = act_u[gi]
+                        else:
+                            own = buf[h, gi]
+                            buf[h, gi] = ui
+                            delayed = buf_act[h, gi]
+                            buf_act[h, gi] = act_u[gi]
+                        applied = plant.saturate_entry(delayed, q_star)
+                        own_applied = plant.saturate_entry(own, q_star)
+                        sat_u = plant.saturate_entry(ui, q_star)
+                        acc = plant.acceleration_entry(negk_e[e], vi,
+                                                       d0 if (e & 1) == 0 else d1,
+                                                       mass_e[e], applied)
+                        aa = abs(applied)
+                        if aa > max_abs_a[gi] or aa != aa:
+                            max_abs_a[gi] = aa
+                        aw = abs(w)
+                        if aw > max_abs_w[gi] or aw != aw:
+                            max_abs_w[gi] = aw
+                        violated = violated_[e]
+                        onset = violated and not prev_violated[gi]
+                        barrier_counts[gi] += 1 if violated else 0
+                        prev_violated[gi] = violated
+                        flags[s, gi] = ((FLAG_TRIGGER if trig else 0)
+                                        | (FLAG_ONSET if onset else 0))
+                        if record:
+                            rec_w[r, gi] = w
+                            rec_u[r, gi] = ui
+                            rec_a[r, gi] = applied
+                        (psi1[gi], psi2[gi], xs[gi], vs[gi], eta1[gi], eta2[gi],
+                         h_hat[gi]) = controller.integrate_entry(
+                            literal, law_k, dt, vi, psi1[gi], psi2[gi], xs[gi], vs[gi],
+                            eta1[gi], eta2[gi], h_hat[gi], alpha_[e], s_m_[e], f_hat_[e],
+                            sat_u, own_applied)
+                        xn, vn = plant.advance_entry(xi, vi, acc, dt, half_dt2)
+                        if (e & 1) == 0 and vn < 0.0:
+                            xn, vn = plant.standstill_entry(xi, vi, acc)
+                            flags[s, gi] |= FLAG_STANDSTILL
+                        x[gi], v[gi] = xn, vn
+                for e in range(E if not channel else 0):
                     gi = g0 + e
                     xi = x[gi]
                     vi = v[gi]
@@ -456,7 +559,7 @@ def _build(vehicle_range, fire, fp):
                         xn, vn = plant.standstill_entry(xi, vi, acc)
                         flags[s, gi] |= FLAG_STANDSTILL
                     x[gi], v[gi] = xn, vn
-                for b in range(nb):
+                for b in range(nb if not channel else 0):
                     if trig_[2 * b] or trig_[2 * b + 1]:
                         update_counts[i0 + b] += 1
                 # the RBF weights (controller.integrate, last)
@@ -489,14 +592,15 @@ def _entries(rule: str):
             plant.standstill_entry)
 
 
-def kernel_for(rule: str, parallel: bool = False):
-    """The compiled block function for a trigger rule (serial or ``parallel``), made on
-    first use (from numba's cache when it holds it)."""
-    key = (rule, bool(parallel))
+def kernel_for(rule: str, parallel: bool = False, channel: bool = False):
+    """The compiled block function for a trigger rule (serial or ``parallel``; the
+    ``channel`` build), made on first use (from numba's cache when it holds it)."""
+    key = (rule, bool(parallel), bool(channel))
     fn = _KERNELS.get(key)
     if fn is None:
         fire = triggers.module(rule).fire
-        py = _build(prange if parallel else range, fire, _jit.fingerprint(*_entries(rule)))
+        py = _build(prange if parallel else range, fire, _jit.fingerprint(*_entries(rule)),
+                    bool(channel))
         fn = _KERNELS[key] = numba.njit(parallel=bool(parallel), **_OPTIONS)(py)
     return fn
 
@@ -551,9 +655,19 @@ class Kernel:
             parallel = (sim.n >= PARALLEL_MIN_VEHICLES
                         and numba.config.NUMBA_NUM_THREADS >= PARALLEL_MIN_THREADS)
         self.parallel = bool(parallel)
-        self.fn = kernel_for(self.rule, self.parallel)
+        self.channel = sim.channel
+        self.fn = kernel_for(self.rule, self.parallel, channel=self.channel is not None)
         self.block = max(MAX_BLOCK_ENTRIES // (2 * sim.n), 1)
+        if self.channel is not None and self.channel.fallback_on:
+            # the fallback's radar samples the vehicle ahead once a block
+            self.block = min(self.block, self.channel.block_steps)
         self._no_ref = np.zeros((1, 2))
+        # the ideal build's (unused) input-link arguments
+        self._no_link = (0, np.zeros((1, 1), dtype=np.bool_), np.zeros((1, 1), dtype=np.int64),
+                         np.zeros((1, 1), dtype=np.int64), np.zeros((1, 2)),
+                         np.zeros(1, dtype=np.int64), np.zeros(2), np.zeros((1, 2)),
+                         np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64),
+                         np.zeros((1, 2)))
         self._pending: _Job | None = None
         self._deferred: _Job | None = None
         self._flat_key = self._flat_cache = self._flat_objs = None
@@ -590,8 +704,11 @@ class Kernel:
                     self._deferred = job
                 else:
                     self._outputs(sim, job)
+        aligned = self.channel is not None and self.channel.fallback_on
         while n_steps > 0:
-            todo = min(n_steps, self.block)
+            # a channel's fallback samples its radar at multiples of the block: no block
+            # crosses one (the NumPy path's step-by-step samples are the same)
+            todo = min(n_steps, self.block - sim.k % self.block if aligned else self.block)
             job = self._prepare(sim, todo, private=False)
             job.head = self.fn(*job.args)
             self._finish(sim, job)
@@ -613,7 +730,7 @@ class Kernel:
         and computed again). Returns whether a block was started."""
         n_steps = min(n_steps, self.block)
         src = sim.reference_source
-        if (n_steps <= 0 or self._pending is not None
+        if (n_steps <= 0 or self._pending is not None or self.channel is not None
                 or (src is not None and src.intervening)
                 or n_steps * sim.n < PREFETCH_MIN_VEHICLE_STEPS):
             return False
@@ -641,7 +758,16 @@ class Kernel:
         state = fleet.arrays()
         accum = rec_obj.accumulators()
         src = sim.reference_source
-        if src is not None and src.intervening:
+        if self.channel is not None:
+            # what the followers know of their references, over the broadcast link
+            if src is not None and src.intervening:
+                ref_x, ref_v = governed_reference(sim, src, k0, n_steps)
+            else:
+                ref_x, ref_v = nominal_reference(sim, k0, n_steps)
+            true_ref = np.ascontiguousarray(ref_x).reshape(n_steps, 2 * n)
+            ref_x, ref_v = self.channel.references(sim, k0, ref_x, ref_v)
+            ref = (True, ref_x.reshape(n_steps, 2 * n), ref_v.reshape(n_steps, 2 * n))
+        elif src is not None and src.intervening:
             # a governed reference (leader.ReferenceSource): Simulation.reference, step
             # by step (a source that does not intervene leaves the references nominal)
             ref_x, ref_v = governed_reference(sim, src, k0, n_steps)
@@ -674,7 +800,9 @@ class Kernel:
         job.args = (
             k0, n_steps, *self._consts_a, every, first, *self._consts_b, *ref,
             *self._consts_c, *state_flat, buf2d, sim.delay.head, *accum_flat,
-            job.flags, job.values, rec_t, *(a.reshape(n_rec, 2 * n) for a in rec))
+            job.flags, job.values, rec_t, *(a.reshape(n_rec, 2 * n) for a in rec),
+            *((*self.channel.kernel_args(n_steps), true_ref) if self.channel is not None
+              else self._no_link))
         return job
 
     def _commit(self, sim: "simulation.Simulation", job: "_Job") -> None:

@@ -96,6 +96,39 @@ def control_step(first: bool, t: float, dt: float, ps: PlantState, st: ctl.Contr
     return StepOutput(x_r, v_r, out, mask, applied, held)
 
 
+def channel_step(k: int, t: float, dt: float, ps: PlantState, st: ctl.ControllerState,
+                 delay: plt_.DelayLine, x_r: np.ndarray, v_r: np.ndarray, law: ctl.LawParams,
+                 trig: Trigger, plant: plt_.PlantParams, link) -> StepOutput:
+    """:func:`control_step` with the channel's input link (sumo_formation/channel): the
+    released inputs travel to the actuator, which the plant follows after tau; the
+    controller's own delay line holds what it sent (the kernel's channel build, operand
+    by operand)."""
+    first = k == 0
+    out = ctl.evaluate(ps.x, ps.v, x_r, v_r, st, law)
+    if link.period:  # released every period, whatever the trigger rule
+        mask = np.full(out.w.shape, first or k % link.period == 0)
+    else:
+        mask = trig.mask(out.w, st.u, first)
+    np.copyto(st.u, out.w, where=mask)
+    lost, lat = link.block_draws(1)
+    act = link.step(k, mask.any(axis=1), st.u, lost[0], lat[0])
+    head = delay.head
+    own = plt_.saturate(delay.push(st.u), plant.q_star)
+    if plant.delay_steps == 0:
+        delayed = act.copy()
+    else:
+        line = link.buf.reshape(plant.delay_steps, -1, 2)
+        delayed = line[head].copy()
+        line[head] = act
+    applied = plt_.saturate(delayed, plant.q_star)
+    sat_u = plt_.saturate(st.u, plant.q_star)
+    acc = (plt_.drag(ps.v, plant.drag_k) + plt_.disturbance_force(t, plant) / plant.mass[:, None]
+           + applied)
+    ctl.integrate(st, out, ps.v, sat_u, own, dt, law)
+    held = plt_.advance(ps.x, ps.v, acc, dt)
+    return StepOutput(x_r, v_r, out, mask, applied, held)
+
+
 class Simulation:
     """One run of a scenario, standalone (no SUMO).
 
@@ -163,12 +196,19 @@ class Simulation:
         self.ctrl = ctl.init_state(self.ps.x, self.ps.v, x_r, v_r, len(self.law.centres), self.law)
         self.delay = plt_.DelayLine(self.plant.delay_steps, (n, 2))
         self.fleet = FleetState(self.ps, self.ctrl, self.delay)
+        #: the V2X channel of a non-ideal [channel] (sumo_formation/channel), else None
+        self.channel = None
+        if sc.channel is not None and not sc.channel.ideal:
+            from .channel import Channel
+
+            self.channel = Channel(self, x_r, v_r)
         self.k = 0
         self.status = "ready"
         if stream_to is None:
             self.result = RunResult.allocate(sc, self.ids)
         else:  # streamed to disk, bounded memory
             self.result = RunResult.open(sc, self.ids, stream_to)
+        self.result.channel = self.channel
         # backend of advance() (sumo_formation/kernel.py)
         self.backend = resolve_backend(backend)
         if self.backend == "numba":
@@ -217,16 +257,23 @@ class Simulation:
     def step(self) -> StepOutput:
         """Take one control step; record it if it falls on the recording grid."""
         t = self.k * self.dt
-        x_r, v_r = self.reference(t)
+        x_r, v_r = x_true, _ = self.reference(t)
+        if self.channel is not None:  # what the followers know of it
+            bx, bv = self.channel.references(self, self.k, x_r[None], v_r[None])
+            x_r, v_r = bx[0], bv[0]
         rec = self.result
-        if self.k % rec.every == 0:
+        if self.k % rec.every == 0:  # the slot's own reference is recorded
             x0, v0 = self.ps.x + self.origin, self.ps.v.copy()
-            err = self.ps.x - x_r
-        out = control_step(self.k == 0, t, self.dt, self.ps, self.ctrl, self.delay, x_r, v_r,
-                           self.law, self.trigger, self.plant)
+            err = self.ps.x - x_true
+        if self.channel is not None:
+            out = channel_step(self.k, t, self.dt, self.ps, self.ctrl, self.delay, x_r, v_r,
+                               self.law, self.trigger, self.plant, self.channel.input)
+        else:
+            out = control_step(self.k == 0, t, self.dt, self.ps, self.ctrl, self.delay, x_r,
+                               v_r, self.law, self.trigger, self.plant)
         rec.observe_step(self.k, out)
         if self.k % rec.every == 0:
-            rec.record(self.k // rec.every, t, x0, v0, x_r + self.origin, err, out.law.w,
+            rec.record(self.k // rec.every, t, x0, v0, x_true + self.origin, err, out.law.w,
                        self.ctrl.u, out.applied)
         self.k += 1
         return out
@@ -278,6 +325,10 @@ class Simulation:
         x_r, v_r = self.reference(t)
         out = ctl.evaluate(self.ps.x, self.ps.v, x_r, v_r, self.ctrl, self.law)
         held = self.delay.peek() if self.plant.delay_steps else self.ctrl.u
+        if self.channel is not None:  # the actuator's, not the controller's
+            link = self.channel.input
+            held = (link.buf.reshape(self.plant.delay_steps, -1, 2)[self.delay.head].copy()
+                    if self.plant.delay_steps else link.act_u.reshape(-1, 2))
         applied = plt_.saturate(held, self.plant.q_star)
         rec = self.result
         if self.k % rec.every == 0:

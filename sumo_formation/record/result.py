@@ -74,6 +74,10 @@ class RunResult:
         self.max_abs_w = np.zeros((n, 2))
         self.barrier_counts = np.zeros((n, 2), dtype=np.int64)
         self.standstill_counts = np.zeros(n, dtype=np.int64)
+        #: the simulation's V2X channel (sumo_formation/channel), whose record this
+        #: result writes beside its own: summary.json's ``channel``, channel.csv and
+        #: channel_events.csv; None for the ideal coupling
+        self.channel = None
         self.prev_violated = np.zeros((n, 2), dtype=bool)
         self.onsets: list = []
         self.onsets_total = 0
@@ -262,6 +266,8 @@ class RunResult:
             "versions": versions(),
             "scenario": jsonable(self.scenario.to_dict()),
         }
+        if self.channel is not None:
+            out["channel"] = jsonable(self.channel.summary(self.steps))
         if self.streamed:
             out["recording"] = {"mode": "streamed", "rows": self.samples.rows_written,
                                 "events": self.event_sink.count}
@@ -282,6 +288,8 @@ class RunResult:
         self.event_sink.write(out)
         rows = self.trigger_rows()
         atomic_write(out / "triggers.csv", lambda f: f.write(trigger_csv_text(rows)))
+        if self.channel is not None:
+            self.channel.write(out, self.steps)
         return out
 
     def write(self, out_dir: str | Path | None = None) -> Path:

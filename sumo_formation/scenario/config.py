@@ -10,7 +10,7 @@ from typing import Any
 #: The top-level names of a scenario file: its free-text keys and its sections.
 SECTIONS = ("name", "description", "simulation", "vehicles", "leader", "formation",
             "controller", "trigger", "plant", "metrics", "fleet", "road", "sumo", "traffic",
-            "detectors", "insertion", "supervisor", "formations")
+            "detectors", "insertion", "supervisor", "formations", "channel")
 #: Values of ``sumo.collision_action``.
 COLLISION_ACTIONS = ("warn", "teleport", "remove", "none")
 #: SUMO car-following models ``traffic.car_following`` may name.
@@ -268,3 +268,62 @@ DEFAULT_DISTURBANCE = (
     DisturbanceTerm("x", 100.0, 1.0, 0.0, "cos"),
     DisturbanceTerm("y", 100.0, 0.4, 1.0, "sin"),
 )
+
+
+#: Values of a channel link's keys (docs/channel.md): when the leader's broadcast is sent,
+#: when a released input is, the latency and loss models, and what a follower does with
+#: the leader information between two messages.
+BROADCAST_GENERATION = ("every_step", "periodic", "cam")
+INPUT_GENERATION = ("on_trigger", "periodic")
+LATENCY_MODELS = ("constant", "uniform", "gamma", "table")
+LOSS_MODELS = ("bernoulli", "gilbert_elliott", "distance")
+BETWEEN_MESSAGES = ("predict", "hold")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """One link of the V2X channel (sumo_formation/channel.py): the leader's broadcast to
+    each follower, or each released input on its way to the actuator."""
+
+    generation: str  # broadcast: BROADCAST_GENERATION; input: INPUT_GENERATION
+    period_s: float  # 'periodic': the period; 'cam': the shortest interval (100 ms) [s]
+    cam_max_s: float  # 'cam': the longest interval (1 s) [s]
+    latency: str  # LATENCY_MODELS
+    latency_s: float  # 'constant': the latency; 'gamma': its mean [s]
+    latency_min_s: float  # 'uniform': lower end [s]
+    latency_max_s: float  # 'uniform': upper end [s]
+    latency_shape: float  # 'gamma': shape k [-]
+    latency_file: str  # 'table': a CSV with a latency_s column, drawn with replacement
+    latency_table: tuple[float, ...]  # 'table': the file's samples [s]
+    max_latency_s: float  # a message later than this is dropped (counted lost) [s]
+    loss: str  # LOSS_MODELS
+    loss_p: float  # 'bernoulli': loss probability; 'gilbert_elliott': mean loss rate [-]
+    burst_s: float  # 'gilbert_elliott': mean time in the bad (losing) state [s]
+    range_m: float  # 'distance': the range R of the delivery curve [m]
+    message_bytes: int  # bytes per message (0: bytes not reported)
+
+    @property
+    def ideal(self) -> bool:
+        """Whether the link delivers every message at once: today's exact coupling."""
+        return (self.generation in ("every_step", "on_trigger") and self.latency == "constant"
+                and self.latency_s == 0.0 and self.loss == "bernoulli" and self.loss_p == 0.0)
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """The V2X channel behind the triggers ([channel], docs/channel.md)."""
+
+    seed: int  # the channel's own draws (default: simulation.seed)
+    broadcast: LinkConfig  # the leader's information to each follower
+    input: LinkConfig  # each released input to the vehicle's actuator
+    between: str  # a follower between messages: 'predict' (constant velocity) or 'hold'
+    fallback_age_s: float  # leader information older than this: the local law [s]; inf: never
+    fallback_time_gap_s: float  # the local law's time gap to the vehicle ahead [s]
+    fallback_gap_m: float  # the local law's standstill gap [m]
+    radar_range_m: float  # the local law's sensing range [m]
+
+    @property
+    def ideal(self) -> bool:
+        """Both links ideal: the run is today's, number for number."""
+        return self.broadcast.ideal and self.input.ideal
+

@@ -152,13 +152,23 @@ def _forget_network(raw: dict) -> None:
 #: Keys holding file names; a relative one is relative to the file that sets it, or to
 #: the working folder when ``--set`` sets it.
 PATH_KEYS = (("road", "network"), ("sumo", "config"), ("sumo", "route_files"),
-             ("sumo", "additional_files"))
+             ("sumo", "additional_files"), ("channel.broadcast", "latency_file"),
+             ("channel.input", "latency_file"))
+
+
+def table_at(raw: dict, section: str) -> dict | None:
+    """The table at a dotted ``section`` of raw scenario data (``channel.input``), or
+    None where some part of the path is not a table."""
+    table: object = raw
+    for part in section.split("."):
+        table = table.get(part) if isinstance(table, dict) else None
+    return table if isinstance(table, dict) else None
 
 
 def _resolve_paths(raw: dict, folder: Path, file: str) -> None:
     for section, key in PATH_KEYS:
-        table = raw.get(section)
-        if not isinstance(table, dict):
+        table = table_at(raw, section)
+        if table is None:
             continue
 
         def resolve(value: str) -> str:

@@ -11,9 +11,10 @@ from ..errors import ScenarioError
 from .bounds import MAX_SEED
 from .checks import _check_ids, _check_sizes, check_footprints
 from .config import FormationStep, LeaderSegment
+from .channel_section import _channel
 from .core_sections import (_controller, _fleet, _formation, _leader, _metrics, _plant,
                             _trigger, _vehicles)
-from .files import PATH_KEYS, _forget_network, _forget_traffic, _names, _read_toml, _resolve_paths
+from .files import PATH_KEYS, table_at, _forget_network, _forget_traffic, _names, _read_toml, _resolve_paths
 from .memory import _check_memory
 from .model import Scenario
 from .overrides import apply_override
@@ -76,11 +77,13 @@ def _resolve_set_paths(raw: dict, keys: set[str]) -> None:
         dotted = f"{section}.{key}"
         if not any(k in (section, dotted) or k.startswith(f"{dotted}.") for k in keys):
             continue
-        table = raw.get(section)
-        if isinstance(table, dict) and key in table:
-            one = {section: {key: table[key]}}
+        table = table_at(raw, section)
+        if table is not None and key in table:
+            one = {key: table[key]}
+            for part in reversed(section.split(".")):
+                one = {part: one}
             _resolve_paths(one, Path.cwd(), "--set")
-            table[key] = one[section][key]
+            table[key] = table_at(one, section)[key]
 
 
 def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
@@ -158,11 +161,14 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
             if sec in raw:
                 top.used.add(sec)
                 raise top.fail(sec, "needs a [road] section (a SUMO network to run on)")
+    channel = None
+    if "channel" in raw:
+        channel = _channel(file, top.raw("channel"), seed, dt)
     top.done()
     sc = Scenario(name, description, file, dt, duration, rec, seed, vehicles, leader,
                   formation, controller, trigger, plant, metrics, fleet, road, sumo,
                   traffic, detectors, insertion, supervisor, on_nonfinite, on_barrier, stream,
-                  formations)
+                  formations, channel)
     _check_ids(sc)
     _check_memory(sc)
     if formations is None:

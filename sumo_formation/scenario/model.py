@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from .config import (SUMO_OPTIONAL_FIELDS, ControllerConfig, DetectorConfig, FleetConfig,
+from .config import (SUMO_OPTIONAL_FIELDS, ChannelConfig, ControllerConfig, DetectorConfig, FleetConfig,
                      FormationsConfig, FormationStep, InsertionConfig, LeaderSegment,
                      MetricsConfig, PlantConfig, RoadConfig, SumoConfig, SupervisorConfig,
                      TrafficConfig, TriggerConfig, Vehicle)
@@ -56,6 +56,7 @@ class Scenario:
     on_barrier: str = "record"  # |z2| >= sigma2: 'record' and go on, or 'stop' (failed)
     stream: bool | str = "auto"  # the record to disk as it comes: True, False, 'auto'
     formations: FormationsConfig | None = None  # formations in the demand (sumo/formations/demand.py)
+    channel: ChannelConfig | None = None  # the V2X channel ([channel]); None: ideal
 
     @property
     def streams(self) -> bool:
@@ -101,8 +102,12 @@ class Scenario:
             table = out.get(section)
             if isinstance(table, dict) and table.get(key) == default:
                 del table[key]
-        if out.get("formations") is None:
-            out.pop("formations", None)
+        for section in ("formations", "channel"):  # absent: left out of the record
+            if out.get(section) is None:
+                out.pop(section, None)
+        if out.get("channel") is not None:  # the file named, not its samples
+            for link in ("broadcast", "input"):
+                out["channel"][link].pop("latency_table", None)
         for step in out["formation"]:  # a step (the paper's) with no transition: the key left out
             if step.get("transition_s") == 0.0:
                 del step["transition_s"]

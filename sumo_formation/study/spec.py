@@ -165,15 +165,17 @@ def _anchored(item: str, folder: Path, file: str) -> str:
     made absolute against the study file's ``folder``, as a scenario file's are
     (scenario.files._resolve_paths); other items as they are."""
     from ..scenario import parse_override
-    from ..scenario.files import PATH_KEYS, _resolve_paths
+    from ..scenario.files import PATH_KEYS, _resolve_paths, table_at
 
     key, value = parse_override(item)
-    section, _, name = key.partition(".")
+    section, _, name = key.rpartition(".")
     if (section, name) not in PATH_KEYS:
         return item
-    raw = {section: {name: value}}
+    raw: dict = {name: value}
+    for part in reversed(section.split(".")):
+        raw = {part: raw}
     _resolve_paths(raw, folder, file)
-    return f"{key}={toml_value(raw[section][name])}"
+    return f"{key}={toml_value(table_at(raw, section)[name])}"
 
 
 def toml_value(value: Any) -> str:

@@ -1,0 +1,238 @@
+"""The V2X channel behind the triggers (``[channel]``, docs/channel.md).
+
+:class:`Channel` sits in a :class:`~sumo_formation.simulation.Simulation` whose scenario
+has a non-ideal ``[channel]``: its :class:`~.links.Broadcast` turns the slots' true
+references into what each follower knows of them (``references``), its
+:class:`~.links.InputLink` carries each released input to the actuator (in the kernel's
+channel build, or ``InputLink.step`` on the NumPy path), and :meth:`Channel.summary`,
+:meth:`Channel.write` give its record: channel.csv (per vehicle and link) and
+channel_events.csv (the fallback's transitions). An ideal channel (every key at its
+default) makes no Channel at all: the run is the one without ``[channel]``, bit for bit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..fileio import atomic_write
+from .links import (COARSE, COARSE_WIDTH, EVENT_ENTER, EVENT_EXIT, FINE, Broadcast,
+                    InputLink)
+from .models import LINKS, LinkDraws, delivery_probability
+
+#: The radar's sampling period of the fallback's local law [s]: the gap and the speed of
+#: the vehicle ahead are measured this often (and a block of the kernel is this long).
+RADAR_PERIOD_S = 0.1
+#: Half the width of the lane in which the standalone radar looks for the vehicle ahead
+#: (the paper's 5 m lanes) [m].
+RADAR_HALF_LANE_M = 2.5
+
+CHANNEL_COLUMNS = ("vehicle", "link", "sent", "delivered", "lost", "delivered_pct",
+                   "sent_per_s", "delivered_per_s", "bytes_per_s", "age_mean_s",
+                   "age_p95_s", "age_max_s", "fallback_s", "fallback_entries")
+EVENT_COLUMNS = ("time_s", "vehicle", "event", "age_s")
+
+
+class Channel:
+    """The channel of one simulation (see the module docstring)."""
+
+    def __init__(self, sim, x0: np.ndarray, v0: np.ndarray):
+        cfg = sim.scenario.channel
+        self.cfg, self.ids, self.n, self.dt = cfg, sim.ids, sim.n, sim.dt
+        self.broadcast = Broadcast(cfg, cfg.broadcast, cfg.seed, sim.n, sim.dt,
+                                   np.ascontiguousarray(x0), np.ascontiguousarray(v0))
+        self.input = InputLink(cfg.input, cfg.seed, sim.n, sim.dt, sim.plant.delay_steps,
+                               sim.ctrl.u)
+        #: the fallback's sensing: callable(sim) -> (gap [m], speed [m/s]) of the vehicle
+        #: ahead per follower, NaN where none is seen; default the standalone radar over
+        #: the formation's own vehicles (the SUMO runtimes set SUMO's leader)
+        self.sensing: Callable | None = None
+        self.fallback_on = bool(np.isfinite(cfg.fallback_age_s))
+        self.block_steps = max(int(round(RADAR_PERIOD_S / sim.dt)), 1)
+        self.length_m = float(sim.scenario.metrics.footprint_m[0])
+        self._sample = None  # the radar's last sample (see _local_law)
+
+    # -- the broadcast -------------------------------------------------------------------
+
+    def references(self, sim, k0: int, true_x: np.ndarray, true_v: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """What the followers know of their references over the block from ``k0``
+        ((n_steps, n, 2) each), from the slots' true ones."""
+        true_x = np.ascontiguousarray(true_x, dtype=float)
+        true_v = np.ascontiguousarray(np.broadcast_to(true_v, true_x.shape), dtype=float)
+        dist = None
+        if self.cfg.broadcast.loss == "distance":
+            dist = self.distances(sim, k0 * sim.dt)
+        return self.broadcast.references(k0, true_x, true_v, dist,
+                                         lambda n_steps: self._local_law(sim, k0, n_steps))
+
+    def distances(self, sim, t: float) -> np.ndarray:
+        """Each follower's distance from the leader's point (its slot's offset) [m], (n,)."""
+        src = sim.reference_source
+        slot = getattr(src, "leader_offsets", None) if src is not None else None
+        if slot is not None:
+            off = slot()
+        else:
+            off = sim.schedule.at(t) + sim.origin
+        return np.hypot(off[:, 0], off[:, 1])
+
+    def sense(self, sim) -> tuple[np.ndarray, np.ndarray]:
+        """The gap to the vehicle ahead and its speed, per follower (NaN where none)."""
+        if self.sensing is not None:
+            return self.sensing(sim)
+        pos = sim.ps.x + sim.origin
+        dx = pos[None, :, 0] - pos[:, None, 0]  # [i, j]: j ahead of i by dx
+        dy = np.abs(pos[None, :, 1] - pos[:, None, 1])
+        gap = np.where((dx > 0) & (dy < RADAR_HALF_LANE_M), dx - self.length_m, np.inf)
+        j = np.argmin(gap, axis=1)
+        g = gap[np.arange(self.n), j]
+        seen = np.isfinite(g)
+        return np.where(seen, g, np.nan), np.where(seen, sim.ps.v[j, 0], np.nan)
+
+    def _local_law(self, sim, k0: int, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The fallback's references over a block (see channel/links.py): from the
+        follower's own position at the radar's last sample (every ``block_steps``
+        steps; no block crosses one), the slower of the vehicle ahead and the last
+        message's speed, never closing in below the time gap."""
+        if k0 % self.block_steps == 0 or self._sample is None:
+            cfg, b = self.cfg, self.broadcast
+            gap, v_ahead = self.sense(sim)
+            vx = sim.ps.v[:, 0]
+            cruise = b.b_v[:, 0].copy()
+            seen = np.isfinite(gap) & (gap <= cfg.radar_range_m)
+            want = cfg.fallback_gap_m + cfg.fallback_time_gap_s * np.maximum(vx, 0.0)
+            v_ref = np.where(seen, np.minimum(np.nan_to_num(v_ahead), cruise), cruise)
+            shift = np.where(seen, np.minimum(np.nan_to_num(gap) - want, 0.0), 0.0)
+            self._sample = (k0, sim.ps.x[:, 0] + shift, v_ref, b.b_x[:, 1].copy())
+        k_s, base, v_ref, lateral = self._sample
+        tau = (k0 - k_s + np.arange(n_steps)) * sim.dt
+        fb_x = np.empty((n_steps, self.n, 2))
+        fb_v = np.zeros((n_steps, self.n, 2))
+        fb_x[:, :, 0] = base[None, :] + v_ref[None, :] * tau[:, None]
+        fb_x[:, :, 1] = lateral
+        fb_v[:, :, 0] = v_ref
+        return fb_x, fb_v
+
+    # -- the input link ------------------------------------------------------------------
+
+    def kernel_args(self, n_steps: int) -> tuple:
+        """The input link's arguments of the kernel's channel build for a block."""
+        inp = self.input
+        lost, lat = inp.block_draws(n_steps)
+        return (inp.period, lost, lat, inp.q_send, inp.q_u, inp.act_send, inp.act_u,
+                inp.buf, inp.sent, inp.delivered)
+
+    # -- the record ----------------------------------------------------------------------
+
+    def rows(self, steps: int) -> list[dict[str, Any]]:
+        """channel.csv's rows: per vehicle, the broadcast's and the input link's."""
+        t = max(steps * self.dt, 1e-300)
+        out = []
+        b, inp = self.broadcast, self.input
+        for link_name, link, sent, deliv in (("broadcast", self.cfg.broadcast, b.sent,
+                                              b.delivered),
+                                             ("input", self.cfg.input, inp.sent,
+                                              inp.delivered)):
+            for i, vid in enumerate(self.ids):
+                s, d = int(sent[i]), int(deliv[i])
+                row = {"vehicle": vid, "link": link_name, "sent": s, "delivered": d,
+                       "lost": s - d, "delivered_pct": 100.0 * d / s if s else np.nan,
+                       "sent_per_s": s / t, "delivered_per_s": d / t,
+                       "bytes_per_s": s * link.message_bytes / t if link.message_bytes
+                       else np.nan}
+                if link_name == "broadcast":
+                    m = b.steps
+                    row.update(age_mean_s=b.age_sum[i] / m * self.dt if m else np.nan,
+                               age_p95_s=_quantile(b.hist[i], 0.95) * self.dt,
+                               age_max_s=int(b.age_max[i]) * self.dt,
+                               fallback_s=int(b.fb_steps[i]) * self.dt,
+                               fallback_entries=sum(1 for e in b.events
+                                                    if e[1] == i and e[2] == EVENT_ENTER))
+                else:
+                    row.update(age_mean_s=np.nan, age_p95_s=np.nan, age_max_s=np.nan,
+                               fallback_s=np.nan, fallback_entries=0)
+                out.append(row)
+        return out
+
+    def event_rows(self) -> list[dict[str, Any]]:
+        return [{"time_s": k * self.dt, "vehicle": self.ids[i],
+                 "event": "fallback_enter" if kind == EVENT_ENTER else "fallback_exit",
+                 "age_s": age * self.dt if age >= 0 else np.nan}
+                for k, i, kind, age in self.broadcast.events]
+
+    def summary(self, steps: int) -> dict[str, Any]:
+        """summary.json's ``channel``: per link the totals and rates, the broadcast's
+        age of information, the fallback."""
+        t = steps * self.dt
+        b, inp = self.broadcast, self.input
+        out: dict[str, Any] = {"seed": self.cfg.seed}
+        for name, link, sent, deliv in (("broadcast", self.cfg.broadcast, b.sent,
+                                         b.delivered),
+                                        ("input", self.cfg.input, inp.sent, inp.delivered)):
+            s, d = int(sent.sum()), int(deliv.sum())
+            entry: dict[str, Any] = {
+                "generation": link.generation, "latency": link.latency, "loss": link.loss,
+                "sent": s, "delivered": d,
+                "delivered_pct": round(100.0 * d / s, 6) if s else None,
+                "sent_per_s_per_vehicle": round(s / t / self.n, 6) if t else None,
+                "delivered_per_s_per_vehicle": round(d / t / self.n, 6) if t else None,
+                "bytes_per_s_per_vehicle": (round(s * link.message_bytes / t / self.n, 3)
+                                            if link.message_bytes and t else None)}
+            if name == "broadcast":
+                hist = b.hist.sum(axis=0)
+                m = b.steps * self.n
+                entry["age_s"] = {
+                    "mean": round(float(b.age_sum.sum()) / m * self.dt, 9) if m else None,
+                    "p95": round(_quantile(hist, 0.95) * self.dt, 9) if m else None,
+                    "max": round(int(b.age_max.max(initial=0)) * self.dt, 9)}
+            out[name] = entry
+        enters = [e for e in b.events if e[2] == EVENT_ENTER]
+        out["fallback"] = {
+            "age_s": self.cfg.fallback_age_s if self.fallback_on else None,
+            "time_s": round(int(b.fb_steps.sum()) * self.dt, 9),
+            "entries": len(enters),
+            "exits": sum(1 for e in b.events if e[2] == EVENT_EXIT),
+            "in_fallback_at_end": int(b.fb_on.sum()),
+            "time_s_by_vehicle": {self.ids[i]: round(int(c) * self.dt, 9)
+                                  for i, c in enumerate(b.fb_steps) if c}}
+        return out
+
+    def write(self, out_dir: str | Path, steps: int) -> None:
+        """channel.csv and channel_events.csv into ``out_dir``, each atomically."""
+        out = Path(out_dir)
+        atomic_write(out / "channel.csv",
+                     lambda f: f.write(_csv_text(CHANNEL_COLUMNS, self.rows(steps))))
+        atomic_write(out / "channel_events.csv",
+                     lambda f: f.write(_csv_text(EVENT_COLUMNS, self.event_rows())))
+
+
+def _quantile(hist: np.ndarray, q: float) -> float:
+    """The ``q`` quantile (in steps) of an age histogram (fine bins one step wide, then
+    coarse ones: a coarse bin's value is its lower edge)."""
+    total = int(hist.sum())
+    if not total:
+        return float("nan")
+    b = int(np.searchsorted(np.cumsum(hist), q * total, side="left"))
+    return float(b if b < FINE else FINE + (b - FINE) * COARSE_WIDTH)
+
+
+def _csv_text(columns, rows) -> str:
+    def cell(v):
+        if isinstance(v, str):
+            return v
+        if isinstance(v, (bool, np.bool_)):
+            return str(int(v))
+        if isinstance(v, (int, np.integer)):
+            return str(int(v))
+        v = float(v)
+        return "" if v != v else repr(round(v, 9))
+
+    lines = [",".join(columns)]
+    lines += [",".join(cell(r[c]) for c in columns) for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["CHANNEL_COLUMNS", "COARSE", "Channel", "EVENT_COLUMNS", "EVENT_EXIT", "LINKS",
+           "LinkDraws", "delivery_probability"]
