@@ -213,7 +213,7 @@ def _build(vehicle_range, fire, fp, channel=False):
                       trigger_counts, update_counts, max_abs_a, max_abs_w, barrier_counts,
                       prev_violated, flags, values, rec_t, rec_x, rec_v, rec_ref, rec_err,
                       rec_w, rec_u, rec_a, in_period, in_lost, in_lat, q_send, q_u, act_send,
-                      act_u, buf_act, in_sent, in_delivered, true_ref):
+                      act_u, buf_act, in_sent, in_delivered, in_active, true_ref):
         """Advance all vehicles from global step ``k0`` by ``n_steps`` control steps.
 
         Every per-vehicle array comes flattened, (vehicle, axis) -> 2 i + j: the state
@@ -233,7 +233,8 @@ def _build(vehicle_range, fire, fp, channel=False):
         The channel build's input link: ``in_lost``, ``in_lat`` (n_steps, n) its draws,
         ``q_send`` (C, n) / ``q_u`` (C, 2n) the inputs in flight, ``act_send`` (n,) /
         ``act_u`` (2n,) the actuator's newest, ``buf_act`` its delay line (as ``buf``),
-        ``in_sent`` / ``in_delivered`` (n,) the counts; ``in_period`` > 0 releases every
+        ``in_sent`` / ``in_delivered`` (n,) the counts of the ``in_active`` (n,) ones;
+        ``in_period`` > 0 releases every
         that many steps instead of the trigger rule (channel.input.generation =
         "periodic"); ``true_ref`` (n_steps, 2n) the slots' own references, recorded
         (``ref_x`` then holds what the followers know of them). The ideal build ignores
@@ -450,10 +451,10 @@ def _build(vehicle_range, fire, fp, channel=False):
                         i = i0 + b
                         if trig_[2 * b] or trig_[2 * b + 1]:
                             update_counts[i] += 1
-                            in_sent[i] += 1
+                            in_sent[i] += in_active[i]
                             L = in_lat[s, i]
                             if not in_lost[s, i] and L < C_in:
-                                in_delivered[i] += 1
+                                in_delivered[i] += in_active[i]
                                 at = (k + L) % C_in
                                 q_send[at, i] = k
                                 q_u[at, 2 * i] = u[2 * i]
@@ -667,7 +668,7 @@ class Kernel:
                          np.zeros((1, 1), dtype=np.int64), np.zeros((1, 2)),
                          np.zeros(1, dtype=np.int64), np.zeros(2), np.zeros((1, 2)),
                          np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64),
-                         np.zeros((1, 2)))
+                         np.zeros(1, dtype=np.int64), np.zeros((1, 2)))
         self._pending: _Job | None = None
         self._deferred: _Job | None = None
         self._flat_key = self._flat_cache = self._flat_objs = None

@@ -25,6 +25,9 @@ from .models import LINKS, LinkDraws, delivery_probability
 #: The radar's sampling period of the fallback's local law [s]: the gap and the speed of
 #: the vehicle ahead are measured this often (and a block of the kernel is this long).
 RADAR_PERIOD_S = 0.1
+#: The time over which the fallback's law closes a gap error (its speed is the vehicle
+#: ahead's plus gap error / this) [s]: a gap 10 m short slows 2.5 m/s below it.
+FALLBACK_CLOSE_S = 4.0
 #: Half the width of the lane in which the standalone radar looks for the vehicle ahead
 #: (the paper's 5 m lanes) [m].
 RADAR_HALF_LANE_M = 2.5
@@ -53,6 +56,9 @@ class Channel:
         self.block_steps = max(int(round(RADAR_PERIOD_S / sim.dt)), 1)
         self.length_m = float(sim.scenario.metrics.footprint_m[0])
         self._sample = None  # the radar's last sample (see _local_law)
+        #: which vehicles are in use, callable() -> (n,) bool (the formations of the
+        #: demand: their slots); None: all of them
+        self.in_use: Callable | None = None
 
     # -- the broadcast -------------------------------------------------------------------
 
@@ -62,6 +68,14 @@ class Channel:
         ((n_steps, n, 2) each), from the slots' true ones."""
         true_x = np.ascontiguousarray(true_x, dtype=float)
         true_v = np.ascontiguousarray(np.broadcast_to(true_v, true_x.shape), dtype=float)
+        if self.in_use is not None:  # the slots in use: counted; a slot taken restarts
+            now = np.asarray(self.in_use(), dtype=bool)
+            taken = now & ~(self.broadcast.active > 0)
+            if taken.any():
+                self.broadcast.restart(k0, taken, true_x[0], true_v[0])
+                self.input.restart(taken)
+            self.broadcast.active[:] = now
+            self.input.active[:] = now
         dist = None
         if self.cfg.broadcast.loss == "distance":
             dist = self.distances(sim, k0 * sim.dt)
@@ -85,7 +99,9 @@ class Channel:
         pos = sim.ps.x + sim.origin
         dx = pos[None, :, 0] - pos[:, None, 0]  # [i, j]: j ahead of i by dx
         dy = np.abs(pos[None, :, 1] - pos[:, None, 1])
-        gap = np.where((dx > 0) & (dy < RADAR_HALF_LANE_M), dx - self.length_m, np.inf)
+        there = (self.broadcast.active > 0)[None, :]
+        gap = np.where((dx > 0) & (dy < RADAR_HALF_LANE_M) & there, dx - self.length_m,
+                       np.inf)
         j = np.argmin(gap, axis=1)
         g = gap[np.arange(self.n), j]
         seen = np.isfinite(g)
@@ -94,8 +110,9 @@ class Channel:
     def _local_law(self, sim, k0: int, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The fallback's references over a block (see channel/links.py): from the
         follower's own position at the radar's last sample (every ``block_steps``
-        steps; no block crosses one), the slower of the vehicle ahead and the last
-        message's speed, never closing in below the time gap."""
+        steps; no block crosses one) at the speed of a constant-time-gap law, the
+        vehicle ahead's plus the gap error over FALLBACK_CLOSE_S, at most the last
+        message's speed; its lateral reference held."""
         if k0 % self.block_steps == 0 or self._sample is None:
             cfg, b = self.cfg, self.broadcast
             gap, v_ahead = self.sense(sim)
@@ -103,9 +120,11 @@ class Channel:
             cruise = b.b_v[:, 0].copy()
             seen = np.isfinite(gap) & (gap <= cfg.radar_range_m)
             want = cfg.fallback_gap_m + cfg.fallback_time_gap_s * np.maximum(vx, 0.0)
-            v_ref = np.where(seen, np.minimum(np.nan_to_num(v_ahead), cruise), cruise)
-            shift = np.where(seen, np.minimum(np.nan_to_num(gap) - want, 0.0), 0.0)
-            self._sample = (k0, sim.ps.x[:, 0] + shift, v_ref, b.b_x[:, 1].copy())
+            # a constant-time-gap law on speed: the speed of the vehicle ahead, corrected
+            # by the gap's error over FALLBACK_CLOSE_S, never above the last message's
+            closing = np.nan_to_num(v_ahead) + (np.nan_to_num(gap) - want) / FALLBACK_CLOSE_S
+            v_ref = np.clip(np.where(seen, closing, cruise), 0.0, np.maximum(cruise, 0.0))
+            self._sample = (k0, sim.ps.x[:, 0].copy(), v_ref, b.b_x[:, 1].copy())
         k_s, base, v_ref, lateral = self._sample
         tau = (k0 - k_s + np.arange(n_steps)) * sim.dt
         fb_x = np.empty((n_steps, self.n, 2))
@@ -122,20 +141,22 @@ class Channel:
         inp = self.input
         lost, lat = inp.block_draws(n_steps)
         return (inp.period, lost, lat, inp.q_send, inp.q_u, inp.act_send, inp.act_u,
-                inp.buf, inp.sent, inp.delivered)
+                inp.buf, inp.sent, inp.delivered, inp.active)
 
     # -- the record ----------------------------------------------------------------------
 
     def rows(self, steps: int) -> list[dict[str, Any]]:
         """channel.csv's rows: per vehicle, the broadcast's and the input link's."""
-        t = max(steps * self.dt, 1e-300)
-        out = []
         b, inp = self.broadcast, self.input
+        out = []
         for link_name, link, sent, deliv in (("broadcast", self.cfg.broadcast, b.sent,
                                               b.delivered),
                                              ("input", self.cfg.input, inp.sent,
                                               inp.delivered)):
             for i, vid in enumerate(self.ids):
+                if not b.active_steps[i]:
+                    continue  # a slot never used
+                t = int(b.active_steps[i]) * self.dt
                 s, d = int(sent[i]), int(deliv[i])
                 row = {"vehicle": vid, "link": link_name, "sent": s, "delivered": d,
                        "lost": s - d, "delivered_pct": 100.0 * d / s if s else np.nan,
@@ -143,7 +164,7 @@ class Channel:
                        "bytes_per_s": s * link.message_bytes / t if link.message_bytes
                        else np.nan}
                 if link_name == "broadcast":
-                    m = b.steps
+                    m = int(b.active_steps[i])
                     row.update(age_mean_s=b.age_sum[i] / m * self.dt if m else np.nan,
                                age_p95_s=_quantile(b.hist[i], 0.95) * self.dt,
                                age_max_s=int(b.age_max[i]) * self.dt,
@@ -165,9 +186,10 @@ class Channel:
     def summary(self, steps: int) -> dict[str, Any]:
         """summary.json's ``channel``: per link the totals and rates, the broadcast's
         age of information, the fallback."""
-        t = steps * self.dt
         b, inp = self.broadcast, self.input
-        out: dict[str, Any] = {"seed": self.cfg.seed}
+        t = int(b.active_steps.sum()) * self.dt  # vehicle-seconds
+        out: dict[str, Any] = {"seed": self.cfg.seed,
+                               "vehicle_seconds": round(t, 9)}
         for name, link, sent, deliv in (("broadcast", self.cfg.broadcast, b.sent,
                                          b.delivered),
                                         ("input", self.cfg.input, inp.sent, inp.delivered)):
@@ -176,13 +198,13 @@ class Channel:
                 "generation": link.generation, "latency": link.latency, "loss": link.loss,
                 "sent": s, "delivered": d,
                 "delivered_pct": round(100.0 * d / s, 6) if s else None,
-                "sent_per_s_per_vehicle": round(s / t / self.n, 6) if t else None,
-                "delivered_per_s_per_vehicle": round(d / t / self.n, 6) if t else None,
-                "bytes_per_s_per_vehicle": (round(s * link.message_bytes / t / self.n, 3)
+                "sent_per_s_per_vehicle": round(s / t, 6) if t else None,
+                "delivered_per_s_per_vehicle": round(d / t, 6) if t else None,
+                "bytes_per_s_per_vehicle": (round(s * link.message_bytes / t, 3)
                                             if link.message_bytes and t else None)}
             if name == "broadcast":
                 hist = b.hist.sum(axis=0)
-                m = b.steps * self.n
+                m = int(b.active_steps.sum())
                 entry["age_s"] = {
                     "mean": round(float(b.age_sum.sum()) / m * self.dt, 9) if m else None,
                     "p95": round(_quantile(hist, 0.95) * self.dt, 9) if m else None,
@@ -206,6 +228,33 @@ class Channel:
                      lambda f: f.write(_csv_text(CHANNEL_COLUMNS, self.rows(steps))))
         atomic_write(out / "channel_events.csv",
                      lambda f: f.write(_csv_text(EVENT_COLUMNS, self.event_rows())))
+
+
+def sumo_radar(conn, ids_of: Callable[[], list], range_m: float) -> Callable:
+    """The fallback's sensing in SUMO: per follower, SUMO's leader within ``range_m``
+    (``vehicle.getLeader``: any vehicle, the formation's own or the background) as a
+    radar sees it, the bumper-to-bumper gap (SUMO's gap plus the follower's minGap) and
+    its speed; NaN where none is seen or the follower is not in SUMO. ``ids_of()``
+    gives each follower's SUMO id (None where it has none)."""
+    veh = conn.vehicle
+
+    def sense(sim) -> tuple[np.ndarray, np.ndarray]:
+        ids = ids_of()
+        gap = np.full(len(ids), np.nan)
+        speed = np.full(len(ids), np.nan)
+        for i, vid in enumerate(ids):
+            if vid is None:
+                continue
+            try:
+                lead = veh.getLeader(vid, range_m)
+            except Exception:  # the vehicle left SUMO: no sensing
+                continue
+            if lead and lead[0]:
+                gap[i] = float(lead[1]) + float(veh.getMinGap(vid))
+                speed[i] = float(veh.getSpeed(lead[0]))
+        return gap, speed
+
+    return sense
 
 
 def _quantile(hist: np.ndarray, q: float) -> float:
@@ -234,5 +283,5 @@ def _csv_text(columns, rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["CHANNEL_COLUMNS", "COARSE", "Channel", "EVENT_COLUMNS", "EVENT_EXIT", "LINKS",
+__all__ = ["sumo_radar", "CHANNEL_COLUMNS", "COARSE", "Channel", "EVENT_COLUMNS", "EVENT_EXIT", "LINKS",
            "LinkDraws", "delivery_probability"]

@@ -24,9 +24,9 @@ what it sent, not what arrived.
 **The fallback.** A follower whose leader information is older than
 ``fallback_age_s`` drives on a local law of its own sensing: the vehicle ahead in its
 lane as a radar sees it (gap and speed, within ``radar_range_m``; in SUMO, SUMO's
-leader), a reference that never closes in below the time gap
-``fallback_gap_m + fallback_time_gap_s * v`` and follows the slower of the vehicle
-ahead and the last message's speed, its lateral reference held. It re-joins the
+leader), a constant-time-gap law on speed: the speed of the vehicle ahead plus the
+error of the gap against ``fallback_gap_m + fallback_time_gap_s * v`` over 4 s, at most
+the last message's speed (no vehicle ahead: that speed), its lateral reference held. It re-joins the
 formation's reference when a message makes the information fresh again; both
 transitions are recorded.
 """
@@ -65,7 +65,7 @@ def _age_bin(age):
 @_jit.njit(cache=True)
 def broadcast_block(k0, true_x, true_v, gen, lost, lat, p_send, p_x, p_v, b_send, b_x, b_v,
                     predict, dt, fb_age, fb_x, fb_v, fb_on, out_x, out_v, sent, delivered,
-                    age_sum, age_max, hist, fb_steps, transitions):
+                    age_sum, age_max, hist, fb_steps, transitions, active, active_steps):
     """The leader's broadcast over one block of ``n_steps`` control steps from ``k0``.
 
     ``true_x``, ``true_v`` (n_steps, n, 2): the slots' references; ``gen``, ``lost``
@@ -75,18 +75,21 @@ def broadcast_block(k0, true_x, true_v, gen, lost, lat, p_send, p_x, p_v, b_send
     the counters. ``fb_age``: the fallback's age bound in steps (< 0: none); ``fb_x``,
     ``fb_v`` (n_steps, n, 2): the local law's reference; ``fb_on`` (n,) in fallback.
     Writes the followers' references to ``out_x``, ``out_v`` and the fallback's
-    transitions (EVENT_ENTER / EVENT_EXIT) to ``transitions`` (n_steps, n)."""
+    transitions (EVENT_ENTER / EVENT_EXIT) to ``transitions`` (n_steps, n). Only the
+    ``active`` (n,) vehicles are counted and fall back (the formations of the demand:
+    the slots in use)."""
     n_steps = true_x.shape[0]
     n = true_x.shape[1]
     C = p_send.shape[0]
     for s in range(n_steps):
         k = k0 + s
         for i in range(n):
+            on = active[i]
             if gen[s, i]:
-                sent[i] += 1
+                sent[i] += on
                 L = lat[s, i]
                 if not lost[s, i] and L < C:
-                    delivered[i] += 1
+                    delivered[i] += on
                     slot = (k + L) % C
                     p_send[slot, i] = k  # a message due at the same step is older
                     for j in range(2):
@@ -101,11 +104,13 @@ def broadcast_block(k0, true_x, true_v, gen, lost, lat, p_send, p_x, p_v, b_send
                         b_v[i, j] = p_v[slot, i, j]
                 p_send[slot, i] = -1
             age = k - b_send[i]
-            age_sum[i] += age
-            if age > age_max[i]:
-                age_max[i] = age
-            hist[i, _age_bin(age)] += 1
-            stale = fb_age >= 0 and age > fb_age
+            if on:
+                active_steps[i] += 1
+                age_sum[i] += age
+                if age > age_max[i]:
+                    age_max[i] = age
+                hist[i, _age_bin(age)] += 1
+            stale = on > 0 and fb_age >= 0 and age > fb_age
             if stale != fb_on[i]:
                 transitions[s, i] = 1 if stale else 2
                 fb_on[i] = stale
@@ -189,7 +194,8 @@ class Broadcast:
         self.age_max = np.zeros(n, dtype=np.int64)
         self.hist = np.zeros((n, FINE + COARSE + 1), dtype=np.int64)
         self.fb_steps = np.zeros(n, dtype=np.int64)
-        self.steps = 0
+        self.active_steps = np.zeros(n, dtype=np.int64)
+        self.active = np.ones(n, dtype=np.int64)  # 1: counted (a slot in use)
         self.events: list[tuple[int, int, int, int]] = []  # (step, vehicle, kind, age)
 
     def generation(self, k0: int, true_x: np.ndarray, true_v: np.ndarray) -> np.ndarray:
@@ -205,6 +211,16 @@ class Broadcast:
         t_max = max(int(round(self.link.cam_max_s / self.dt)), 1)
         cam_block(k0, true_x, true_v, *self.cam, t_min, t_max, gen)
         return gen
+
+    def restart(self, k: int, which: np.ndarray, x: np.ndarray, v: np.ndarray) -> None:
+        """The vehicles ``which`` (a slot taken by a new formation) hold the reference
+        of step ``k`` and nothing in flight."""
+        self.b_send[which] = k
+        self.b_x[which] = x[which]
+        self.b_v[which] = v[which]
+        self.p_send[:, which] = -1
+        self.fb_on[which] = False
+        self.cam[0][which] = -1
 
     def references(self, k0: int, true_x: np.ndarray, true_v: np.ndarray,
                    distance_m: np.ndarray | None, fallback) -> tuple[np.ndarray, np.ndarray]:
@@ -224,8 +240,8 @@ class Broadcast:
         broadcast_block(k0, true_x, true_v, gen, lost, lat, self.p_send, self.p_x, self.p_v,
                         self.b_send, self.b_x, self.b_v, self.predict, self.dt, self.fb_age,
                         fb_x, fb_v, self.fb_on, out_x, out_v, self.sent, self.delivered,
-                        self.age_sum, self.age_max, self.hist, self.fb_steps, trans)
-        self.steps += n_steps
+                        self.age_sum, self.age_max, self.hist, self.fb_steps, trans,
+                        self.active, self.active_steps)
         if trans.any():
             for s, i in zip(*np.nonzero(trans)):
                 k = k0 + int(s)
@@ -252,6 +268,13 @@ class InputLink:
                        if link.generation == "periodic" else 0)
         self.sent = np.zeros(n, dtype=np.int64)
         self.delivered = np.zeros(n, dtype=np.int64)
+        self.active = np.ones(n, dtype=np.int64)  # 1: counted (a slot in use)
+
+    def restart(self, which: np.ndarray) -> None:
+        """The vehicles ``which`` (a slot taken by a new formation): nothing in flight,
+        the actuator's input older than any new one."""
+        self.q_send[:, which] = -1
+        self.act_send[which] = -1
 
     def block_draws(self, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The link's draws for the next block: lost (n_steps, n) bool, latency steps."""
@@ -264,9 +287,9 @@ class InputLink:
         (n, 2), as the kernel's channel build computes them."""
         C = self.q_send.shape[0]
         q_u = self.q_u.reshape(C, self.n, 2)
-        self.sent += send
+        self.sent += send * self.active
         ok = send & ~lost & (lat < C)
-        self.delivered += ok
+        self.delivered += ok * self.active
         idx = np.flatnonzero(ok)
         slots = (k + lat[idx]) % C
         self.q_send[slots, idx] = k

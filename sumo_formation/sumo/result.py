@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ..fileio import atomic_write, to_csv, versions, write_csv
+from ..fileio import atomic_write, jsonable, to_csv, versions, write_csv
 from ..record.summary import head, write_summary
 from ..record import RunResult
 from ..scenario import Scenario
@@ -194,6 +195,7 @@ class TrafficRun:
     steps: int = 0  # control steps the formations' clock ran
     # vehicle-steps at which the plant held a member at standstill (plant.advance)
     standstill_steps: int = 0
+    channel: Any = None  # the slots' V2X channel (sumo_formation/channel), or None
 
     def summary(self) -> dict:
         fm, trips = self.formations, self.trips
@@ -227,6 +229,8 @@ class TrafficRun:
                            "standstill_s": round(self.standstill_steps * self.sc.dt_s, 9)},
             "comfort": comfort, "classes": per_class,
             "stop_and_go": stop_and_go(self.flow),
+            **({"channel": jsonable(self.channel.summary(self.steps))}
+               if self.channel is not None else {}),
             "versions": versions(), "scenario": self.sc.to_dict()}
 
     def write(self, out: str | Path) -> Path:
@@ -237,6 +241,8 @@ class TrafficRun:
                             ("trips.csv", self.trips), ("flow.csv", self.flow),
                             ("traffic.csv", self.traffic), ("collisions.csv", self.collisions)):
             write_csv(out / name, frame)
+        if self.channel is not None:
+            self.channel.write(out, self.steps)
         write_summary(out, self.summary())
         return out
 

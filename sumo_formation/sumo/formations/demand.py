@@ -129,6 +129,13 @@ class Demand:
             fleet=dataclasses.replace(sc.fleet, copies=1))
         self.sim = Simulation(inner, coupled=True)
         self.sim.reference_source = _References(self)
+        if self.sim.channel is not None:  # the slots in use have links
+            self.sim.channel.in_use = lambda: np.repeat(self.slot_of >= 0, self.size)
+            if self.sim.channel.fallback_on:  # and their fallback sees SUMO's leader
+                from ...channel import sumo_radar
+
+                self.sim.channel.sensing = sumo_radar(conn, self._member_ids,
+                                                      self.sim.channel.cfg.radar_range_m)
         self.slot_of = -np.ones(cap, dtype=np.int64)  # formation index per slot
         self.formations = [Formation(k, f"F{k}", origin, due,
                                      tuple(f"F{k}.{m}" for m in range(n)))
@@ -866,7 +873,17 @@ class Demand:
             shifted(det.read_collisions(sumo_dir / "collisions.xml"), t0, ("time_s",)),
             sumo_dir, time.perf_counter() - start, timing, self.sumo_end_s, t0,
             # the members' holds only (an idle slot's state rests at the origin)
-            steps=self.sim.k, standstill_steps=sum(f.held for f in self.formations))
+            steps=self.sim.k, standstill_steps=sum(f.held for f in self.formations),
+            channel=self.sim.channel)
+
+    def _member_ids(self) -> list:
+        """Each slot vehicle's SUMO id: its formation member's while the formation
+        drives in SUMO, else None."""
+        out: list = [None] * self.sim.n
+        for j, k in enumerate(self.slot_of.tolist()):
+            if k >= 0 and self.formations[k].status == "driving":
+                out[j * self.size:(j + 1) * self.size] = self.formations[k].ids
+        return out
 
     def finish(self, t: float) -> None:
         for f in self.formations:

@@ -188,6 +188,12 @@ class PlacedFormation:
             self.supervisor = Supervisor(cfg, self.ids, self.sim.origin, self.road.lane_index_at,
                                          self.road.lane_centre_d, self.width_m, self.length_m)
             self.sim.reference_source = self.supervisor
+        if self.sim.channel is not None and self.sim.channel.fallback_on:
+            from ...channel import sumo_radar  # the fallback sees SUMO's leader
+
+            ids = list(self.ids)
+            self.sim.channel.sensing = sumo_radar(conn, lambda: ids,
+                                                  self.sim.channel.cfg.radar_range_m)
         self.inserted = True
         self.sim.status = "running"
         self._t_start = time.perf_counter()
