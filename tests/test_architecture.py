@@ -26,7 +26,7 @@ LAYERS = (
     # a user's .sumocfg beside the other SUMO readers, the record's tables and row sizes
     ("scenario inputs", ("sumo.sumocfg", "record.columns")),
     ("scenario", ("scenario",)),
-    ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor")),
+    ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor", "channel")),
     ("kernel", ("kernel", "governed")),
     ("record", ("record",)),
     ("simulation", ("simulation",)),
