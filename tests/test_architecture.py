@@ -27,7 +27,7 @@ LAYERS = (
     ("scenario inputs", ("sumo.sumocfg", "record.columns")),
     ("scenario", ("scenario",)),
     ("core blocks", ("leader", "controller", "plant", "fleet", "supervisor", "channel")),
-    ("kernel", ("kernel", "governed")),
+    ("kernel", ("kernel", "governed", "nploops")),
     ("record", ("record",)),
     ("simulation", ("simulation",)),
     ("sumo", ("sumo",)),
