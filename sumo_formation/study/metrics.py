@@ -85,13 +85,27 @@ class TrafficMetricsConfig(MetricsConfig):
                 + ["collisions", "collisions_own"])
 
 
+class ChannelMetricsConfig(MetricsConfig):
+    """:class:`MetricsConfig` of a channel study (``metrics.headline = "channel"``,
+    docs/channel.md): the formation's tracking, gaps and safety, and what its messages
+    cost and how old its leader information was."""
+
+    def headline(self) -> list[str]:
+        return (["tracking_rms_m", "error_p95_m", "min_gap_m", "barrier_steps",
+                 "collisions", "collisions_own", "input_msgs_per_s",
+                 "broadcast_delivered_pct", "age_p95_s", "fallback_s"]
+                + self.conflict_names())
+
+
 #: Units of the headline metrics, for tables and plot axes.
 UNITS = {"throughput_vph": "veh/h", "bg_mean_speed_mps": "m/s", "bg_time_loss_s": "s",
          "bg_time_loss_per_veh_s": "s", "collisions": "", "tracking_rms_m": "m",
          "trigger_savings_pct": "%", "travel_time_per_veh_s": "s", "time_loss_per_veh_s": "s",
          "formation_time_loss_per_veh_s": "s", "speed_drops": "", "speed_std_mps": "m/s",
          "co2_g_per_km": "g/km", "nox_g_per_km": "g/km", "fuel_g_per_km": "g/km",
-         "collisions_own": ""}
+         "collisions_own": "", "error_p95_m": "m", "min_gap_m": "m", "barrier_steps": "",
+         "input_msgs_per_s": "1/s", "broadcast_delivered_pct": "%", "age_p95_s": "s",
+         "fallback_s": "s"}
 
 
 _TIMESTEP_RE = re.compile(rb'<timestep time="([^"]+)"')
@@ -207,6 +221,7 @@ def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
         out["tracking_rms_m"] = vr.run.tracking_rms()  # every sample, streamed or not
         tt = vr.run.trigger_table()
         out["trigger_savings_pct"] = float(tt[tt.axis == "both"].rate_pct.mean())
+        out.update(channel_measures(vr.run))
 
     # context (not headline metrics)
     out["bg_vehicles"] = int(len(bg))
@@ -217,6 +232,36 @@ def measure(vr: VariantRun, cfg: MetricsConfig) -> dict[str, Any]:
     out["warmup_sha"] = digest
     if vr.kind == "traffic":
         out.update(traffic_measures(vr, t0, t_end, k))
+    return out
+
+
+#: The error figure of a channel study is taken after the formation's first transient [s].
+ERROR_AFTER_S = 10.0
+
+
+def channel_measures(run) -> dict[str, Any]:
+    """A formation's figures for a channel study: the 95th percentile of the position
+    error's norm after ERROR_AFTER_S (every vehicle and sample), the smallest footprint
+    gap, the steps with a barrier violated, the released inputs per vehicle and second
+    (the input link's messages), the broadcast's delivered share, the 95th percentile of
+    the leader information's age and the time on the fallback (per vehicle)."""
+    frame = run.to_frame()
+    late = frame[frame.time_s >= ERROR_AFTER_S]
+    err = np.hypot(late.err_x_m, late.err_y_m)
+    m = run.metrics()
+    out: dict[str, Any] = {
+        "error_p95_m": float(np.percentile(err, 95)) if len(err) else math.nan,
+        "min_gap_m": m["min_footprint_gap_m"].get("gap_m", math.nan) or math.nan,
+        "barrier_steps": int(m["barrier_violations"]["steps"]),
+        "input_msgs_per_s": float(run.update_counts.mean()) / (run.steps * run.dt)
+        if run.steps else math.nan,
+        "broadcast_delivered_pct": 100.0, "age_p95_s": 0.0, "fallback_s": 0.0}
+    if run.channel is not None:
+        ch = run.channel.summary(run.steps)
+        out["input_msgs_per_s"] = ch["input"]["sent_per_s_per_vehicle"]
+        out["broadcast_delivered_pct"] = ch["broadcast"]["delivered_pct"]
+        out["age_p95_s"] = ch["broadcast"]["age_s"]["p95"]
+        out["fallback_s"] = ch["fallback"]["time_s"] / max(len(run.ids), 1)
     return out
 
 

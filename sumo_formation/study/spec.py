@@ -637,9 +637,9 @@ def load_study(path: str | Path, overrides: Iterable[str] = (),
     if not isinstance(m_raw, dict):
         raise fail("metrics", "must be a table")
     for key in m_raw:
-        if key not in ("throughput_station_m", "ttc_thresholds_s"):
+        if key not in ("throughput_station_m", "ttc_thresholds_s", "headline"):
             raise fail(f"metrics.{key}", "unknown key (expected throughput_station_m, "
-                       "ttc_thresholds_s)")
+                       "ttc_thresholds_s, headline)")
     station = m_raw.get("throughput_station_m")
     if station is not None and (isinstance(station, bool) or not isinstance(station, (int, float))):
         raise fail("metrics.throughput_station_m", f"must be a route position [m], got {station!r}")
@@ -652,9 +652,20 @@ def load_study(path: str | Path, overrides: Iterable[str] = (),
     if "traffic" in kinds and kinds != {"traffic"}:
         raise fail("variants", "a study of formations in the demand runs every variant as "
                    "kind 'traffic' (set formations.control per variant)")
-    from .metrics import TrafficMetricsConfig
+    from .metrics import ChannelMetricsConfig, TrafficMetricsConfig
 
-    metrics = (TrafficMetricsConfig if kinds == {"traffic"} else MetricsConfig)(
+    headline = m_raw.get("headline", "traffic" if kinds == {"traffic"} else "formation")
+    if headline not in ("traffic", "formation", "channel"):
+        raise fail("metrics.headline", f'must be "formation", "traffic" or "channel", got '
+                   f"{headline!r}")
+    if headline == "channel" and "traffic" in kinds:
+        raise fail("metrics.headline", '"channel" measures a placed formation (variants of '
+                   "kind 'formation')")
+    if headline == "traffic" and kinds != {"traffic"}:
+        raise fail("metrics.headline", '"traffic" is for studies of formations in the '
+                   "demand (every variant of kind 'traffic')")
+    metrics = {"traffic": TrafficMetricsConfig, "formation": MetricsConfig,
+               "channel": ChannelMetricsConfig}[headline](
         None if station is None else float(station), tuple(float(t) for t in thr))
 
     plot_x = raw.get("plot_x", grid[0][0] if grid else None)
