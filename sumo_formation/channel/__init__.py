@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..fileio import atomic_write
+from ..fileio import atomic_write, csv_decimals, csv_round
 from .links import (COARSE, COARSE_WIDTH, EVENT_ENTER, EVENT_EXIT, FINE, Broadcast,
                     InputLink)
 from .models import LINKS, LinkDraws, delivery_probability
@@ -173,7 +173,7 @@ class Channel:
                                                     if e[1] == i and e[2] == EVENT_ENTER))
                 else:
                     row.update(age_mean_s=np.nan, age_p95_s=np.nan, age_max_s=np.nan,
-                               fallback_s=np.nan, fallback_entries=0)
+                               fallback_s=np.nan, fallback_entries=None)
                 out.append(row)
         return out
 
@@ -268,18 +268,21 @@ def _quantile(hist: np.ndarray, q: float) -> float:
 
 
 def _csv_text(columns, rows) -> str:
-    def cell(v):
-        if isinstance(v, str):
-            return v
-        if isinstance(v, (bool, np.bool_)):
-            return str(int(v))
-        if isinstance(v, (int, np.integer)):
-            return str(int(v))
-        v = float(v)
-        return "" if v != v else repr(round(v, 9))
-
+    """A table as the package's CSV files write it (fileio.CSV_DECIMALS by the column's
+    unit suffix, the shortest repr of the rounded value, NaN an empty field), without
+    pandas (a standalone run never imports it)."""
+    cols = {}
+    for c in columns:
+        vals = [r[c] for r in rows]
+        if vals and all(isinstance(v, (float, np.floating)) for v in vals):
+            cols[c] = ["" if v != v else repr(v)
+                       for v in csv_round(vals, csv_decimals(c)).tolist()]
+        else:
+            cols[c] = ["" if v is None else str(int(v))
+                       if isinstance(v, (bool, np.bool_, int, np.integer)) else str(v)
+                       for v in vals]
     lines = [",".join(columns)]
-    lines += [",".join(cell(r[c]) for c in columns) for r in rows]
+    lines += [",".join(cols[c][k] for c in columns) for k in range(len(rows))]
     return "\n".join(lines) + "\n"
 
 

@@ -508,6 +508,32 @@ def _print_headline(result, out: Path) -> None:
     if held:
         print(f"  the law asked {len(held)} vehicle(s) to drive backwards: the plant held "
               f"them at standstill ({', '.join(f'{v} {s:g} s' for v, s in held.items())})")
+    if result.channel is not None:
+        _print_channel(result.channel.summary(result.steps))
+
+
+def _print_channel(ch: dict) -> None:
+    """The channel's line: each link's messages, the leader information's age, the
+    fallback (docs/channel.md)."""
+    b, i, fb = ch["broadcast"], ch["input"], ch["fallback"]
+    age = b["age_s"]
+
+    def rate(x):
+        return "-" if x is None else f"{x:.1f}"
+
+    def pct(x):
+        return "-" if x is None else f"{x:.1f} %"
+
+    print(f"  channel: broadcast {rate(b['sent_per_s_per_vehicle'])} msg/s per follower, "
+          f"{pct(b['delivered_pct'])} delivered, age mean {age['mean'] or 0:.3f} s / p95 "
+          f"{age['p95'] or 0:.3f} s / max {age['max'] or 0:.3f} s; inputs "
+          f"{rate(i['sent_per_s_per_vehicle'])} msg/s per vehicle, "
+          f"{pct(i['delivered_pct'])} delivered")
+    if fb["age_s"] is not None:
+        print(f"  fallback (leader information older than {fb['age_s']:g} s): "
+              f"{fb['entries']} entries, {fb['time_s']:g} vehicle-s on the local law"
+              + (f", {fb['in_fallback_at_end']} still on it at the end"
+                 if fb["in_fallback_at_end"] else ""))
 
 
 def _print_traffic_headline(run, out: Path) -> None:
@@ -527,6 +553,8 @@ def _print_traffic_headline(run, out: Path) -> None:
               f"{c['rms_jerk_mps3']['mean'] or 0:.2f} m/s^3 (mean)")
     for cls, v in s["classes"].items():
         print(f"  {cls}: {_trips(v)}")
+    if s.get("channel"):
+        _print_channel(s["channel"])
     print(f"  SUMO detected {col['total']} collision(s), {col['involving_formation']} with "
           "formation vehicles")
     if fm["standstill_s"]:
