@@ -123,7 +123,7 @@ def test_did_you_mean_for_keys_sections_and_values(capsys, override, key, words)
 def test_no_near_name_lists_the_known_ones(capsys):
     assert main(["validate", str(STANDALONE), "--set", "zzqq.x=1"]) == 2
     err = capsys.readouterr().err
-    assert "unknown section 'zzqq' (expected one of: controller, description," in err
+    assert "unknown section 'zzqq' (expected one of: channel, controller, description," in err
     assert "did you mean" not in err
 
 

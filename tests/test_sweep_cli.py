@@ -180,9 +180,11 @@ def test_report_of_a_study_file_needs_its_sweep_folder(tmp_path, capsys):
 def test_every_metric_and_bundled_grid_key_has_a_label():
     from sumo_formation.explore.measure import COLUMNS_DOC
     from sumo_formation.explore.report import PLOTTED
-    from sumo_formation.study.metrics import MetricsConfig, TrafficMetricsConfig
+    from sumo_formation.study.metrics import (ChannelMetricsConfig, MetricsConfig,
+                                              TrafficMetricsConfig)
 
     names = (MetricsConfig().headline() + TrafficMetricsConfig().headline()
+             + ChannelMetricsConfig().headline()
              + list(COLUMNS_DOC) + list(PLOTTED))
     for path in sorted((ROOT / "scenarios").glob("study-*.toml")):
         names += st.load_study(path).grid_keys

@@ -80,6 +80,18 @@ LABELS: dict[str, tuple[str, str]] = {
     "controller.sigma2": ("Barrier bound sigma2 on z2", "m/s"),
     "controller.delta": ("Filter constant delta", "-"),
     "controller.rbf_nodes": ("RBF nodes", "nodes"),
+    # the channel study's metrics and grid keys (docs/channel.md)
+    "error_p95_m": ("Formation position error after 10 s, 95th percentile", "m"),
+    "barrier_steps": ("Steps with the barrier violated", "steps"),
+    "input_msgs_per_s": ("Released inputs per vehicle and second", "1/s"),
+    "broadcast_delivered_pct": ("Leader messages delivered", "%"),
+    "age_p95_s": ("Age of the leader information, 95th percentile", "s"),
+    "fallback_s": ("Time on the fallback per vehicle", "s"),
+    "channel.broadcast.loss_p": ("Loss rate of the leader's messages", "-"),
+    "channel.broadcast.loss": ("Loss model of the leader's messages", "-"),
+    "channel.broadcast.latency_s": ("Latency of the leader's messages", "s"),
+    "channel.input.loss_p": ("Loss rate of the released inputs", "-"),
+    "channel.input.latency_s": ("Latency of the released inputs", "s"),
 }
 
 #: Unit suffixes of a name (the longest that matches is taken) -> unit.
