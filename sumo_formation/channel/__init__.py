@@ -56,9 +56,12 @@ class Channel:
         self.block_steps = max(int(round(RADAR_PERIOD_S / sim.dt)), 1)
         self.length_m = float(sim.scenario.metrics.footprint_m[0])
         self._sample = None  # the radar's last sample (see _local_law)
-        #: which vehicles are in use, callable() -> (n,) bool (the formations of the
-        #: demand: their slots); None: all of them
-        self.in_use: Callable | None = None
+        #: who uses each vehicle, callable() -> (n,) int: the formation in the slot, -1
+        #: for none (the formations of the demand); None: every vehicle, one owner. A
+        #: vehicle whose owner changes starts afresh (the new owner's reference held,
+        #: nothing in flight)
+        self.owner: Callable | None = None
+        self._owners = np.full(sim.n, -1, dtype=np.int64)
 
     # -- the broadcast -------------------------------------------------------------------
 
@@ -68,12 +71,16 @@ class Channel:
         ((n_steps, n, 2) each), from the slots' true ones."""
         true_x = np.ascontiguousarray(true_x, dtype=float)
         true_v = np.ascontiguousarray(np.broadcast_to(true_v, true_x.shape), dtype=float)
-        if self.in_use is not None:  # the slots in use: counted; a slot taken restarts
-            now = np.asarray(self.in_use(), dtype=bool)
-            taken = now & ~(self.broadcast.active > 0)
+        if self.owner is not None:  # the slots in use: counted; a slot taken restarts
+            owner = np.asarray(self.owner(), dtype=np.int64)
+            now = owner >= 0
+            taken = now & (owner != self._owners)  # a new formation in the slot
             if taken.any():
                 self.broadcast.restart(k0, taken, true_x[0], true_v[0])
-                self.input.restart(taken)
+                # the actuator starts from what the ideal one holds: the controller's
+                # held input and delay line as the runtime set them for the new owner
+                self.input.restart(taken, sim.ctrl.u, sim.delay.buffer)
+            self._owners = owner
             self.broadcast.active[:] = now
             self.input.active[:] = now
         dist = None

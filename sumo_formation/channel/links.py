@@ -270,11 +270,15 @@ class InputLink:
         self.delivered = np.zeros(n, dtype=np.int64)
         self.active = np.ones(n, dtype=np.int64)  # 1: counted (a slot in use)
 
-    def restart(self, which: np.ndarray) -> None:
+    def restart(self, which: np.ndarray, u: np.ndarray, line: np.ndarray) -> None:
         """The vehicles ``which`` (a slot taken by a new formation): nothing in flight,
-        the actuator's input older than any new one."""
+        the actuator holding ``u`` (n, 2) and its delay line the controller's ``line``
+        (max(D, 1), n, 2), older than any new input."""
         self.q_send[:, which] = -1
         self.act_send[which] = -1
+        cols = np.repeat(which, 2)
+        self.act_u[cols] = np.asarray(u).reshape(-1)[cols]
+        self.buf[:, cols] = np.asarray(line).reshape(self.buf.shape[0], -1)[:, cols]
 
     def block_draws(self, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
         """The link's draws for the next block: lost (n_steps, n) bool, latency steps."""

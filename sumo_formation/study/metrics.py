@@ -32,6 +32,7 @@ names, window ``[T0, T0 + duration]``):
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -94,6 +95,19 @@ class ChannelMetricsConfig(MetricsConfig):
         return (["tracking_rms_m", "error_p95_m", "min_gap_m", "barrier_steps",
                  "collisions", "collisions_own", "input_msgs_per_s",
                  "broadcast_delivered_pct", "age_p95_s", "fallback_s"]
+                + self.conflict_names())
+
+
+class ChannelTrafficMetricsConfig(MetricsConfig):
+    """:class:`MetricsConfig` of a channel study of formations in the demand
+    (``metrics.headline = "channel"``, every variant of kind ``traffic``): the traffic's
+    throughput and travel times, the formations' smallest gap and safety, and their
+    channel's figures."""
+
+    def headline(self) -> list[str]:
+        return (["throughput_vph", "travel_time_per_veh_s", "formation_time_loss_per_veh_s",
+                 "speed_drops", "min_gap_m", "collisions", "collisions_own",
+                 "input_msgs_per_s", "broadcast_delivered_pct", "age_p95_s", "fallback_s"]
                 + self.conflict_names())
 
 
@@ -295,4 +309,15 @@ def traffic_measures(vr: VariantRun, t0: float, t_end: float, station: int) -> d
     std = sg.get("speed_std_mps")
     out["speed_std_mps"] = math.nan if std is None else float(std)
     out["formation_vehicles"] = int(own.sum())
+    # the formations' smallest gap and their channel (summary.json of the run)
+    doc = json.loads((vr.out_dir / "summary.json").read_text())
+    gap = (doc.get("formations") or {}).get("min_gap_m")
+    out["min_gap_m"] = math.nan if gap is None else float(gap)
+    ch = doc.get("channel")
+    if ch:
+        out["input_msgs_per_s"] = ch["input"]["sent_per_s_per_vehicle"]
+        out["broadcast_delivered_pct"] = ch["broadcast"]["delivered_pct"]
+        out["age_p95_s"] = ch["broadcast"]["age_s"]["p95"]
+        vs = ch["vehicle_seconds"] or math.nan
+        out["fallback_s"] = ch["fallback"]["time_s"] / vs  # share of the time in use
     return out

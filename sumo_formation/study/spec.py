@@ -652,20 +652,20 @@ def load_study(path: str | Path, overrides: Iterable[str] = (),
     if "traffic" in kinds and kinds != {"traffic"}:
         raise fail("variants", "a study of formations in the demand runs every variant as "
                    "kind 'traffic' (set formations.control per variant)")
-    from .metrics import ChannelMetricsConfig, TrafficMetricsConfig
+    from .metrics import ChannelMetricsConfig, ChannelTrafficMetricsConfig, TrafficMetricsConfig
 
     headline = m_raw.get("headline", "traffic" if kinds == {"traffic"} else "formation")
     if headline not in ("traffic", "formation", "channel"):
         raise fail("metrics.headline", f'must be "formation", "traffic" or "channel", got '
                    f"{headline!r}")
-    if headline == "channel" and "traffic" in kinds:
-        raise fail("metrics.headline", '"channel" measures a placed formation (variants of '
-                   "kind 'formation')")
     if headline == "traffic" and kinds != {"traffic"}:
         raise fail("metrics.headline", '"traffic" is for studies of formations in the '
                    "demand (every variant of kind 'traffic')")
+    if headline == "channel" and kinds == {"traffic"}:
+        headline = "channel-traffic"
     metrics = {"traffic": TrafficMetricsConfig, "formation": MetricsConfig,
-               "channel": ChannelMetricsConfig}[headline](
+               "channel": ChannelMetricsConfig,
+               "channel-traffic": ChannelTrafficMetricsConfig}[headline](
         None if station is None else float(station), tuple(float(t) for t in thr))
 
     plot_x = raw.get("plot_x", grid[0][0] if grid else None)

@@ -130,7 +130,7 @@ class Demand:
         self.sim = Simulation(inner, coupled=True)
         self.sim.reference_source = _References(self)
         if self.sim.channel is not None:  # the slots in use have links
-            self.sim.channel.in_use = lambda: np.repeat(self.slot_of >= 0, self.size)
+            self.sim.channel.owner = lambda: np.repeat(self.slot_of, self.size)
             if self.sim.channel.fallback_on:  # and their fallback sees SUMO's leader
                 from ...channel import sumo_radar
 
