@@ -288,3 +288,27 @@ def test_a_latency_table_that_is_not_one_is_refused(tmp_path):
     with pytest.raises(ScenarioError, match="line 3"):
         sf.load(STANDALONE, overrides=['channel.broadcast.latency="table"',
                                        f'channel.broadcast.latency_file="{bad}"'])
+
+
+def test_a_vehicle_taken_by_a_new_owner_starts_afresh():
+    # the formations of the demand reuse slots: a slot's new formation must not hold the
+    # last formation's leader message, inputs in flight or actuator input
+    sc = sf.load(STANDALONE, overrides=["simulation.duration_s=1.0", *LOSSY[:5]])
+    sim = Simulation(sc, backend="numpy")
+    owners = np.array([0, 0, 1, 1])
+    sim.channel.owner = lambda: owners
+    for _ in range(200):
+        sim.step()
+    ch = sim.channel
+    ch.broadcast.b_x[0] = 1e6  # what the old owner's message said
+    ch.input.act_u[:2] = 99.0
+    sim.ctrl.u[0] = (0.5, -0.5)
+    owners = np.array([7, 0, -1, 1])  # vehicle 0 taken by formation 7, vehicle 2 idle
+    true_x, true_v = sim.reference(sim.k * sim.dt)
+    bx, _ = ch.references(sim, sim.k, true_x[None], true_v[None])
+    assert ch.broadcast.b_send[0] == sim.k and np.allclose(bx[0, 0], true_x[0])
+    assert ch.input.act_u[:2].tolist() == [0.5, -0.5] and ch.input.act_send[0] == -1
+    assert ch.broadcast.active.tolist() == [1, 1, 0, 1]
+    steps = ch.broadcast.active_steps.copy()
+    ch.references(sim, sim.k + 1, true_x[None], true_v[None])
+    assert (ch.broadcast.active_steps - steps).tolist() == [1, 1, 0, 1]  # idle: not counted
