@@ -28,6 +28,9 @@ RADAR_PERIOD_S = 0.1
 #: The time over which the fallback's law closes a gap error (its speed is the vehicle
 #: ahead's plus gap error / this) [s]: a gap 10 m short slows 2.5 m/s below it.
 FALLBACK_CLOSE_S = 4.0
+#: The fallback's law opens a gap at most this much slower than the vehicle ahead [m/s]
+#: (above the standstill gap).
+FALLBACK_OPEN_MPS = 1.0
 #: Half the width of the lane in which the standalone radar looks for the vehicle ahead
 #: (the paper's 5 m lanes) [m].
 RADAR_HALF_LANE_M = 2.5
@@ -118,8 +121,9 @@ class Channel:
         """The fallback's references over a block (see channel/links.py): from the
         follower's own position at the radar's last sample (every ``block_steps``
         steps; no block crosses one) at the speed of a constant-time-gap law, the
-        vehicle ahead's plus the gap error over FALLBACK_CLOSE_S, at most the last
-        message's speed; its lateral reference held."""
+        vehicle ahead's plus the gap error over FALLBACK_CLOSE_S (opening a short gap at
+        most FALLBACK_OPEN_MPS slower than the vehicle ahead), at most the last message's
+        speed; its lateral reference held."""
         if k0 % self.block_steps == 0 or self._sample is None:
             cfg, b = self.cfg, self.broadcast
             gap, v_ahead = self.sense(sim)
@@ -129,7 +133,14 @@ class Channel:
             want = cfg.fallback_gap_m + cfg.fallback_time_gap_s * np.maximum(vx, 0.0)
             # a constant-time-gap law on speed: the speed of the vehicle ahead, corrected
             # by the gap's error over FALLBACK_CLOSE_S, never above the last message's
-            closing = np.nan_to_num(v_ahead) + (np.nan_to_num(gap) - want) / FALLBACK_CLOSE_S
+            ahead = np.nan_to_num(v_ahead)
+            closing = ahead + (np.nan_to_num(gap) - want) / FALLBACK_CLOSE_S
+            # a gap short of the time gap opens at most FALLBACK_OPEN_MPS slower than the
+            # vehicle ahead (a vehicle behind, still on the formation's reference, is not
+            # braked into), one short of the standstill gap as fast as the law can
+            low = np.where(np.nan_to_num(gap) >= cfg.fallback_gap_m, ahead - FALLBACK_OPEN_MPS,
+                           -np.inf)
+            closing = np.maximum(closing, low)
             v_ref = np.clip(np.where(seen, closing, cruise), 0.0, np.maximum(cruise, 0.0))
             self._sample = (k0, sim.ps.x[:, 0].copy(), v_ref, b.b_x[:, 1].copy())
         k_s, base, v_ref, lateral = self._sample

@@ -25,8 +25,10 @@ what it sent, not what arrived.
 ``fallback_age_s`` drives on a local law of its own sensing: the vehicle ahead in its
 lane as a radar sees it (gap and speed, within ``radar_range_m``; in SUMO, SUMO's
 leader), a constant-time-gap law on speed: the speed of the vehicle ahead plus the
-error of the gap against ``fallback_gap_m + fallback_time_gap_s * v`` over 4 s, at most
-the last message's speed (no vehicle ahead: that speed), its lateral reference held. It re-joins the
+error of the gap against ``fallback_gap_m + fallback_time_gap_s * v`` over 4 s, a short
+gap opened at most 1 m/s slower than the vehicle ahead (so that a vehicle behind, still
+on the formation's reference, is not braked into), at most the last message's speed (no
+vehicle ahead: that speed), its lateral reference held. It re-joins the
 formation's reference when a message makes the information fresh again; both
 transitions are recorded.
 """
