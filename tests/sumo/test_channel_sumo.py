@@ -84,3 +84,15 @@ def test_the_fallback_sees_sumos_leader(tmp_path):
     gap, speed = sumo_radar(Conn(), lambda: ["a", "b", None], 150.0)(None)
     assert gap[0] == 10.0 and speed[0] == 12.0
     assert np.isnan(gap[1:]).all() and np.isnan(speed[1:]).all()
+
+
+def test_distance_loss_in_the_demand_grows_along_the_formation(tmp_path):
+    # each member's distance is its layout slot's from the formation's leader point: at a
+    # 40 m range the column's members (0, 20, 40, 60 m back) receive less and less
+    sc = load(MOTORWAY, ["sumo.warmup_s=5.0", "simulation.duration_s=30.0",
+                         'channel.broadcast.generation="periodic"',
+                         'channel.broadcast.loss="distance"', "channel.broadcast.range_m=40.0"])
+    run_cosim(sc, tmp_path).write(tmp_path)
+    table = pd.read_csv(tmp_path / "channel.csv")
+    pct = table[table.link == "broadcast"].delivered_pct.tolist()
+    assert pct[0] == 100.0 and pct == sorted(pct, reverse=True) and pct[-1] < 50.0

@@ -81,6 +81,16 @@ class _References(ReferenceSource):
         ts = (k0 + np.arange(n_steps)) * sim.dt
         return self.demand.reference_at(ts)
 
+    def leader_offsets(self) -> np.ndarray:
+        """Each slot vehicle's offset from its formation's leader point (its layout's
+        slot; the channel's distance to the broadcaster), (n, 2) [m]; idle slots 0."""
+        d = self.demand
+        out = np.zeros((d.sim.n, 2))
+        for j, k in enumerate(d.slot_of.tolist()):
+            if k >= 0:
+                out[j * d.size:(j + 1) * d.size] = d.final
+        return out
+
 
 class Demand:
     """The formations of a run with ``[formations]``: insertion, decisions, references,
