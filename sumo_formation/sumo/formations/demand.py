@@ -45,7 +45,6 @@ import pandas as pd
 from traci import constants as tc
 
 from ... import controller as ctl
-from ...leader import ReferenceSource
 from ...scenario import FormationStep, LeaderSegment, Scenario, Vehicle
 from ...supervisor import Traffic, allowed_speed, refusing_vehicle, required_gap
 from .. import SumoStepError
@@ -59,38 +58,10 @@ from .plan import (CONTEXT_PAD_STEP_M, CONTEXT_RANGE_M, DECEL_SHARE_OF_QSTAR, EN
                    LANE_CHANGE_HEADWAY_SHARE, MAX_HEADING_DEG, MAX_WARP, WARP_SLEW_S,
                    _OFF_ROAD, Formation, _context_pad, _edge_speeds, entry_times,
                    layout_offsets, sumo_inputs)
-from .references import _quintic_q, _reference_block
+from .references import _quintic_q, _reference_block, _References
 
 if TYPE_CHECKING:
     from ..result import TrafficRun
-
-class _References(ReferenceSource):
-    """The kernel's references for all slots (``Simulation.reference_source``): the
-    cruising leaders and the offsets of every formation, one block at a time."""
-
-    intervening = True  # never a nominal block: every reference comes from here
-
-    def __init__(self, demand: "Demand"):
-        self.demand = demand
-
-    def adjust(self, t, pos, vel, offsets):
-        x, v = self.demand.reference_at(np.array([t]))
-        return x[0], v[0], np.zeros_like(x[0])
-
-    def block_reference(self, sim, k0: int, n_steps: int):
-        ts = (k0 + np.arange(n_steps)) * sim.dt
-        return self.demand.reference_at(ts)
-
-    def leader_offsets(self) -> np.ndarray:
-        """Each slot vehicle's offset from its formation's leader point (its layout's
-        slot; the channel's distance to the broadcaster), (n, 2) [m]; idle slots 0."""
-        d = self.demand
-        out = np.zeros((d.sim.n, 2))
-        for j, k in enumerate(d.slot_of.tolist()):
-            if k >= 0:
-                out[j * d.size:(j + 1) * d.size] = d.final
-        return out
-
 
 class Demand:
     """The formations of a run with ``[formations]``: insertion, decisions, references,

@@ -1,11 +1,18 @@
 """The references of the demand's formations: each member's slot is its cruising leader
 plus its offset, moved along the quintic of :func:`sumo_formation.leader.ramp` while a
 lane change or a layout change runs, compiled (:func:`_reference_block`) with a Python
-float twin of the path (:func:`_quintic_q`) for the per-formation bookkeeping."""
+float twin of the path (:func:`_quintic_q`) for the per-formation bookkeeping; and
+:class:`_References`, the demand's reference source for the kernel."""
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from ..._jit import njit
+from ...leader import ReferenceSource
+
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _quintic1(t, t0, T):
@@ -65,3 +72,31 @@ def _quintic_q(t: float, t0: float, T: float) -> float:
     tau = (t - t0) / T
     tau = (tau if tau < 1.0 else 1.0) if tau > 0.0 else 0.0
     return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+
+
+class _References(ReferenceSource):
+    """The kernel's references for all slots (``Simulation.reference_source``): the
+    cruising leaders and the offsets of every formation, one block at a time."""
+
+    intervening = True  # never a nominal block: every reference comes from here
+
+    def __init__(self, demand: Any):  # the demand.Demand it serves
+        self.demand = demand
+
+    def adjust(self, t, pos, vel, offsets):
+        x, v = self.demand.reference_at(np.array([t]))
+        return x[0], v[0], np.zeros_like(x[0])
+
+    def block_reference(self, sim, k0: int, n_steps: int):
+        ts = (k0 + np.arange(n_steps)) * sim.dt
+        return self.demand.reference_at(ts)
+
+    def leader_offsets(self) -> np.ndarray:
+        """Each slot vehicle's offset from its formation's leader point (its layout's
+        slot; the channel's distance to the broadcaster), (n, 2) [m]; idle slots 0."""
+        d = self.demand
+        out = np.zeros((d.sim.n, 2))
+        for j, k in enumerate(d.slot_of.tolist()):
+            if k >= 0:
+                out[j * d.size:(j + 1) * d.size] = d.final
+        return out
