@@ -352,6 +352,22 @@ def refusal(opt: Option) -> str | None:
     return None
 
 
+def path_fragment(opt: Option) -> bool:
+    """Whether an option's value becomes part of an output's file name without being a
+    file itself (``--save-state.suffix``: prefix + time + suffix)."""
+    return (opt.section == "output" and opt.type == "STR"
+            and opt.name.endswith(("prefix", "suffix")))
+
+
+def fragment_refusal(value: str) -> str | None:
+    """Why a path fragment's value is refused (it could leave the run folder), or None."""
+    v = value.strip()
+    if "/" in v or "\\" in v or ".." in v or v.startswith("~") or ":" in v:
+        return ("is part of an output's file name and may hold no folder (no '/', '\\', "
+                "'..', '~' or drive); give a plain name fragment")
+    return None
+
+
 def _outside(value: str) -> bool:
     return (os.path.isabs(value) or PureWindowsPath(value).is_absolute()
             or PureWindowsPath(value).drive != "" or value.startswith("~")
@@ -396,6 +412,8 @@ def check(tokens: Sequence[str], base: str | os.PathLike | None = None,
             continue
         why = value_refusal(it.name, it.value)
         if why is not None:
+            raise OptionError(f"{it.shown} {it.value}: {why}")
+        if path_fragment(it.option) and (why := fragment_refusal(it.value)):
             raise OptionError(f"{it.shown} {it.value}: {why}")
         if it.option.is_output:
             for v in _files(it.value) or [it.value]:
@@ -490,6 +508,8 @@ def check_config(opts: dict[str, str], options: dict[str, Option] | None = None)
             continue
         why = value_refusal(opt.name, value)
         if why is not None:
+            raise OptionError(f"{key} = {value!r} {why}")
+        if path_fragment(opt) and (why := fragment_refusal(value)):
             raise OptionError(f"{key} = {value!r} {why}")
         if opt.name not in CONFIG_ESCAPES and opt.section != "traci_server":
             continue

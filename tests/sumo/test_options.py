@@ -268,3 +268,20 @@ def test_options_allowed_with_some_values_only(args, words):
         options.check_config({args[0].lstrip("-").replace("X", "xml-validation"): args[1]})
     assert options.check(["--xml-validation", "never"])  # allowed values pass
     options.check_config({"xml-validation": "local", "output.format": "xml"})
+
+
+@pytest.mark.parametrize("value", ["/../../../../tmp/evil.xml", "../x.xml", "sub/x.xml",
+                                   "~x.xml", "C:x.xml", "a\\..\\b.xml"])
+def test_an_output_name_fragment_holds_no_folder(value):
+    """--save-state.suffix (prefix + time + suffix) combined with an allowed output's
+    folder wrote outside the run folder; every STR option of the output section named
+    *prefix or *suffix is such a fragment."""
+    from sumo_formation.sumo import options
+
+    with pytest.raises(options.OptionError, match="may hold no folder"):
+        options.check(["--save-state.times", "130", "--save-state.suffix", value])
+    with pytest.raises(options.OptionError, match="may hold no folder"):
+        options.check_config({"save-state.suffix": value})
+    assert options.check(["--save-state.times", "130", "--save-state.suffix", ".xml.gz"])
+    assert options.path_fragment(options.table()["save-state.suffix"])
+    assert not options.path_fragment(options.table()["scale-suffix"])  # an id, no file
