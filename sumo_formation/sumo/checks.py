@@ -95,6 +95,31 @@ def ramp_join(sc: Scenario, frame: RoadFrame) -> tuple[str, str, float, float]:
     return entry, merge, s_merge, float(frame.lanes_at(s_merge + 1.0).centres_d[0])
 
 
+#: The rearmost slot of an entering formation starts this far past its route's start [m]
+#: (the on-ramp's first edge for a ramp formation; the demand places it so).
+ENTRY_CLEAR_M = 30.0
+
+
+def check_ramp_column(sc: Scenario, entry_len: float, accel_len: float, entry: str,
+                      merge: str) -> None:
+    """A ramp formation enters in single file on the ramp's last edge and its
+    acceleration lane: the column (``formations.spacing_m`` apart, the rearmost member
+    ENTRY_CLEAR_M past the edge's start) must end on that lane, else its front members
+    would be placed past the lane's end, on no lane."""
+    fm = sc.formations
+    n = len(sc.vehicles)
+    length = float(sc.metrics.footprint_m[0])
+    need = ENTRY_CLEAR_M + (n - 1) * fm.spacing_m + length
+    room = entry_len + accel_len
+    if need > room:
+        most = (room - ENTRY_CLEAR_M - length) / (n - 1) if n > 1 else 0.0
+        raise ScenarioError(sc.source, "formations.spacing_m", (
+            f"{fm.spacing_m:g} m puts a ramp formation's {n} members past the on-ramp's "
+            f"end: single file from {ENTRY_CLEAR_M:g} m into edge {entry!r} they need "
+            f"{need:.0f} m, and {entry!r} with the acceleration lane of {merge!r} holds "
+            f"{room:.0f} m; at most {most:.1f} m here (or formations.ramp_share = 0)"))
+
+
 def check_ramp_entry(sc: Scenario, frame: RoadFrame, net) -> None:
     """Ramp formations are placed in the main road's frame, on the acceleration lane's
     ``d``, over the ramp edge before it joins ``road.route``: that edge must run beside
@@ -103,6 +128,8 @@ def check_ramp_entry(sc: Scenario, frame: RoadFrame, net) -> None:
     put tens of metres off any lane, where SUMO cannot place them."""
     entry, merge, _, d_ramp = ramp_join(sc, frame)
     lane = net.getEdge(entry).getLanes()[0]
+    check_ramp_column(sc, float(lane.getLength()),
+                      float(net.getEdge(merge).getLanes()[0].getLength()), entry, merge)
     shape = np.asarray(lane.getShape(), dtype=float)
     # the shape every 5 m, so that a bend between two vertices counts
     seg = np.hypot(*np.diff(shape, axis=0).T)

@@ -875,3 +875,18 @@ def test_a_ramp_route_is_checked_without_formations_too(ramp, words):
     with pytest.raises(ScenarioError, match=words) as info:
         load(ROOT / "scenarios" / "paper.toml", [f"traffic.ramp_route={ramp}"])
     assert info.value.key == "traffic.ramp_route"
+
+
+def test_a_ramp_column_longer_than_the_ramp_is_refused_before_sumo_starts():
+    """formations.spacing_m = 170 on the motorway's ramp (ramp1 198 m + the merge's
+    acceleration lane 294 m) put the front members past the lane's end: the formation
+    waited for room it could never get and never entered, and nothing said why."""
+    from sumo_formation.errors import ScenarioError
+    from sumo_formation.sumo import checks
+
+    with pytest.raises(ScenarioError) as err:
+        checks.load(MOTORWAY, ["formations.spacing_m=170"])
+    assert err.value.key == "formations.spacing_m"
+    assert "at most 152.6 m here" in str(err.value) and "'ramp1'" in str(err.value)
+    checks.load(MOTORWAY, ["formations.spacing_m=150"])  # 485 m of 493: fits
+    checks.load(MOTORWAY, ["formations.spacing_m=170", "formations.ramp_share=0"])

@@ -36,8 +36,9 @@ DECEL_SHARE_OF_QSTAR = 0.9
 #: A member's lane change is slow enough that its heading stays within this of the
 #: road's at its speed when it starts [deg] (a lane change from standstill creeps).
 MAX_HEADING_DEG = 10.0
-#: The rearmost slot of an entering formation starts this far past its route's start [m].
-ENTRY_CLEAR_M = 30.0
+# ENTRY_CLEAR_M: where the rearmost slot of an entering formation starts (sumo/checks.py,
+# which checks that a ramp formation's column fits the ramp before SUMO starts)
+from ..checks import ENTRY_CLEAR_M  # noqa: E402,F401
 #: A lane change's gaps (lead and lag) also hold this share of the governor's time
 #: headway at the member's speed, beyond the supervisor's standstill gap.
 LANE_CHANGE_HEADWAY_SHARE = 0.5
