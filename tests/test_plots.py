@@ -525,3 +525,16 @@ def test_sumo_animation_frame_count_and_grey_traffic(sumo_dir, tmp_path):
     assert (grey[True] - grey[False]).max() > 200
     assert plots.animate(sumo_dir, tmp_path / "part.gif", every_s=0.5, start_s=2.0,
                          end_s=6.0) == 9
+
+
+def test_a_one_step_run_is_plotted(tmp_path):
+    """A run of one control step has no 10 ms sample: its triggers.csv's rate_10ms_pct is
+    empty, which the reader refused ("rate_10ms_pct: empty") though the run wrote it."""
+    from sumo_formation import cli
+
+    out = tmp_path / "one"
+    assert cli.main(["run", str(PAPER), "--out", str(out), "--set", "simulation.duration_s=0.001",
+                     "--set", "simulation.record_interval_s=0.001"]) == 0
+    assert pd.read_csv(out / "triggers.csv").rate_10ms_pct.isna().all()
+    paths = plots.plot_run(out)
+    assert {p.name for p in paths} >= {f"{n}.png" for n in plots.FIGURES}

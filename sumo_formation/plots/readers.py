@@ -371,8 +371,9 @@ class RunData:
                 parts[0] += f" ({early})"
             notes.append(f"{vfile}: {'; '.join(parts)}; plotting up to t = "
                          f"{float(vehicles.time_s.max()):g} s")
-        triggers = read_table(d / "triggers.csv", TRIGGERS_COLUMNS, required=TRIGGERS_COLUMNS,
-                              early=early, notes=notes)
+        # rate_10ms_pct is empty in a run shorter than one 10 ms sample: not required
+        triggers = read_table(d / "triggers.csv", TRIGGERS_COLUMNS,
+                              required=TRIGGERS_COLUMNS[:-1], early=early, notes=notes)
         _check_triggers(triggers, d / "triggers.csv")
         events = read_table(d / "events.csv", EVENTS_COLUMNS, rows=False,
                             required=EVENTS_COLUMNS, early=early, notes=notes)
