@@ -407,3 +407,30 @@ def test_failed_sumo_run_reads_fcd_up_to_its_last_complete_step(sumo_dir, tmp_pa
     assert part.vehicle.tolist() == keep.vehicle.tolist()
     assert notes == [f"{d / 'sumo' / 'fcd.xml'}: cut short (the run failed ({FAILED})): "
                      f"plotting its time steps up to SUMO t = {last:g} s"]
+
+
+def _append_late_sample(d: Path, t: str) -> None:
+    rows = (d / "vehicles.csv").read_text().splitlines()
+    with open(d / "vehicles.csv", "a") as fh:
+        for r in rows[-4:]:
+            fh.write(",".join([t] + r.split(",")[1:]) + "\n")
+
+
+def test_a_sample_after_the_runs_end_is_one_line(run_dir, tmp_path, capsys):
+    """A crafted vehicles.csv whose last sample is at t = 1e9 s sized the animation's
+    frames from it: a MemoryError traceback (74.5 GiB of frame times)."""
+    d = copy(run_dir, tmp_path)
+    _append_late_sample(d, "1e9")
+    refused(capsys, d, "vehicles.csv", "t = 1e+09 s is after the run's end (1 s, summary.json)")
+
+
+def test_an_animation_of_too_many_frames_is_one_line(run_dir, tmp_path, capsys):
+    # the summary crafted to match: the frame count is bounded before frames are made
+    d = copy(run_dir, tmp_path)
+    _append_late_sample(d, "1e9")
+    doc = json.loads((d / "summary.json").read_text())
+    doc["simulated_time_s"] = doc["scenario"]["duration_s"] = 1e9
+    (d / "summary.json").write_text(json.dumps(doc))
+    code, out, err = plot(capsys, str(d), "--animate", "--format", "gif", "--quiet")
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "frames; at most 100000" in err

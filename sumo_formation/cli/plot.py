@@ -112,6 +112,13 @@ def cmd_plot(args: argparse.Namespace) -> int:
     except FileNotFoundError as exc:  # "...: not a run folder (missing ...)"
         error(str(exc))
         return EXIT_USAGE
+    except ValueError as exc:  # an animation of more frames than plots.animation allows
+        from ..plots.animation import TooManyFrames
+
+        if not isinstance(exc, TooManyFrames):
+            raise
+        error(f"{args.run_dir}: --animate: {exc}")
+        return EXIT_USAGE
     except OSError as exc:  # e.g. a file of the run that cannot be read (permissions)
         error(f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc))
         return EXIT_USAGE

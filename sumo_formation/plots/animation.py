@@ -28,10 +28,24 @@ DEFAULT_FORMAT = "mp4"
 WIDTH_PX, WIDTH_IN = 1280, 12.8
 
 
+#: Most frames of an animation: 100,000 frames are 2.8 h of a run at 10 frames per second
+#: (a 1280 px MP4 of about 10 GB); checked before the frames' times are made.
+MAX_FRAMES = 100_000
+
+
+class TooManyFrames(ValueError):
+    """An animation of more than MAX_FRAMES frames was asked for."""
+
+
 def frame_times(duration_s: float, every_s: float) -> np.ndarray:
     """Times of the animation's frames: 0, every_s, ... up to ``duration_s``, i.e.
-    ``floor(duration_s / every_s) + 1`` frames (501 for 50 s at 0.1 s) [s]."""
-    n = int(math.floor(duration_s / every_s + 1e-9)) + 1
+    ``floor(duration_s / every_s) + 1`` frames (501 for 50 s at 0.1 s) [s]; more than
+    MAX_FRAMES raise :class:`TooManyFrames`."""
+    ratio = duration_s / every_s
+    if not math.isfinite(ratio) or ratio + 1 > MAX_FRAMES:
+        raise TooManyFrames(f"{duration_s:g} s at a frame every {every_s:g} s would be "
+                            f"{ratio + 1:.3g} frames; at most {MAX_FRAMES}")
+    n = int(math.floor(ratio + 1e-9)) + 1
     return np.arange(n) * every_s
 
 

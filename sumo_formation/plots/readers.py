@@ -286,6 +286,17 @@ def _check_samples(vehicles: pd.DataFrame, file: Path, summary: dict, early: str
     sim = summary.get("simulated_time_s")
     sc = summary.get("scenario") or {}
     rec, dt = sc.get("record_interval_s"), sc.get("dt_s")
+    dur = sc.get("duration_s")
+    if len(vehicles):
+        # no sample after the run's end: the record can hold no later time (a crafted one
+        # would size the animation's frames from it)
+        end = float(vehicles.time_s.max())
+        limit = next((float(x) for x in (sim, dur) if _is_number(x)), None)
+        if limit is not None and end > limit + 1e-6:
+            raise RunFolderError(file, f"t = {end:g} s is after the run's end "
+                                       f"({limit:g} s, summary.json): not this run's record")
+        if not np.isfinite(vehicles.time_s.to_numpy()).all() or float(vehicles.time_s.min()) < 0:
+            raise RunFolderError(file, "a time_s that is negative or not finite")
     if status == "finished" and _is_number(sim) and _is_number(rec) and _is_number(dt):
         # samples at multiples of record_interval_s (a multiple of dt_s): the last one is
         # at most record_interval_s - dt_s before the end of a finished run
