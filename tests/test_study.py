@@ -407,3 +407,25 @@ def test_a_sweep_never_replaces_another_studys_folder_or_a_users_files(tmp_path)
     assert proc.returncode == 2 and "holds files that are not a sweep's" in proc.stderr
     assert (users / "cases.csv").read_text() == "my own table\n"
     assert sorted(p.name for p in users.iterdir()) == ["cases.csv"]
+
+
+def test_a_damaged_marker_or_study_record_is_one_line_or_a_rerun(tmp_path):
+    """A case.json holding a JSON list made a resumed sweep raise AttributeError; a
+    study.json that is not UTF-8 was called "no study.json"."""
+    from sumo_formation.errors import FormationError
+    from sumo_formation.study.layout import read_marker
+    from sumo_formation.study.runner import check_sweep_folder
+
+    case = tmp_path / "cases" / "c"
+    case.mkdir(parents=True)
+    for text in ("[]", '"x"', '{"status": "finished", "metrics": [1]}', '{"id": 3'):
+        (case / "case.json").write_text(text)
+        assert read_marker(case) is None  # the case runs again
+    (case / "case.json").write_text('{"status": "finished", "metrics": {}}')
+    assert read_marker(case) == {"status": "finished", "metrics": {}}
+    (tmp_path / "study.json").write_bytes(b"\xff\xfe")
+    with pytest.raises(FormationError, match="its study.json cannot be read: 'utf-8'"):
+        check_sweep_folder(None, tmp_path)
+    (tmp_path / "study.json").write_text("[1, 2]")
+    with pytest.raises(FormationError, match="its study.json is not a sweep's record"):
+        check_sweep_folder(None, tmp_path)

@@ -32,11 +32,15 @@ def jsonable(obj: Any) -> Any:
 
 
 def read_marker(case_dir: Path) -> dict | None:
-    """A case's marker (case.json), or None when there is none or it is unreadable."""
+    """A case's marker (case.json), or None when there is none or it is unreadable or
+    not a JSON object (the case then runs again)."""
     try:
-        return json.loads((Path(case_dir) / MARKER).read_text(encoding="utf-8"))
+        rec = json.loads((Path(case_dir) / MARKER).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
+    if not isinstance(rec, dict) or not isinstance(rec.get("metrics", {}), (dict, type(None))):
+        return None
+    return rec
 
 
 def is_sweep_folder(path: str | Path) -> bool:

@@ -561,14 +561,18 @@ def check_sweep_folder(study: Study, out: Path) -> None:
     if not out.is_dir() or {p.name for p in out.iterdir()} <= {CASES_DIR, ".sweep.lock"}:
         return  # new, empty, or a sweep stopped before its study.json
     marker = out / "study.json"
+    why = "no study.json"
     try:
         mine = json.loads(marker.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except FileNotFoundError:
         mine = None
+    except (OSError, ValueError) as exc:
+        mine, why = None, f"its study.json cannot be read: {exc}"
+    if marker.is_file() and mine is not None and not (isinstance(mine, dict) and "name" in mine):
+        why = "its study.json is not a sweep's record"
     if not isinstance(mine, dict) or "name" not in mine:
-        raise FormationError(f"--out {out}: holds files that are not a sweep's (no "
-                             "study.json); a sweep writes into a new or empty folder, or "
-                             "resumes its own")
+        raise FormationError(f"--out {out}: holds files that are not a sweep's ({why}); a "
+                             "sweep writes into a new or empty folder, or resumes its own")
     if mine.get("name") != study.name or mine.get("study_file") != str(study.source):
         raise FormationError(f"--out {out}: holds the sweep of study {mine.get('name')!r} "
                              f"({mine.get('study_file')}); sweeping {study.name!r} into it "
