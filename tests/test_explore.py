@@ -394,3 +394,22 @@ def test_ctrl_c_during_explore_is_an_interrupt(tmp_path):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted; rerun the same command" in err
+
+
+def test_damaged_result_files_are_left_out_and_rerun(tmp_path):
+    """A results/*.json holding a list, rows that are not objects, or a finished row
+    missing its measures raised AttributeError / KeyError on resume; their candidates now
+    simply run again."""
+    from sumo_formation.explore import RESULTS_DIR, read_results
+    from sumo_formation.explore.measure import COLUMNS_DOC
+
+    folder = tmp_path / RESULTS_DIR
+    folder.mkdir()
+    (folder / "1.json").write_text("[1, 2]")
+    (folder / "2.json").write_text('{"rows": [3, "x", {"fingerprint": 7}]}')
+    (folder / "3.json").write_text('{"rows": {"fingerprint": "a"}}')
+    (folder / "4.json").write_text('{"rows": [{"fingerprint": "b", "status": "finished"}]}')
+    whole = {"fingerprint": "c", "status": "finished", **{k: 1.0 for k in COLUMNS_DOC}}
+    failed = {"fingerprint": "d", "status": "failed", "error": "x"}
+    (folder / "5.json").write_text(json.dumps({"rows": [whole, failed]}))
+    assert set(read_results(tmp_path)) == {"c", "d"}

@@ -69,9 +69,21 @@ def read_results(out: Path) -> dict[str, dict]:
             data = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             continue  # a torn file: its candidates run again
-        for row in data.get("rows", []):
-            rows[row.get("fingerprint")] = row
+        found = data.get("rows") if isinstance(data, dict) else None
+        for row in found if isinstance(found, list) else ():
+            # a row that is not a finished candidate's whole record (a damaged file's)
+            # is left out: its candidate runs again
+            if (isinstance(row, dict) and isinstance(row.get("fingerprint"), str)
+                    and (row.get("status") != "finished" or _complete(row))):
+                rows[row["fingerprint"]] = row
     return rows
+
+
+def _complete(row: dict) -> bool:
+    """Whether a finished row holds every measured column (explore.measure)."""
+    from .measure import COLUMNS_DOC
+
+    return all(k in row for k in COLUMNS_DOC)
 
 
 def _task(spec: ExploreSpec, batch: list[Candidate]) -> tuple[str, list[dict], dict]:
