@@ -511,6 +511,15 @@ def check_config(opts: dict[str, str], options: dict[str, Option] | None = None)
             raise OptionError(f"{key} = {value!r} {why}")
         if path_fragment(opt) and (why := fragment_refusal(value)):
             raise OptionError(f"{key} = {value!r} {why}")
+        if opt.is_output and refusal(opt) is None:
+            # written into the run's sumo/ under its file name (config_outputs): a name
+            # the run could not write there is refused here, not by SUMO's command line
+            for v in _files(value):
+                name = PurePosixPath(v.strip().replace("\\", "/")).name
+                if name.startswith("~") or name in (".", ".."):
+                    raise OptionError(f"{key} = {value!r}: the run writes this output into "
+                                      f"its sumo/ folder as {name!r}, which reads as a "
+                                      "home folder or no file; name the file otherwise")
         if opt.name not in CONFIG_ESCAPES and opt.section != "traci_server":
             continue
         v = value.strip()

@@ -285,3 +285,16 @@ def test_an_output_name_fragment_holds_no_folder(value):
     assert options.check(["--save-state.times", "130", "--save-state.suffix", ".xml.gz"])
     assert options.path_fragment(options.table()["save-state.suffix"])
     assert not options.path_fragment(options.table()["scale-suffix"])  # an id, no file
+
+
+@pytest.mark.parametrize("value", ["~", "out/~s.xml", "~x"])
+def test_a_config_output_the_run_cannot_name_is_refused_at_load(value):
+    """<summary-output value="~"/> in a user's .sumocfg became --summary-output ~ on the
+    run's command line, which SumoOptions then refused with a ValueError traceback."""
+    from sumo_formation.sumo import options
+
+    with pytest.raises(options.OptionError, match="name the file otherwise"):
+        options.check_config({"summary-output": value})
+    options.check_config({"summary-output": "out/summary.xml"})
+    assert options.config_outputs({"summary-output": "out/summary.xml"}) == [
+        "--summary-output", "summary.xml"]
