@@ -41,12 +41,21 @@ def atomic_write(path: str | Path, write: Callable) -> None:
             write(f)
         os.chmod(tmp, 0o666 & ~UMASK)
         os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+    except OSError as exc:
+        _drop(tmp)
+        if exc.filename is None:  # a failed write (a full disk) names the file it was for
+            exc.filename = str(path)
         raise
+    except BaseException:
+        _drop(tmp)
+        raise
+
+
+def _drop(tmp: str) -> None:
+    try:
+        os.unlink(tmp)
+    except FileNotFoundError:
+        pass
 
 
 def atomic_save(path: str | Path, write: Callable[[str], None]) -> None:

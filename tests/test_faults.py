@@ -270,3 +270,46 @@ def test_barrier_violation_record_or_stop(tmp_path):
     assert cli.main(["run", str(PAPER), "--out", str(out2), "--quiet", "--set",
                      "simulation.on_barrier=\"stop\""] + sets) == 1
     assert_complete(out2, "failed", ["barrier violated"])
+
+
+def test_a_full_disk_in_a_sweep_or_an_explore_is_one_line(tmp_path, monkeypatch, capsys):
+    """A sweep's or an explore's writer meeting a full disk ended in a traceback; the
+    files written before stay whole (every writer replaces its file atomically)."""
+    import os
+
+    from sumo_formation import fileio
+
+    real = os.fdopen
+
+    def full_fdopen(fd, *a, **kw):
+        f = real(fd, *a, **kw)
+
+        class Full:
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                f.close()
+
+            def write(self, text):
+                raise OSError(errno.ENOSPC, "No space left on device")
+
+        return Full()
+
+    monkeypatch.setattr(fileio.os, "fdopen", full_fdopen)
+    study = ROOT / "scenarios" / "study-channel.toml"
+    code = cli.main(["sweep", str(study), "--out", str(tmp_path / "sw"), "--quiet",
+                     "--seeds", "0", "--variants", "dynamic"])
+    text = capsys.readouterr().err
+    err = [line for line in text.splitlines() if " error: " in line]
+    assert code == 1 and len(err) == 1 and "Traceback" not in text, text
+    assert err[0].startswith(f"sumo-formation: error: {tmp_path / 'sw'}")  # the file named
+    assert err[0].endswith(".json: No space left on device")
+    assert not [p for p in (tmp_path / "sw").rglob("*.tmp")]
+    explore = ROOT / "scenarios" / "explore-paper.toml"
+    code = cli.main(["explore", str(explore), "--out", str(tmp_path / "ex"), "--quiet"])
+    text = capsys.readouterr().err
+    err = [line for line in text.splitlines() if " error: " in line]
+    assert code == 1 and len(err) == 1 and "Traceback" not in text, text
+    assert err[0].startswith(f"sumo-formation: error: {tmp_path / 'ex'}")
+    assert err[0].endswith(": No space left on device")

@@ -199,6 +199,13 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # the reader went away (e.g. `sumo-formation report DIR | head`)
         _quiet_stdout()
         return EXIT_OK
+    except OSError as exc:
+        # what the file system refused a command that writes (a full disk, permissions)
+        # and no command caught itself: one line naming the file, the files written
+        # before it kept (every writer replaces its file atomically)
+        what = exc.strerror or str(exc)
+        error(f"{exc.filename}: {what}" if exc.filename else what)
+        return EXIT_FAILED
 
 
 def _quiet_stdout() -> None:
