@@ -110,6 +110,12 @@ def gui_options(args: argparse.Namespace, out: Path):
         settings = Path(args.gui_settings)
         if not settings.is_file():
             raise ValueError(f"--gui-settings {settings}: no such file")
+        from ..sumo.options import OptionError, check_gui_settings
+
+        try:
+            check_gui_settings(settings)
+        except OptionError as exc:
+            raise ValueError(f"--gui-settings {exc}") from None
         opts["settings_file"] = settings.resolve()
     return GuiOptions(**opts)
 

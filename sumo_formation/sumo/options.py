@@ -429,7 +429,28 @@ def check(tokens: Sequence[str], base: str | os.PathLike | None = None,
                 p = _resolve(v, base)
                 if not p.exists():
                     raise OptionError(f"{it.shown} {v}: no such file: {p}")
+                if it.name == "gui-settings-file":
+                    check_gui_settings(p)
     return items
+
+
+def check_gui_settings(path: str | os.PathLike) -> None:
+    """Refuse (OptionError, one line) a sumo-gui settings file that would write outside
+    the run: a ``<snapshot file=...>`` makes sumo-gui save a picture where the file says
+    (the run's own pictures are ``run --screenshot-every``, into OUT/screenshots/); a
+    file that is no XML is refused too."""
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except ET.ParseError as exc:
+        raise OptionError(f"{p}: not a sumo-gui settings file (XML: {exc})") from None
+    except OSError as exc:
+        raise OptionError(f"{p}: {exc.strerror or exc}") from None
+    for el in root.iter():
+        if el.tag == "snapshot":
+            raise OptionError(f"{p}: <snapshot file={el.get('file', '')!r}> makes sumo-gui "
+                              "write a picture where the file says, outside the run's "
+                              "policy; use run --screenshot-every (OUT/screenshots/)")
 
 
 def folder_of(source: str | os.PathLike) -> Path:

@@ -298,3 +298,25 @@ def test_a_config_output_the_run_cannot_name_is_refused_at_load(value):
     options.check_config({"summary-output": "out/summary.xml"})
     assert options.config_outputs({"summary-output": "out/summary.xml"}) == [
         "--summary-output", "summary.xml"]
+
+
+def test_a_gui_settings_file_that_writes_a_snapshot_is_refused(tmp_path, capsys):
+    """A sumo-gui settings file given by --gui-settings or sumo.extra_args with a
+    <snapshot file="/abs/x.png"/> made sumo-gui write a picture outside the run folder."""
+    from sumo_formation.sumo import options
+
+    bad = tmp_path / "gs.xml"
+    bad.write_text('<viewsettings><snapshot file="/tmp/x.png" time="5"/></viewsettings>')
+    good = tmp_path / "ok.xml"
+    good.write_text('<viewsettings><viewport zoom="100" x="0" y="0"/></viewsettings>')
+    with pytest.raises(options.OptionError, match="<snapshot file='/tmp/x.png'>"):
+        options.check(["--gui-settings-file", str(bad)])
+    options.check(["--gui-settings-file", str(good)])
+    (tmp_path / "no.xml").write_text("<x")
+    with pytest.raises(options.OptionError, match="not a sumo-gui settings file"):
+        options.check_gui_settings(tmp_path / "no.xml")
+    out = tmp_path / "out"
+    assert cli.main(["run", str(PAPER), "--gui-settings", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--gui-settings" in err and "<snapshot" in err
+    assert not out.exists()
