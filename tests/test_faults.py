@@ -313,3 +313,22 @@ def test_a_full_disk_in_a_sweep_or_an_explore_is_one_line(tmp_path, monkeypatch,
     assert code == 1 and len(err) == 1 and "Traceback" not in text, text
     assert err[0].startswith(f"sumo-formation: error: {tmp_path / 'ex'}")
     assert err[0].endswith(": No space left on device")
+
+
+def test_a_full_disk_after_the_record_costs_the_figures_only(tmp_path, monkeypatch, capsys):
+    """With --plot the figures come after summary.json: a full disk then is a warning
+    naming the figure, the run's record stays complete and the exit code is the run's."""
+    from sumo_formation.plots import write as plot_write
+
+    def full(path, write):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(plot_write, "atomic_save", full)
+    out = tmp_path / "out"
+    code = cli.main(["run", str(PAPER), "--out", str(out), "--quiet", "--plot",
+                     "--set", "simulation.duration_s=0.5"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "warning: --plot: cannot write " in err and "No space left on device" in err
+    assert "(the run's record is complete)" in err and "Traceback" not in err
+    assert json.loads((out / "summary.json").read_text())["status"] == "finished"

@@ -359,7 +359,9 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
             result.write(out)
     except OSError as exc:
         ints.restore()
-        error(f"--out {out}: cannot write: {exc.strerror or exc}")
+        error(f"--out {out}: cannot write {exc.filename or 'the outputs'}: "
+              f"{exc.strerror or exc} (summary.json, written last, is not there: the run's "
+              "record is incomplete)")
         return EXIT_FAILED
     held = ints.held
     ints.restore()
@@ -378,6 +380,10 @@ def _execute(args, sc, out: Path, created: bool, beat: guard.Heartbeat | None) -
                                                   file=sys.stderr))
         except _Refused as exc:  # the run's own status decides the exit code
             print(f"sumo-formation: warning: --plot: {exc}", file=sys.stderr)
+        except OSError as exc:  # the record is complete: the figures are what is missing
+            print(f"sumo-formation: warning: --plot: cannot write "
+                  f"{exc.filename or 'the figures'}: {exc.strerror or exc} (the run's record "
+                  "is complete)", file=sys.stderr)
     if not args.quiet:
         _print_run_headline(result, out)
     if result.status == "interrupted":
