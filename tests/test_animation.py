@@ -123,3 +123,37 @@ def test_cli_animate_bar_on_a_terminal(run_dir, tmp_path, capfd, monkeypatch):
     assert "ETA" not in stdout
     listed = {Path(p).name for p in stdout.split()}
     assert "formation.mp4" in listed and "formation.gif" not in listed  # the default: MP4
+
+
+def test_the_gif_is_written_frame_by_frame(tmp_path):
+    """formation.gif was assembled in memory (every quantized frame kept until Pillow's
+    save: 473 MB for a 20 s run) and written at the end; it is now written as the frames
+    come, each after the first as its changed rectangle with the rest transparent, and
+    decodes to the same frames."""
+    import numpy as np
+    from PIL import Image, ImageSequence
+
+    from sumo_formation.plots.animation import _Gif
+
+    w, h = 64, 48
+    frames = []
+    for k in range(4):
+        a = np.full((h, w, 4), 255, dtype=np.uint8)
+        a[10:20, 5 + 10 * k:15 + 10 * k, :3] = (31, 119, 180)  # a moving blue box
+        frames.append(a)
+    frames.append(frames[-1].copy())  # a frame with nothing changed keeps its time
+    path = tmp_path / "a.gif"
+    gif = _Gif((w, h), ["#1f77b4", "white"], path, fps=10.0)
+    sizes = []
+    for a in frames:
+        gif.add(memoryview(a.tobytes()))
+        gif.fh.flush()
+        sizes.append(Path(gif.tmp).stat().st_size)
+    assert sizes == sorted(sizes) and sizes[0] > 0 and not path.exists()  # on disk as it goes
+    gif.close()
+    assert not Path(gif.tmp).exists()
+    im = Image.open(path)
+    got = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)]
+    assert len(got) == 5 and im.info["duration"] == 100 and im.info["loop"] == 0
+    for a, g in zip(frames, got):
+        assert np.array_equal(a[:, :, :3], g)

@@ -84,18 +84,35 @@ class _Mp4:
         self.gen.close()
 
 
-class _Gif:
-    """Frames quantized to one 64-colour palette as they come, written by Pillow at the
-    end. The palette is made once, from the first frame and a swatch of each colour the
-    view draws (a colour that enters later, e.g. SUMO's grey traffic, keeps its own
-    entry): mapping to a fixed palette is a third of the time of a palette per frame, and
-    Pillow's writer then has no palettes to merge."""
+#: The GIF's transparent index: one past the 64 colours of its palette.
+TRANSPARENT = 64
 
-    def __init__(self, size: tuple[int, int], colours: Sequence):
-        self.size, self.colours, self.frames, self.palette = size, colours, [], None
+
+class _Gif:
+    """Frames quantized to one 64-colour palette and written to the GIF as they come (the
+    memory a frame needs, whatever the length): each frame after the first holds only
+    the rectangle of pixels that changed, its unchanged pixels transparent (index 64, an
+    entry added to the palette), drawn over the one before: what Pillow's own writer
+    does with all the frames in memory. The palette is made once, from the first frame and a swatch of each
+    colour the view draws (a colour that enters later, e.g. SUMO's grey traffic, keeps
+    its own entry). The file is written beside ``path`` and renamed into place by
+    :meth:`close`; :meth:`abort` removes it."""
+
+    def __init__(self, size: tuple[int, int], colours: Sequence, path: Path, fps: float):
+        import os
+        import tempfile
+
+        self.size, self.colours, self.palette = size, colours, None
+        self.path = Path(path)
+        self.duration = int(round(1000.0 / fps))
+        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
+                                        dir=self.path.parent)
+        self.fh = os.fdopen(fd, "wb")
+        self.prev = None
+        self.frames = 0
 
     def add(self, rgba: memoryview) -> None:
-        from PIL import Image
+        from PIL import GifImagePlugin, Image
 
         im = Image.frombuffer("RGBA", self.size, rgba, "raw", "RGBA", 0, 1).convert("RGB")
         if self.palette is None:
@@ -110,11 +127,53 @@ class _Gif:
                 sheet.paste(rgb, (j * block % w, h + 0, j * block % w + block, h + block))
             self.palette = sheet.quantize(colors=64, method=Image.Quantize.FASTOCTREE,
                                           dither=Image.Dither.NONE)
-        self.frames.append(im.quantize(palette=self.palette, dither=Image.Dither.NONE))
+        q = im.quantize(palette=self.palette, dither=Image.Dither.NONE)
+        idx = np.asarray(q)
+        if self.prev is None:
+            # the palette and one entry more, for the transparent pixels of later frames
+            self.colours_rgb = list(q.getpalette()[:3 * 64]) + [0, 0, 0]
+            head_im = q.copy()
+            head_im.putpalette(self.colours_rgb)
+            head, _ = GifImagePlugin.getheader(head_im, info={"loop": 0, "optimize": False,
+                                                              "duration": self.duration})
+            self.fh.write(b"".join(head))
+            part, box, extra = q, (0, 0), {}
+        else:
+            changed = idx != self.prev
+            rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+            if rows.size:
+                r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+            else:  # nothing changed: one pixel, so that the frame keeps its time
+                r0, r1, c0, c1 = 0, 1, 0, 1
+            sub = np.where(changed[r0:r1, c0:c1], idx[r0:r1, c0:c1], TRANSPARENT)
+            part = Image.fromarray(sub.astype(np.uint8), "P")
+            part.putpalette(self.colours_rgb)
+            box, extra = (c0, r0), {"transparency": TRANSPARENT}
+        for chunk in GifImagePlugin.getdata(part, offset=box, duration=self.duration,
+                                            optimize=False, **extra):
+            self.fh.write(chunk)
+        self.prev = idx
+        self.frames += 1
 
-    def save(self, path: str, fps: float) -> None:
-        self.frames[0].save(path, format="GIF", save_all=True, append_images=self.frames[1:],
-                            duration=int(round(1000.0 / fps)), loop=0)
+    def close(self) -> None:
+        """The trailer; the file renamed into place."""
+        import os
+
+        from ..fileio import UMASK
+
+        self.fh.write(b";")
+        self.fh.close()
+        os.chmod(self.tmp, 0o666 & ~UMASK)
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        import os
+
+        self.fh.close()
+        try:
+            os.unlink(self.tmp)
+        except FileNotFoundError:
+            pass
 
 
 class _Stamps:
@@ -319,7 +378,7 @@ def animate(run_dir: "str | Path | RunData", out_path: "str | Path | Sequence[st
         folder.mkdir(parents=True, exist_ok=True)
     colours = list(vehicle_colours(ids).values()) + [
         "0.75", "0.2", "0.35", "#5a8f3c", "white", "black", "0.25"]  # RoadView's, captions
-    gif = _Gif(size, colours) if "gif" in kinds else None
+    gif = _Gif(size, colours, paths[kinds.index("gif")], fps) if "gif" in kinds else None
 
     def render(mp4_path: str | None) -> None:
         mp4 = _Mp4(mp4_path, size, fps) if mp4_path is not None else None
@@ -352,10 +411,15 @@ def animate(run_dir: "str | Path | RunData", out_path: "str | Path | Sequence[st
             if mp4 is not None:
                 mp4.close()
 
-    if "mp4" in kinds:
-        atomic_save(paths[kinds.index("mp4")], render)
-    else:
-        render(None)
+    try:
+        if "mp4" in kinds:
+            atomic_save(paths[kinds.index("mp4")], render)
+        else:
+            render(None)
+    except BaseException:
+        if gif is not None:
+            gif.abort()
+        raise
     if gif is not None:
-        atomic_save(paths[kinds.index("gif")], lambda tmp: gif.save(tmp, fps))
+        gif.close()
     return len(idx)
