@@ -221,3 +221,26 @@ def test_keep_streamed_cuts_after_the_last_complete_line(tmp_path, text):
     kept = (tmp_path / "vehicles.csv").read_bytes()
     assert kept == text[:text.rfind(b"\n") + 1]
     assert not list(tmp_path.glob(".*.part"))
+
+
+@pytest.mark.sumo
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_formations_in_the_demand_stream_and_keep_their_record_when_sumo_dies(tmp_path):
+    """simulation.stream = true was refused for [formations] (their books in memory), so
+    a SUMO crash lost their vehicles.csv: it now streams, byte-identical to the in-memory
+    record, and a dead run keeps it up to its last complete line."""
+    motorway = ROOT / "scenarios" / "motorway.toml"
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sumo_formation", "run", str(motorway),
+                             "--out", str(out), "--quiet", "--set", "sumo.warmup_s=5.0",
+                             "--set", "simulation.stream=true", "--set",
+                             "sumo.step_length_s=0.01"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    part = out / ".vehicles.csv.part"
+    wait_for(lambda: part.exists() and part.stat().st_size > 20_000, proc, "streamed")
+    os.kill(children(proc.pid)[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "SIGKILL" in one_line(err) and "vehicles.csv" in err
+    assert json.loads((out / "summary.json").read_text())["status"] == "failed"
+    veh = pd.read_csv(out / "vehicles.csv")
+    assert len(veh) >= 4 and not veh.isna().any().any() and not list(out.glob(".*.part"))

@@ -151,11 +151,6 @@ def from_dict(raw: dict, file: str = "<dict>") -> Scenario:
         if "formations" in raw:
             formations = _formations(file, top.raw("formations"), traffic, len(vehicles),
                                      duration)
-            if stream is True:  # not ignored in silence: their books are kept in memory
-                raise ScenarioError(file, "simulation.stream", "formations in the demand "
-                                    "keep their record in memory and write it at the end; "
-                                    "stream = true is not available for them (use false "
-                                    "or \"auto\")")
     else:
         for sec in sumo_sections[1:]:
             if sec in raw:

@@ -64,10 +64,10 @@ class Scenario:
         long the run): ``simulation.stream = true``, or ``"auto"`` and more than
         STREAM_AUTO_SAMPLES vehicle samples (vehicles x recorded samples) to record, or a
         record in memory that would not fit in this machine's memory (memory_needs).
-        Formations in the demand keep their books in memory: never (``stream = true`` is
-        refused for them when the scenario is loaded)."""
+        Formations in the demand stream their vehicles.csv with ``stream = true`` only
+        (their other books are a row per formation, kept in memory)."""
         if self.formations is not None:
-            return False
+            return self.stream is True
         if self.stream == "auto":
             n = len(self.vehicles) * self.fleet.copies
             if n * (self.n_steps // self.record_every + 1) > STREAM_AUTO_SAMPLES:

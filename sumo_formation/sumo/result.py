@@ -196,6 +196,7 @@ class TrafficRun:
     # vehicle-steps at which the plant held a member at standstill (plant.advance)
     standstill_steps: int = 0
     channel: Any = None  # the slots' V2X channel (sumo_formation/channel), or None
+    vehicle_stream: Any = None  # vehicles.csv streamed (formations.books.VehicleStream)
 
     def summary(self) -> dict:
         fm, trips = self.formations, self.trips
@@ -236,8 +237,11 @@ class TrafficRun:
     def write(self, out: str | Path) -> Path:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
+        if self.vehicle_stream is not None:  # streamed as it came: moved into place
+            self.vehicle_stream.finish(out / "vehicles.csv")
         for name, frame in (("formations.csv", self.formations),
-                            ("vehicles.csv", self.vehicles), ("triggers.csv", self.triggers),
+                            *((("vehicles.csv", self.vehicles),) if self.vehicles is not None
+                              else ()), ("triggers.csv", self.triggers),
                             ("trips.csv", self.trips), ("flow.csv", self.flow),
                             ("traffic.csv", self.traffic), ("collisions.csv", self.collisions)):
             write_csv(out / name, frame)

@@ -851,16 +851,21 @@ cruise_mps = 25.0
     assert ok.returncode == 0, ok.stderr
 
 
-def test_formations_in_the_demand_never_stream_in_silence():
+def test_formations_in_the_demand_stream_as_asked(tmp_path):
     """simulation.stream = true was ignored in silence by a run with formations in the
-    demand (a crash then lost every table): refused, naming the key; "auto" never asks a
-    demand run to stream (its books are in memory)."""
+    demand (a crash then lost every table), later refused; it now streams their
+    vehicles.csv, byte for byte the in-memory table; "auto" keeps it in memory."""
     from sumo_formation import load
-    from sumo_formation.errors import ScenarioError
 
-    with pytest.raises(ScenarioError, match="simulation.stream: formations in the demand"):
-        load(MOTORWAY, ["simulation.stream=true"])
+    sets = ["sumo.warmup_s=5.0", "simulation.duration_s=20.0"]
+    assert load(MOTORWAY, ["simulation.stream=true"]).streams is True
     assert load(MOTORWAY, ["simulation.duration_s=36000.0"]).streams is False
+    for name, extra in (("mem", []), ("streamed", ["simulation.stream=true"])):
+        run = cosim.run_cosim(load(MOTORWAY, sets + extra), tmp_path / name)
+        run.write(tmp_path / name)
+    a, b = (tmp_path / n / "vehicles.csv" for n in ("mem", "streamed"))
+    assert a.read_bytes() == b.read_bytes() and len(a.read_bytes().splitlines()) > 100
+    assert not list((tmp_path / "streamed").glob(".*.part"))
 
 
 @pytest.mark.parametrize("ramp, words", [

@@ -1,12 +1,18 @@
 """The books of a run's formations as tables: formations.csv (one row per formation),
 vehicles.csv (the members' recorded samples) and triggers.csv (per member and axis), each
-of a :class:`~.demand.Demand` after its run."""
+of a :class:`~.demand.Demand` after its run; :class:`VehicleStream`, vehicles.csv written
+as it comes (``simulation.stream = true``)."""
 
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
+
+from ...fileio import UMASK, csv_text
 
 from .plan import FORMATION_COLUMNS, TRIGGER_COLUMNS, VEHICLE_COLUMNS
 
@@ -45,16 +51,24 @@ def formations_table(demand) -> pd.DataFrame:
             "held_s": round(f.intrusions * demand.step_s, 9)})
     return pd.DataFrame(rows, columns=list(FORMATION_COLUMNS))
 
-def vehicles_table(demand) -> pd.DataFrame:
-    if not demand.rows:
+def vehicles_table(demand) -> pd.DataFrame | None:
+    """vehicles.csv of a demand's run (None when it streamed them: VehicleStream)."""
+    if demand.stream is not None:
+        return None
+    return vehicle_frame(demand.rows)
+
+
+def vehicle_frame(rows: list) -> pd.DataFrame:
+    """vehicles.csv's rows of recorded samples (Demand._record's tuples) as its table."""
+    if not rows:
         return pd.DataFrame(columns=list(VEHICLE_COLUMNS))
     parts = []
-    for t, fid, ids, x, v, ref, u, X, Y, ang, lanes in demand.rows:
+    for t, fid, ids, x, v, ref, u, X, Y, ang, lanes in rows:
         n = len(ids)
         parts.append(np.column_stack([np.full(n, t), x, v, ref, u, X, Y, ang, lanes]))
     arr = np.concatenate(parts)
-    meta_f = [fid for t, fid, ids, *_ in demand.rows for _ in ids]
-    meta_v = [vid for t, fid, ids, *_ in demand.rows for vid in ids]
+    meta_f = [fid for t, fid, ids, *_ in rows for _ in ids]
+    meta_v = [vid for t, fid, ids, *_ in rows for vid in ids]
     df = pd.DataFrame(arr, columns=["time_s", "x_m", "y_m", "vx_mps", "vy_mps", "ref_x_m",
                                     "ref_y_m", "ux_mps2", "uy_mps2", "X_m", "Y_m",
                                     "angle_deg", "lane"])
@@ -63,6 +77,45 @@ def vehicles_table(demand) -> pd.DataFrame:
     df["lane"] = df["lane"].astype(int)
     df["time_s"] = df["time_s"].round(9)
     return df[list(VEHICLE_COLUMNS)]
+
+
+class VehicleStream:
+    """vehicles.csv of a demand's run written as its samples come (``simulation.stream =
+    true``: memory flat, and a run whose process dies keeps its record): into
+    ``.vehicles.csv.part`` in the run folder, a block of rows at every FLUSH_SAMPLES
+    samples, each block formatted as the whole table is (the same bytes), renamed into
+    place by :meth:`finish`; a run that died keeps it up to its last complete line
+    (cli/guard.keep_streamed)."""
+
+    #: Formation samples (one formation at one time) per block written and flushed.
+    FLUSH_SAMPLES = 200
+
+    def __init__(self, out: str | Path):
+        self.part = Path(out) / ".vehicles.csv.part"
+        self.f = open(self.part, "w", encoding="utf-8", newline="")
+        self.f.write(",".join(VEHICLE_COLUMNS) + "\n")
+        self.f.flush()
+        self.pending: list = []
+        self.samples = 0
+
+    def add(self, row: tuple) -> None:
+        self.pending.append(row)
+        self.samples += 1
+        if len(self.pending) >= self.FLUSH_SAMPLES:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.pending:
+            self.f.write(csv_text(vehicle_frame(self.pending), header=False))
+            self.pending = []
+        self.f.flush()
+
+    def finish(self, path: str | Path) -> None:
+        """The last rows written, the file closed and renamed to ``path``."""
+        self.flush()
+        self.f.close()
+        os.chmod(self.part, 0o666 & ~UMASK)
+        os.replace(self.part, path)
 
 
 def triggers_table(demand) -> pd.DataFrame:

@@ -71,7 +71,8 @@ class Demand:
     #: summary.json's kind of the run (record/summary.py).
     NOUN, PHASE, KIND = "formations", "traffic", "formations"
 
-    def __init__(self, sc: Scenario, conn: Any, road: RoadFrame, step_length_s: float):
+    def __init__(self, sc: Scenario, conn: Any, road: RoadFrame, step_length_s: float,
+                 stream_to: Any = None):
         from ...simulation import Simulation
 
         self.sc, self.conn, self.road = sc, conn, road
@@ -126,6 +127,12 @@ class Demand:
         self.ids = tuple(vid for f in self.formations for vid in f.ids)
         self.t0_sumo = math.nan
         self.rows: list = []  # vehicles.csv rows (lists of arrays)
+        #: vehicles.csv streamed into the run folder as it comes (simulation.stream)
+        self.stream = None
+        if stream_to is not None:
+            from .books import VehicleStream
+
+            self.stream = VehicleStream(stream_to)
         self.record_every = max(int(round(sc.record_interval_s / step_length_s)), 1)
         self.sumo_steps = 0
         #: The SUMO steps of the run after the formations' t = 0.
@@ -566,9 +573,12 @@ class Demand:
             X, Y, ang, _ = self._pose(x, v)
             lanes = self.road.lane_index_at(x[:, 1])
             u = np.clip(held[rows], -sim.plant.q_star, sim.plant.q_star)
-            self.rows.append((t, f.id, f.ids, x.copy(), v.copy(), ref_x[0, rows].copy(),
-                              u.copy(), np.asarray(X), np.asarray(Y), np.asarray(ang),
-                              np.asarray(lanes)))
+            row = (t, f.id, f.ids, x.copy(), v.copy(), ref_x[0, rows].copy(), u.copy(),
+                   np.asarray(X), np.asarray(Y), np.asarray(ang), np.asarray(lanes))
+            if self.stream is not None:
+                self.stream.add(row)
+            else:
+                self.rows.append(row)
 
     def _comfort(self, active: list) -> None:
         """Jerk of the motion each vehicle drives (its acceleration from one SUMO step to
@@ -855,7 +865,7 @@ class Demand:
             sumo_dir, time.perf_counter() - start, timing, self.sumo_end_s, t0,
             # the members' holds only (an idle slot's state rests at the origin)
             steps=self.sim.k, standstill_steps=sum(f.held for f in self.formations),
-            channel=self.sim.channel)
+            channel=self.sim.channel, vehicle_stream=self.stream)
 
     def _member_ids(self) -> list:
         """Each slot vehicle's SUMO id: its formation member's while the formation

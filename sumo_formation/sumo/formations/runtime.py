@@ -49,11 +49,9 @@ def source_for(scenario: Scenario, conn: Any, road: RoadFrame | None = None,
         raise ValueError("the scenario has no [road]: it runs standalone, not in SUMO")
     road = road or RoadFrame.from_net(scenario.road.network, scenario.road.route,
                                       scenario.road.reference_lane, scenario.road.start_m)
-    if scenario.formations is not None:
-        if kwargs.get("stream_to") is not None:
-            raise ValueError("formations in the demand keep their record in memory: "
-                             "stream_to is for one placed formation")
-        return Demand(scenario, conn, road, float(conn.simulation.getDeltaT()))
+    if scenario.formations is not None:  # stream_to: their vehicles.csv streams there
+        return Demand(scenario, conn, road, float(conn.simulation.getDeltaT()),
+                      stream_to=kwargs.get("stream_to"))
     return PlacedFormation(scenario, conn, road, **kwargs)
 
 
