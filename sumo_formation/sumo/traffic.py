@@ -419,6 +419,7 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
     seen = set()
     routed = [(background_route_id, fl) for fl in flows] + [
         (rid, fl) for rid, _, fls in more_routes for fl in fls]
+    flow_lines: list[tuple[float, int, str]] = []
     for n, (route_of, fl) in enumerate(routed):
         if fl.id:
             fid = fl.id
@@ -434,12 +435,17 @@ def write_routes(path: str | os.PathLike, route_edges: Sequence[str],
         rate = (f'vehsPerHour="{_num(fl.vehs_per_hour)}"' if fl.arrivals == "uniform"
                 else f'period="exp({_num(fl.vehs_per_hour / 3600.0)})"')
         speed = fl.depart_speed if isinstance(fl.depart_speed, str) else _num(fl.depart_speed)
-        lines.append(
+        begin = begin_s if fl.begin_s is None else fl.begin_s
+        flow_lines.append((begin, len(flow_lines),
             f"    <flow id={quoteattr(fid)} type={quoteattr(fl.vtype or distribution_id)} "
             f"route={quoteattr(route_of)} "
-            f"begin=\"{_num(begin_s if fl.begin_s is None else fl.begin_s)}\" "
+            f"begin=\"{_num(begin)}\" "
             f"end=\"{_num(end_s if fl.end_s is None else fl.end_s)}\" {rate} departLane=\"{fl.depart_lane}\" "
-            f"departPos={quoteattr(fl.depart_pos)} departSpeed=\"{speed}\"/>")
+            f"departPos={quoteattr(fl.depart_pos)} departSpeed=\"{speed}\"/>"))
+    # SUMO reads a route file in departure order (--route-steps ahead of its clock): a
+    # flow written after one that begins later is read after its own begin and dropped,
+    # so the flows go out sorted by begin (stable: flows of one begin keep their order)
+    lines += [line for _, _, line in sorted(flow_lines)]
     lines.append("</routes>")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

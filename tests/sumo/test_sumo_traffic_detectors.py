@@ -195,3 +195,31 @@ def test_ssm_and_collision_parsers_on_samples(tmp_path):
     with pytest.raises(FileNotFoundError):
         read_ssm(tmp_path / "missing.xml")
     assert tuple(read_ssm(tmp_path / "missing.xml", missing_ok=True).columns) == SSM_COLUMNS
+
+
+def test_flows_are_written_in_departure_order_so_sumo_runs_them_all(tmp_path, straight_net):
+    """SUMO reads a route file in departure order (--route-steps ahead of its clock): a
+    flow written after one that begins later was read after its own begin and dropped.
+    The penetration scenario's warm-up flows of the on-ramp (begin 0) came after the main
+    flows of the formations' share (begin = the warm-up's end): no ramp traffic in the
+    warm-up. The flows now go out sorted by begin."""
+    import subprocess
+
+    from sumo_formation.sumo.detectors import read_tripinfo
+    from sumo_formation.sumo.session import sumo_binary
+
+    main = (FlowSpec(1800, depart_lane=0, id="main_w", end_s=300.0),
+            FlowSpec(1800, depart_lane=0, id="main", begin_s=300.0))
+    other = (("other", ["e0", "e1"], (FlowSpec(600, depart_lane=1, id="early", end_s=300.0),
+                                      FlowSpec(600, depart_lane=1, id="late", begin_s=300.0))),)
+    p = write_routes(tmp_path / "r.rou.xml", ["e0", "e1"], main,
+                     default_background_vtypes(), begin_s=0.0, end_s=600.0, more_routes=other)
+    order = [e.get("id") for e in ET.parse(p).getroot().iter("flow")]
+    assert order == ["main_w", "early", "main", "late"]
+    subprocess.run([str(sumo_binary("sumo")), "-n", str(straight_net.path), "-r", str(p),
+                    "--end", "400", "--no-step-log", "true", "--tripinfo-output",
+                    str(tmp_path / "trips.xml"), "--tripinfo-output.write-unfinished", "true"],
+                   check=True, capture_output=True)
+    ids = read_tripinfo(tmp_path / "trips.xml").id
+    assert ids.str.startswith("early.").sum() >= 45  # 600 veh/h for 300 s: 50
+    assert ids.str.startswith("main_w.").sum() >= 145
