@@ -78,49 +78,35 @@ class StepOutput:
 
 def control_step(first: bool, t: float, dt: float, ps: PlantState, st: ctl.ControllerState,
                  delay: plt_.DelayLine, x_r: np.ndarray, v_r: np.ndarray, law: ctl.LawParams,
-                 trig: Trigger, plant: plt_.PlantParams) -> StepOutput:
+                 trig: Trigger, plant: plt_.PlantParams, link=None, k: int = 0) -> StepOutput:
     """Advance plant and controller by one control step, in place.
 
     Order: the law at the step start, the trigger, the delay line, then forward Euler for
-    the controller and the exact zero-order-hold update for the plant.
+    the controller and the exact zero-order-hold update for the plant. With the channel's
+    input ``link`` (sumo_formation/channel, step ``k``) the released inputs travel to the
+    actuator, which the plant follows after tau, while the controller's own delay line
+    holds what it sent (the kernel's channel build, operand by operand).
     """
     out = ctl.evaluate(ps.x, ps.v, x_r, v_r, st, law)
-    mask = trig.mask(out.w, st.u, first)
-    np.copyto(st.u, out.w, where=mask)
-    applied = plt_.saturate(delay.push(st.u), plant.q_star)
-    sat_u = plt_.saturate(st.u, plant.q_star)
-    acc = (plt_.drag(ps.v, plant.drag_k) + plt_.disturbance_force(t, plant) / plant.mass[:, None]
-           + applied)
-    ctl.integrate(st, out, ps.v, sat_u, applied, dt, law)
-    held = plt_.advance(ps.x, ps.v, acc, dt)
-    return StepOutput(x_r, v_r, out, mask, applied, held)
-
-
-def channel_step(k: int, t: float, dt: float, ps: PlantState, st: ctl.ControllerState,
-                 delay: plt_.DelayLine, x_r: np.ndarray, v_r: np.ndarray, law: ctl.LawParams,
-                 trig: Trigger, plant: plt_.PlantParams, link) -> StepOutput:
-    """:func:`control_step` with the channel's input link (sumo_formation/channel): the
-    released inputs travel to the actuator, which the plant follows after tau; the
-    controller's own delay line holds what it sent (the kernel's channel build, operand
-    by operand)."""
-    first = k == 0
-    out = ctl.evaluate(ps.x, ps.v, x_r, v_r, st, law)
-    if link.period:  # released every period, whatever the trigger rule
+    if link is not None and link.period:  # released every period, whatever the rule
         mask = np.full(out.w.shape, first or k % link.period == 0)
     else:
         mask = trig.mask(out.w, st.u, first)
     np.copyto(st.u, out.w, where=mask)
-    lost, lat = link.block_draws(1)
-    act = link.step(k, mask.any(axis=1), st.u, lost[0], lat[0])
-    head = delay.head
-    own = plt_.saturate(delay.push(st.u), plant.q_star)
-    if plant.delay_steps == 0:
-        delayed = act.copy()
+    if link is None:
+        applied = own = plt_.saturate(delay.push(st.u), plant.q_star)
     else:
-        line = link.buf.reshape(plant.delay_steps, -1, 2)
-        delayed = line[head].copy()
-        line[head] = act
-    applied = plt_.saturate(delayed, plant.q_star)
+        lost, lat = link.block_draws(1)
+        act = link.step(k, mask.any(axis=1), st.u, lost[0], lat[0])
+        head = delay.head
+        own = plt_.saturate(delay.push(st.u), plant.q_star)
+        if plant.delay_steps == 0:
+            delayed = act.copy()
+        else:
+            line = link.buf.reshape(plant.delay_steps, -1, 2)
+            delayed = line[head].copy()
+            line[head] = act
+        applied = plt_.saturate(delayed, plant.q_star)
     sat_u = plt_.saturate(st.u, plant.q_star)
     acc = (plt_.drag(ps.v, plant.drag_k) + plt_.disturbance_force(t, plant) / plant.mass[:, None]
            + applied)
@@ -265,12 +251,9 @@ class Simulation:
         if self.k % rec.every == 0:  # the slot's own reference is recorded
             x0, v0 = self.ps.x + self.origin, self.ps.v.copy()
             err = self.ps.x - x_true
-        if self.channel is not None:
-            out = channel_step(self.k, t, self.dt, self.ps, self.ctrl, self.delay, x_r, v_r,
-                               self.law, self.trigger, self.plant, self.channel.input)
-        else:
-            out = control_step(self.k == 0, t, self.dt, self.ps, self.ctrl, self.delay, x_r,
-                               v_r, self.law, self.trigger, self.plant)
+        link = self.channel.input if self.channel is not None else None
+        out = control_step(self.k == 0, t, self.dt, self.ps, self.ctrl, self.delay, x_r, v_r,
+                           self.law, self.trigger, self.plant, link, self.k)
         rec.observe_step(self.k, out)
         if self.k % rec.every == 0:
             rec.record(self.k // rec.every, t, x0, v0, x_true + self.origin, err, out.law.w,
