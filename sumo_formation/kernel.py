@@ -358,73 +358,39 @@ def _build(vehicle_range, fire, fp, channel=False):
                                 act_u[2 * i] = q_u[slot, 2 * i]
                                 act_u[2 * i + 1] = q_u[slot, 2 * i + 1]
                             q_send[slot, i] = -1
-                    for e in range(E):
-                        gi = g0 + e
-                        xi = x[gi]
-                        vi = v[gi]
-                        w = w_[e]
-                        ui = u[gi]
-                        trig = trig_[e]
-                        # the controller's delay line (what it sent) and the actuator's
-                        if delay_steps == 0:
-                            own = ui
-                            delayed = act_u[gi]
-                        else:
-                            own = buf[h, gi]
-                            buf[h, gi] = ui
-                            delayed = buf_act[h, gi]
-                            buf_act[h, gi] = act_u[gi]
-                        applied = plant.saturate_entry(delayed, q_star)
-                        own_applied = plant.saturate_entry(own, q_star)
-                        sat_u = plant.saturate_entry(ui, q_star)
-                        acc = plant.acceleration_entry(negk_e[e], vi,
-                                                       d0 if (e & 1) == 0 else d1,
-                                                       mass_e[e], applied)
-                        aa = abs(applied)
-                        if aa > max_abs_a[gi] or aa != aa:
-                            max_abs_a[gi] = aa
-                        aw = abs(w)
-                        if aw > max_abs_w[gi] or aw != aw:
-                            max_abs_w[gi] = aw
-                        violated = violated_[e]
-                        onset = violated and not prev_violated[gi]
-                        barrier_counts[gi] += 1 if violated else 0
-                        prev_violated[gi] = violated
-                        flags[s, gi] = ((FLAG_TRIGGER if trig else 0)
-                                        | (FLAG_ONSET if onset else 0))
-                        if record:
-                            rec_w[r, gi] = w
-                            rec_u[r, gi] = ui
-                            rec_a[r, gi] = applied
-                        (psi1[gi], psi2[gi], xs[gi], vs[gi], eta1[gi], eta2[gi],
-                         h_hat[gi]) = controller.integrate_entry(
-                            literal, law_k, dt, vi, psi1[gi], psi2[gi], xs[gi], vs[gi],
-                            eta1[gi], eta2[gi], h_hat[gi], alpha_[e], s_m_[e], f_hat_[e],
-                            sat_u, own_applied)
-                        xn, vn = plant.advance_entry(xi, vi, acc, dt, half_dt2)
-                        if (e & 1) == 0 and vn < 0.0:
-                            xn, vn = plant.standstill_entry(xi, vi, acc)
-                            flags[s, gi] |= FLAG_STANDSTILL
-                        x[gi], v[gi] = xn, vn
-                for e in range(E if not channel else 0):
+                for e in range(E):
                     gi = g0 + e
                     xi = x[gi]
                     vi = v[gi]
-                    w = controller.command_entry(law_k, U_[e], th_out[2 * e], th_out[2 * e + 1])
-                    ui = u[gi]
-                    trig = first or fire(w, ui, trig_p)
-                    trig_[e] = trig
-                    ui = w if trig else ui
-                    u[gi] = ui
-                    values[s, gi] = w
-                    trigger_counts[gi] += 1 if trig else 0
-                    # DelayLine.push
-                    if delay_steps == 0:
-                        delayed = ui
+                    if channel:  # the command and the trigger were taken above
+                        w = w_[e]
+                        ui = u[gi]
+                        trig = trig_[e]
                     else:
-                        delayed = buf[h, gi]
+                        w = controller.command_entry(law_k, U_[e], th_out[2 * e],
+                                                     th_out[2 * e + 1])
+                        ui = u[gi]
+                        trig = first or fire(w, ui, trig_p)
+                        trig_[e] = trig
+                        ui = w if trig else ui
+                        u[gi] = ui
+                        values[s, gi] = w
+                        trigger_counts[gi] += 1 if trig else 0
+                    # DelayLine.push; with a channel the actuator's own line feeds the
+                    # plant and the controller's holds what it sent
+                    if delay_steps == 0:
+                        delayed = act_u[gi] if channel else ui
+                        own = ui
+                    else:
+                        own = buf[h, gi]
                         buf[h, gi] = ui
+                        if channel:
+                            delayed = buf_act[h, gi]
+                            buf_act[h, gi] = act_u[gi]
+                        else:
+                            delayed = own
                     applied = plant.saturate_entry(delayed, q_star)
+                    own_applied = plant.saturate_entry(own, q_star) if channel else applied
                     sat_u = plant.saturate_entry(ui, q_star)
                     acc = plant.acceleration_entry(negk_e[e], vi, d0 if (e & 1) == 0 else d1,
                                                    mass_e[e], applied)
@@ -447,7 +413,8 @@ def _build(vehicle_range, fire, fp, channel=False):
                     (psi1[gi], psi2[gi], xs[gi], vs[gi], eta1[gi], eta2[gi],
                      h_hat[gi]) = controller.integrate_entry(
                         literal, law_k, dt, vi, psi1[gi], psi2[gi], xs[gi], vs[gi], eta1[gi],
-                        eta2[gi], h_hat[gi], alpha_[e], s_m_[e], f_hat_[e], sat_u, applied)
+                        eta2[gi], h_hat[gi], alpha_[e], s_m_[e], f_hat_[e], sat_u,
+                        own_applied)
                     xn, vn = plant.advance_entry(xi, vi, acc, dt, half_dt2)
                     if (e & 1) == 0 and vn < 0.0:  # no driving backwards (plant.advance)
                         xn, vn = plant.standstill_entry(xi, vi, acc)
